@@ -1,0 +1,218 @@
+//! Exact rationals ℚ: the certificate's number syntax, and the two bridges between ℚ and
+//! f64 — exact (f64 → ℚ) and outward (ℚ → f64, rounded down or up). Nothing here goes
+//! through binary floating point lossily.
+
+use num_bigint::BigInt;
+use num_rational::BigRational;
+use num_traits::{One, Signed, ToPrimitive, Zero};
+
+/// The exact rational type used throughout the checker.
+pub type Q = BigRational;
+
+/// Longest accepted number string, in bytes (a round-tripping f64 needs < 30; a dyadic
+/// `p/q` with q = 2^1074 needs < 700).
+pub const MAX_NUMBER_LEN: usize = 2000;
+/// Largest accepted |decimal exponent| in `…e±N`.
+pub const MAX_EXPONENT: i64 = 1000;
+
+/// Parses a certificate number: an integer (`-3`), a decimal with optional exponent
+/// (`0.125`, `-1.5e-3`) or a fraction `p/q` with q > 0. Only a leading `-` is allowed.
+pub fn parse_q(s: &str) -> Result<Q, String> {
+    if s.len() > MAX_NUMBER_LEN {
+        return Err(format!("number longer than {MAX_NUMBER_LEN} characters"));
+    }
+    let bad = || format!("not an exact number: {s:?} (expected an integer, a decimal or p/q)");
+    let (neg, body) = match s.strip_prefix('-') {
+        Some(rest) => (true, rest),
+        None => (false, s),
+    };
+    let v = if let Some((p, q)) = body.split_once('/') {
+        let (p, q) = (digits(p).ok_or_else(bad)?, digits(q).ok_or_else(bad)?);
+        if q.is_zero() {
+            return Err(format!("zero denominator in {s:?}"));
+        }
+        Q::new(p, q)
+    } else {
+        parse_decimal(body).map_err(|e| format!("{}: {e}", bad()))?
+    };
+    Ok(if neg { -v } else { v })
+}
+
+fn digits(s: &str) -> Option<BigInt> {
+    if s.is_empty() || !s.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    BigInt::parse_bytes(s.as_bytes(), 10)
+}
+
+/// Parses an unsigned decimal `DIGITS ['.' DIGITS] [('e'|'E') ['+'|'-'] DIGITS]` exactly.
+pub fn parse_decimal(s: &str) -> Result<Q, String> {
+    let (mant, exp) = match s.find(['e', 'E']) {
+        Some(i) => (&s[..i], Some(&s[i + 1..])),
+        None => (s, None),
+    };
+    let (int, frac) = match mant.split_once('.') {
+        Some((a, b)) => (a, b),
+        None => (mant, ""),
+    };
+    if int.is_empty() || (mant.contains('.') && frac.is_empty()) {
+        return Err("malformed digits".into());
+    }
+    let m = digits(&format!("{int}{frac}")).ok_or("malformed digits")?;
+    let mut e: i64 = 0;
+    if let Some(es) = exp {
+        let (eneg, ed) = match es.as_bytes().first() {
+            Some(b'-') => (true, &es[1..]),
+            Some(b'+') => (false, &es[1..]),
+            _ => (false, es),
+        };
+        if ed.is_empty() || ed.len() > 6 || !ed.bytes().all(|b| b.is_ascii_digit()) {
+            return Err("malformed or too large exponent".into());
+        }
+        e = ed.parse::<i64>().map_err(|_| "malformed exponent")?;
+        if e > MAX_EXPONENT {
+            return Err(format!("exponent beyond ±{MAX_EXPONENT}"));
+        }
+        if eneg {
+            e = -e;
+        }
+    }
+    let e = e - frac.len() as i64;
+    let ten = BigInt::from(10u32);
+    Ok(if e >= 0 {
+        Q::from_integer(m * num_traits::pow(ten, e as usize))
+    } else {
+        Q::new(m, num_traits::pow(ten, (-e) as usize))
+    })
+}
+
+/// The exact rational value of a finite f64 (`None` for NaN and ±∞).
+pub fn f64_to_q(x: f64) -> Option<Q> {
+    if !x.is_finite() {
+        return None;
+    }
+    let bits = x.to_bits();
+    let neg = bits >> 63 == 1;
+    let ebits = ((bits >> 52) & 0x7ff) as i64;
+    let frac = bits & ((1u64 << 52) - 1);
+    let (mut m, mut e) = if ebits == 0 { (frac, -1074) } else { (frac | (1u64 << 52), ebits - 1075) };
+    if m == 0 {
+        return Some(Q::zero());
+    }
+    let tz = m.trailing_zeros();
+    m >>= tz;
+    e += i64::from(tz);
+    let n = if neg { -BigInt::from(m) } else { BigInt::from(m) };
+    Some(if e >= 0 {
+        Q::from_integer(n << (e as usize))
+    } else {
+        // m is odd, so n / 2^-e is already in lowest terms.
+        Q::new_raw(n, BigInt::one() << ((-e) as usize))
+    })
+}
+
+/// 2^k for −1022 ≤ k ≤ 1023 (a normal number, exact).
+fn pow2(k: i64) -> f64 {
+    f64::from_bits(((k + 1023) as u64) << 52)
+}
+
+/// A close (not directed) f64 approximation of q; only a starting point for `q_down`.
+fn approx(q: &Q) -> f64 {
+    if q.is_zero() {
+        return 0.0;
+    }
+    let n = q.numer().abs();
+    let d = q.denom();
+    let shift = 64 - (n.bits() as i64 - d.bits() as i64);
+    let quo = if shift >= 0 { (n << (shift as usize)) / d } else { n / (d << ((-shift) as usize)) };
+    let mut x = quo.to_f64().unwrap_or(f64::MAX);
+    let mut k = -shift;
+    while k > 1000 && x.is_finite() {
+        x *= pow2(1000);
+        k -= 1000;
+    }
+    while k < -1000 && x != 0.0 {
+        x *= pow2(-1000);
+        k += 1000;
+    }
+    if k.abs() <= 1000 {
+        x *= pow2(k);
+    }
+    if q.is_negative() {
+        -x
+    } else {
+        x
+    }
+}
+
+/// The largest f64 ≤ q (−∞ if q is below −f64::MAX).
+pub fn q_down(q: &Q) -> f64 {
+    let mut c = approx(q);
+    if c == f64::INFINITY {
+        c = f64::MAX;
+    }
+    if c == f64::NEG_INFINITY {
+        return c;
+    }
+    while f64_to_q(c).is_some_and(|cq| &cq > q) {
+        c = c.next_down();
+        if c.is_infinite() {
+            return c;
+        }
+    }
+    loop {
+        let n = c.next_up();
+        match f64_to_q(n) {
+            Some(nq) if &nq <= q => c = n,
+            _ => break,
+        }
+    }
+    c + 0.0
+}
+
+/// The smallest f64 ≥ q (+∞ if q is above f64::MAX).
+pub fn q_up(q: &Q) -> f64 {
+    -q_down(&-q) + 0.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn q(s: &str) -> Q {
+        parse_q(s).unwrap()
+    }
+
+    #[test]
+    fn syntax() {
+        assert_eq!(q("-3"), Q::from_integer((-3).into()));
+        assert_eq!(q("0.125"), Q::new(1.into(), 8.into()));
+        assert_eq!(q("-1.5e-3"), Q::new((-3).into(), 2000.into()));
+        assert_eq!(q("6/4"), Q::new(3.into(), 2.into()));
+        assert_eq!(q("1E+2"), Q::from_integer(100.into()));
+        for bad in ["", "-", "1.", ".5", "+1", "1/0", "1/-2", "NaN", "inf", "1e", "1e1001", "0x10", "1 ", "--1", "1/2/3", "1e9999999"] {
+            assert!(parse_q(bad).is_err(), "{bad}");
+        }
+        assert!(parse_q(&"1".repeat(3000)).is_err());
+    }
+
+    #[test]
+    fn conversions() {
+        for x in [0.0, 1.0, -2.5, 0.1, 1e-310, f64::MAX, f64::MIN_POSITIVE, 5e-324, -1e300] {
+            let r = f64_to_q(x).unwrap();
+            assert_eq!(q_down(&r), x);
+            assert_eq!(q_up(&r), x);
+        }
+        let third = q("1/3");
+        let (d, u) = (q_down(&third), q_up(&third));
+        assert_eq!(d.next_up(), u);
+        assert!(f64_to_q(d).unwrap() < third && f64_to_q(u).unwrap() > third);
+        let huge = q("1e400");
+        assert_eq!(q_down(&huge), f64::MAX);
+        assert_eq!(q_up(&huge), f64::INFINITY);
+        let tiny = q("1e-400");
+        assert_eq!(q_down(&tiny), 0.0);
+        assert_eq!(q_up(&tiny), 5e-324);
+        assert_eq!(q_up(&-tiny.clone()), 0.0);
+    }
+}

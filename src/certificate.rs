@@ -1,0 +1,192 @@
+//! Certificate wire types (certificates/README.md is the normative specification).
+//!
+//! Wire types are separate from the domain types: every number is an exact string, and
+//! field order is fixed, so that the same certificate always serialises to the same bytes.
+
+use serde::{Deserialize, Serialize};
+
+/// Current certificate format version.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// A rational as a string.
+pub type Num = String;
+/// A box: one `[lo, hi]` per variable.
+pub type WireBox = Vec<[Num; 2]>;
+/// A matrix, row-major.
+pub type WireMatrix = Vec<Vec<Num>>;
+
+/// The top-level certificate.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Certificate {
+    /// Always [`FORMAT_VERSION`].
+    pub format_version: u32,
+    /// The problem it is about.
+    pub problem: ProblemRef,
+    /// `exact`, `linearized` or `bounded`.
+    pub mode: String,
+    /// s: X_i = s·D_i.
+    pub scale: Num,
+    /// c.
+    pub level: Num,
+    /// ε.
+    pub epsilon: Num,
+    /// One per node.
+    pub nodes: Vec<NodeCert>,
+    /// Linearized mode only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub linearized: Option<LinearizedCert>,
+    /// Bounded mode only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounded: Option<BoundedCert>,
+    /// The network LMI hint.
+    pub lmi: LmiCert,
+    /// Producer information (ignored by the checker).
+    pub meta: serde_json::Value,
+}
+
+/// The problem a certificate is about.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ProblemRef {
+    /// Its `name`.
+    pub name: String,
+    /// SHA-256 of its bytes.
+    pub sha256: String,
+}
+
+/// A storage function.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "type", deny_unknown_fields)]
+pub enum StorageCert {
+    /// V = xᵀPx.
+    #[serde(rename = "quadratic")]
+    Quadratic {
+        /// P.
+        #[serde(rename = "P")]
+        p: WireMatrix,
+    },
+    /// V = |W2 tanh(W1 x)|² + xᵀPx.
+    #[serde(rename = "neural")]
+    Neural {
+        /// W1 (h × d).
+        #[serde(rename = "W1")]
+        w1: WireMatrix,
+        /// W2 (m × h).
+        #[serde(rename = "W2")]
+        w2: WireMatrix,
+        /// P.
+        #[serde(rename = "P")]
+        p: WireMatrix,
+    },
+}
+
+/// Per-node part.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NodeCert {
+    /// Node name.
+    pub name: String,
+    /// V_i.
+    pub storage: StorageCert,
+    /// α_i of (C1).
+    pub alpha: Num,
+    /// K_i.
+    pub gain: WireMatrix,
+    /// R_i over [u_i; x_i].
+    pub supply: WireMatrix,
+    /// U_i (linearized / bounded modes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_box: Option<WireBox>,
+    /// (C2) pieces.
+    pub c2: Vec<PieceCert>,
+    /// (C3) faces.
+    pub c3: Vec<ProofCert>,
+    /// (C4) input-range proofs (bounded mode).
+    pub c4: Vec<ProofCert>,
+}
+
+/// A (C2) piece.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PieceCert {
+    /// Coupling terms in this piece.
+    pub terms: Vec<String>,
+    /// Drift weight w_p.
+    pub drift: Num,
+    /// Q_p.
+    #[serde(rename = "Q")]
+    pub q: WireMatrix,
+    /// Query box.
+    #[serde(rename = "box")]
+    pub bx: WireBox,
+    /// Proof tree (preorder).
+    pub tree: Vec<String>,
+}
+
+/// A query box with its proof tree.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ProofCert {
+    /// Query box.
+    #[serde(rename = "box")]
+    pub bx: WireBox,
+    /// Proof tree (preorder).
+    pub tree: Vec<String>,
+}
+
+/// Linearized-mode data.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LinearizedCert {
+    /// M (inputs × outputs).
+    #[serde(rename = "M")]
+    pub m: WireMatrix,
+}
+
+/// Bounded-mode data.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BoundedCert {
+    /// One per coupling term, in problem order.
+    pub terms: Vec<BoundedTermCert>,
+}
+
+/// One coupling term's (C6) data.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BoundedTermCert {
+    /// Term name.
+    pub name: String,
+    /// J_k, one entry per argument.
+    #[serde(rename = "J")]
+    pub j: Vec<Num>,
+    /// γ_k.
+    pub gamma: Num,
+    /// τ_k.
+    pub tau: Num,
+    /// W_k.
+    #[serde(rename = "box")]
+    pub bx: WireBox,
+    /// Proof tree of (C6).
+    pub tree: Vec<String>,
+}
+
+/// The network-LMI hint.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LmiCert {
+    /// Pivot order.
+    pub order: Vec<usize>,
+    /// The LDLᵀ pivots in that order.
+    pub pivots: Vec<Num>,
+}
+
+impl Certificate {
+    /// Serialise deterministically (pretty, fixed field order, trailing newline).
+    pub fn to_json(&self) -> String {
+        let mut s = serde_json::to_string_pretty(self).expect("certificate serialisation cannot fail");
+        s.push('\n');
+        s
+    }
+}

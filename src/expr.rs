@@ -1,0 +1,995 @@
+//! The expression engine: a hash-consed expression DAG with simplification, symbolic
+//! derivatives (gradients and Hessians), compiled tapes for fast evaluation over `f64` and
+//! [`Interval`](crate::interval::Interval), and exact rational evaluation at the origin.
+//!
+//! Every expression the tool reasons about (node dynamics, coupling terms, storage
+//! functions, the dissipation inequalities) lives in a [`Pool`]. Nodes are created
+//! children-first, so a node's id is larger than its children's ids and the id order is a
+//! topological order; structurally equal nodes are shared.
+//!
+//! The deviation construct of the problem format, φ(w) = F(w* + w) − F(w*), is the node
+//! [`Op::Dev`]: it evaluates as a difference, differentiates as its first operand, and is
+//! *exactly zero at the origin by construction* — exact evaluation at the origin never looks
+//! inside it (see [`Pool::exact_at_origin`]).
+
+use std::collections::HashMap;
+
+use num_bigint::BigInt;
+use num_rational::BigRational;
+use num_traits::{One, Signed, ToPrimitive, Zero};
+
+use crate::interval::Interval;
+
+/// Index of a node in a [`Pool`].
+pub type Id = u32;
+
+/// One node of the expression DAG.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub enum Op {
+    /// An exact rational constant.
+    Const(BigRational),
+    /// The constant π.
+    Pi,
+    /// Variable number `k` of the pool's variable space.
+    Var(u32),
+    /// a + b.
+    Add(Id, Id),
+    /// a − b.
+    Sub(Id, Id),
+    /// a · b.
+    Mul(Id, Id),
+    /// a / b.
+    Div(Id, Id),
+    /// −a.
+    Neg(Id),
+    /// a^n, n an integer.
+    Powi(Id, i32),
+    /// sin a.
+    Sin(Id),
+    /// cos a.
+    Cos(Id),
+    /// tanh a.
+    Tanh(Id),
+    /// exp a.
+    Exp(Id),
+    /// √a.
+    Sqrt(Id),
+    /// Deviation F(w* + w) − F(w*): `shifted` − `base`, where `base` is `shifted` with every
+    /// deviation variable set to 0. Exactly 0 at the origin.
+    Dev(Id, Id),
+}
+
+/// Bit mask of the variables (below 128) a node depends on; bit 127 also stands for "some
+/// variable ≥ 127", which makes the mask conservative for large variable spaces.
+type Mask = u128;
+
+fn var_bit(k: u32) -> Mask {
+    1u128 << k.min(127)
+}
+
+/// A hash-consed expression DAG.
+#[derive(Clone, Debug, Default)]
+pub struct Pool {
+    ops: Vec<Op>,
+    masks: Vec<Mask>,
+    index: HashMap<Op, Id>,
+    deriv_memo: HashMap<(Id, u32), Id>,
+}
+
+impl Pool {
+    /// An empty pool.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The node with id `id`.
+    pub fn op(&self, id: Id) -> &Op {
+        &self.ops[id as usize]
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.ops.len()
+    }
+
+    /// True if the pool has no nodes.
+    pub fn is_empty(&self) -> bool {
+        self.ops.is_empty()
+    }
+
+    /// True if node `id` may depend on variable `k`.
+    pub fn depends_on(&self, id: Id, k: u32) -> bool {
+        self.masks[id as usize] & var_bit(k) != 0
+    }
+
+    /// True if node `id` depends on no variable.
+    pub fn is_constant(&self, id: Id) -> bool {
+        self.masks[id as usize] == 0
+    }
+
+    fn intern(&mut self, op: Op) -> Id {
+        if let Some(&id) = self.index.get(&op) {
+            return id;
+        }
+        let mask = match &op {
+            Op::Const(_) | Op::Pi => 0,
+            Op::Var(k) => var_bit(*k),
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::Dev(a, b) => {
+                self.masks[*a as usize] | self.masks[*b as usize]
+            }
+            Op::Neg(a)
+            | Op::Powi(a, _)
+            | Op::Sin(a)
+            | Op::Cos(a)
+            | Op::Tanh(a)
+            | Op::Exp(a)
+            | Op::Sqrt(a) => self.masks[*a as usize],
+        };
+        let id = Id::try_from(self.ops.len()).expect("expression pool exceeds u32 nodes");
+        self.ops.push(op.clone());
+        self.masks.push(mask);
+        self.index.insert(op, id);
+        id
+    }
+
+    /// The exact constant of node `id`, if it is a `Const`.
+    pub fn as_const(&self, id: Id) -> Option<&BigRational> {
+        match self.op(id) {
+            Op::Const(q) => Some(q),
+            _ => None,
+        }
+    }
+
+    fn is_zero(&self, id: Id) -> bool {
+        self.as_const(id).is_some_and(|q| q.is_zero())
+    }
+
+    fn is_one(&self, id: Id) -> bool {
+        self.as_const(id).is_some_and(|q| q.is_one())
+    }
+
+    /// An exact rational constant.
+    pub fn constant(&mut self, q: BigRational) -> Id {
+        self.intern(Op::Const(q))
+    }
+
+    /// The integer constant `n`.
+    pub fn int(&mut self, n: i64) -> Id {
+        self.constant(BigRational::from_integer(BigInt::from(n)))
+    }
+
+    /// The constant 0.
+    pub fn zero(&mut self) -> Id {
+        self.int(0)
+    }
+
+    /// The constant 1.
+    pub fn one(&mut self) -> Id {
+        self.int(1)
+    }
+
+    /// The constant π.
+    pub fn pi(&mut self) -> Id {
+        self.intern(Op::Pi)
+    }
+
+    /// Variable `k`.
+    pub fn var(&mut self, k: u32) -> Id {
+        self.intern(Op::Var(k))
+    }
+
+    /// a + b, simplified.
+    pub fn add(&mut self, a: Id, b: Id) -> Id {
+        if let (Some(x), Some(y)) = (self.as_const(a), self.as_const(b)) {
+            let s = x + y;
+            return self.constant(s);
+        }
+        if self.is_zero(a) {
+            return b;
+        }
+        if self.is_zero(b) {
+            return a;
+        }
+        if let Op::Neg(nb) = *self.op(b) {
+            return self.sub(a, nb);
+        }
+        let (a, b) = if a <= b { (a, b) } else { (b, a) };
+        self.intern(Op::Add(a, b))
+    }
+
+    /// a − b, simplified.
+    pub fn sub(&mut self, a: Id, b: Id) -> Id {
+        if let (Some(x), Some(y)) = (self.as_const(a), self.as_const(b)) {
+            let s = x - y;
+            return self.constant(s);
+        }
+        if a == b {
+            return self.zero();
+        }
+        if self.is_zero(b) {
+            return a;
+        }
+        if self.is_zero(a) {
+            return self.neg(b);
+        }
+        if let Op::Neg(nb) = *self.op(b) {
+            return self.add(a, nb);
+        }
+        self.intern(Op::Sub(a, b))
+    }
+
+    /// a · b, simplified.
+    pub fn mul(&mut self, a: Id, b: Id) -> Id {
+        if let (Some(x), Some(y)) = (self.as_const(a), self.as_const(b)) {
+            let p = x * y;
+            return self.constant(p);
+        }
+        if self.is_zero(a) || self.is_zero(b) {
+            return self.zero();
+        }
+        if self.is_one(a) {
+            return b;
+        }
+        if self.is_one(b) {
+            return a;
+        }
+        if self.as_const(a).is_some_and(|q| *q == -BigRational::one()) {
+            return self.neg(b);
+        }
+        if self.as_const(b).is_some_and(|q| *q == -BigRational::one()) {
+            return self.neg(a);
+        }
+        if let Op::Neg(na) = *self.op(a) {
+            let m = self.mul(na, b);
+            return self.neg(m);
+        }
+        if let Op::Neg(nb) = *self.op(b) {
+            let m = self.mul(a, nb);
+            return self.neg(m);
+        }
+        // Constants first, then by id: a canonical order for sharing.
+        let (a, b) = if self.as_const(b).is_some() || (self.as_const(a).is_none() && b < a) {
+            (b, a)
+        } else {
+            (a, b)
+        };
+        if a == b {
+            return self.powi(a, 2);
+        }
+        self.intern(Op::Mul(a, b))
+    }
+
+    /// a / b, simplified. Division by a constant becomes multiplication by its exact
+    /// reciprocal.
+    pub fn div(&mut self, a: Id, b: Id) -> Id {
+        if let Some(y) = self.as_const(b) {
+            if !y.is_zero() {
+                let r = y.recip();
+                let c = self.constant(r);
+                return self.mul(a, c);
+            }
+        }
+        if self.is_zero(a) {
+            return self.zero();
+        }
+        if a == b {
+            return self.one();
+        }
+        self.intern(Op::Div(a, b))
+    }
+
+    /// −a, simplified.
+    pub fn neg(&mut self, a: Id) -> Id {
+        if let Some(x) = self.as_const(a) {
+            let n = -x;
+            return self.constant(n);
+        }
+        if let Op::Neg(x) = *self.op(a) {
+            return x;
+        }
+        if let Op::Sub(x, y) = *self.op(a) {
+            return self.sub(y, x);
+        }
+        self.intern(Op::Neg(a))
+    }
+
+    /// a^n, simplified.
+    pub fn powi(&mut self, a: Id, n: i32) -> Id {
+        if n == 0 {
+            return self.one();
+        }
+        if n == 1 {
+            return a;
+        }
+        if let Some(x) = self.as_const(a) {
+            if !(x.is_zero() && n < 0) && n.unsigned_abs() <= 64 {
+                let p = rational_powi(x, n);
+                return self.constant(p);
+            }
+        }
+        if let Op::Powi(b, m) = *self.op(a) {
+            if let Some(nm) = n.checked_mul(m) {
+                if n > 0 && m > 0 {
+                    return self.powi(b, nm);
+                }
+            }
+        }
+        self.intern(Op::Powi(a, n))
+    }
+
+    /// sin a.
+    pub fn sin(&mut self, a: Id) -> Id {
+        if self.is_zero(a) {
+            return self.zero();
+        }
+        self.intern(Op::Sin(a))
+    }
+
+    /// cos a.
+    pub fn cos(&mut self, a: Id) -> Id {
+        if self.is_zero(a) {
+            return self.one();
+        }
+        self.intern(Op::Cos(a))
+    }
+
+    /// tanh a.
+    pub fn tanh(&mut self, a: Id) -> Id {
+        if self.is_zero(a) {
+            return self.zero();
+        }
+        self.intern(Op::Tanh(a))
+    }
+
+    /// exp a.
+    pub fn exp(&mut self, a: Id) -> Id {
+        if self.is_zero(a) {
+            return self.one();
+        }
+        self.intern(Op::Exp(a))
+    }
+
+    /// √a (exact for constant rational squares).
+    pub fn sqrt(&mut self, a: Id) -> Id {
+        if let Some(x) = self.as_const(a) {
+            if let Some(r) = rational_sqrt_exact(x) {
+                return self.constant(r);
+            }
+        }
+        self.intern(Op::Sqrt(a))
+    }
+
+    /// The deviation `shifted − base` (see [`Op::Dev`]). Identical operands give 0.
+    pub fn dev(&mut self, shifted: Id, base: Id) -> Id {
+        if shifted == base {
+            return self.zero();
+        }
+        self.intern(Op::Dev(shifted, base))
+    }
+
+    /// Σ terms (0 for an empty list).
+    pub fn sum(&mut self, terms: &[Id]) -> Id {
+        let mut acc = self.zero();
+        for &t in terms {
+            acc = self.add(acc, t);
+        }
+        acc
+    }
+
+    /// Rebuild node `id` of `src` inside `self`, replacing each variable `k` by `subst(k)`.
+    /// `memo` caches the images of `src`'s nodes (pass a fresh map per substitution).
+    pub fn import(
+        &mut self,
+        src: &Pool,
+        id: Id,
+        subst: &mut dyn FnMut(&mut Pool, u32) -> Id,
+        memo: &mut HashMap<Id, Id>,
+    ) -> Id {
+        if let Some(&m) = memo.get(&id) {
+            return m;
+        }
+        // Iterative post-order to avoid deep recursion on long sums.
+        let mut stack = vec![(id, false)];
+        while let Some((n, expanded)) = stack.pop() {
+            if memo.contains_key(&n) {
+                continue;
+            }
+            let children = src.children(n);
+            if !expanded && children.iter().any(|c| !memo.contains_key(c)) {
+                stack.push((n, true));
+                for c in children {
+                    if !memo.contains_key(&c) {
+                        stack.push((c, false));
+                    }
+                }
+                continue;
+            }
+            let m = |x: Id| memo[&x];
+            let out = match src.op(n).clone() {
+                Op::Const(q) => self.constant(q),
+                Op::Pi => self.pi(),
+                Op::Var(k) => subst(self, k),
+                Op::Add(a, b) => self.add(m(a), m(b)),
+                Op::Sub(a, b) => self.sub(m(a), m(b)),
+                Op::Mul(a, b) => self.mul(m(a), m(b)),
+                Op::Div(a, b) => self.div(m(a), m(b)),
+                Op::Neg(a) => self.neg(m(a)),
+                Op::Powi(a, k) => self.powi(m(a), k),
+                Op::Sin(a) => self.sin(m(a)),
+                Op::Cos(a) => self.cos(m(a)),
+                Op::Tanh(a) => self.tanh(m(a)),
+                Op::Exp(a) => self.exp(m(a)),
+                Op::Sqrt(a) => self.sqrt(m(a)),
+                Op::Dev(a, b) => self.dev(m(a), m(b)),
+            };
+            memo.insert(n, out);
+        }
+        memo[&id]
+    }
+
+    /// The children of node `id`.
+    pub fn children(&self, id: Id) -> Vec<Id> {
+        match self.op(id) {
+            Op::Const(_) | Op::Pi | Op::Var(_) => vec![],
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::Dev(a, b) => {
+                vec![*a, *b]
+            }
+            Op::Neg(a)
+            | Op::Powi(a, _)
+            | Op::Sin(a)
+            | Op::Cos(a)
+            | Op::Tanh(a)
+            | Op::Exp(a)
+            | Op::Sqrt(a) => vec![*a],
+        }
+    }
+
+    /// ∂(node `id`)/∂(variable `k`), simplified and memoised.
+    pub fn deriv(&mut self, id: Id, k: u32) -> Id {
+        if !self.depends_on(id, k) {
+            return self.zero();
+        }
+        if let Some(&d) = self.deriv_memo.get(&(id, k)) {
+            return d;
+        }
+        // Children first (iteratively), so that the recursion below is shallow.
+        let mut order = Vec::new();
+        let mut stack = vec![id];
+        while let Some(n) = stack.pop() {
+            if self.deriv_memo.contains_key(&(n, k)) || !self.depends_on(n, k) {
+                continue;
+            }
+            order.push(n);
+            stack.extend(self.children(n));
+        }
+        for &n in order.iter().rev() {
+            if self.deriv_memo.contains_key(&(n, k)) {
+                continue;
+            }
+            let d = self.deriv_step(n, k);
+            self.deriv_memo.insert((n, k), d);
+        }
+        self.deriv_memo[&(id, k)]
+    }
+
+    fn d_of(&mut self, n: Id, k: u32) -> Id {
+        if !self.depends_on(n, k) {
+            return self.zero();
+        }
+        match self.deriv_memo.get(&(n, k)) {
+            Some(&d) => d,
+            None => self.deriv(n, k),
+        }
+    }
+
+    fn deriv_step(&mut self, n: Id, k: u32) -> Id {
+        match self.op(n).clone() {
+            Op::Const(_) | Op::Pi => self.zero(),
+            Op::Var(j) => {
+                if j == k {
+                    self.one()
+                } else {
+                    self.zero()
+                }
+            }
+            Op::Add(a, b) => {
+                let (da, db) = (self.d_of(a, k), self.d_of(b, k));
+                self.add(da, db)
+            }
+            Op::Sub(a, b) => {
+                let (da, db) = (self.d_of(a, k), self.d_of(b, k));
+                self.sub(da, db)
+            }
+            Op::Mul(a, b) => {
+                let (da, db) = (self.d_of(a, k), self.d_of(b, k));
+                let l = self.mul(da, b);
+                let r = self.mul(a, db);
+                self.add(l, r)
+            }
+            Op::Div(a, b) => {
+                // (a/b)' = a'/b − a·b'/b²
+                let (da, db) = (self.d_of(a, k), self.d_of(b, k));
+                let l = self.div(da, b);
+                let b2 = self.powi(b, 2);
+                let adb = self.mul(a, db);
+                let r = self.div(adb, b2);
+                self.sub(l, r)
+            }
+            Op::Neg(a) => {
+                let da = self.d_of(a, k);
+                self.neg(da)
+            }
+            Op::Powi(a, m) => {
+                let da = self.d_of(a, k);
+                let p = self.powi(a, m - 1);
+                let c = self.int(i64::from(m));
+                let cp = self.mul(c, p);
+                self.mul(cp, da)
+            }
+            Op::Sin(a) => {
+                let da = self.d_of(a, k);
+                let c = self.cos(a);
+                self.mul(c, da)
+            }
+            Op::Cos(a) => {
+                let da = self.d_of(a, k);
+                let s = self.sin(a);
+                let ms = self.neg(s);
+                self.mul(ms, da)
+            }
+            Op::Tanh(a) => {
+                // tanh' = 1 − tanh²
+                let da = self.d_of(a, k);
+                let t = self.tanh(a);
+                let t2 = self.powi(t, 2);
+                let one = self.one();
+                let s = self.sub(one, t2);
+                self.mul(s, da)
+            }
+            Op::Exp(a) => {
+                let da = self.d_of(a, k);
+                let e = self.exp(a);
+                self.mul(e, da)
+            }
+            Op::Sqrt(a) => {
+                // (√a)' = a' / (2√a)
+                let da = self.d_of(a, k);
+                let s = self.sqrt(a);
+                let two = self.int(2);
+                let den = self.mul(two, s);
+                self.div(da, den)
+            }
+            Op::Dev(a, _) => self.d_of(a, k),
+        }
+    }
+
+    /// The gradient of `id` with respect to variables `0..n`.
+    pub fn gradient(&mut self, id: Id, n: u32) -> Vec<Id> {
+        (0..n).map(|k| self.deriv(id, k)).collect()
+    }
+
+    /// The Hessian of `id` with respect to variables `0..n` (symmetric; entry (j,k) for
+    /// j > k is the same node as (k,j)).
+    pub fn hessian(&mut self, id: Id, n: u32) -> Vec<Vec<Id>> {
+        let g = self.gradient(id, n);
+        let nu = n as usize;
+        let mut h = vec![vec![0; nu]; nu];
+        for j in 0..nu {
+            for k in j..nu {
+                let d = self.deriv(g[j], k as u32);
+                h[j][k] = d;
+                h[k][j] = d;
+            }
+        }
+        h
+    }
+
+    /// Exact rational value of `id` with every variable set to 0, when this can be
+    /// established exactly (see docs/problem-format.md, Validation 3): deviations are 0,
+    /// sin 0 = tanh 0 = 0, cos 0 = exp 0 = 1, a product with an exact 0 factor is 0,
+    /// √ of a rational square. `Err` carries the reason.
+    pub fn exact_at_origin(&self, id: Id) -> Result<BigRational, String> {
+        let mut memo: HashMap<Id, Option<BigRational>> = HashMap::new();
+        match self.exact_rec(id, &mut memo) {
+            Some(q) => Ok(q),
+            None => Err("its value at the origin is not an exactly known rational".into()),
+        }
+    }
+
+    fn exact_rec(&self, id: Id, memo: &mut HashMap<Id, Option<BigRational>>) -> Option<BigRational> {
+        if let Some(v) = memo.get(&id) {
+            return v.clone();
+        }
+        let zero = BigRational::zero;
+        let v = match self.op(id) {
+            Op::Const(q) => Some(q.clone()),
+            Op::Pi => None,
+            Op::Var(_) => Some(zero()),
+            Op::Dev(_, _) => Some(zero()),
+            Op::Add(a, b) => Some(self.exact_rec(*a, memo)? + self.exact_rec(*b, memo)?),
+            Op::Sub(a, b) => Some(self.exact_rec(*a, memo)? - self.exact_rec(*b, memo)?),
+            Op::Mul(a, b) => {
+                let x = self.exact_rec(*a, memo);
+                let y = self.exact_rec(*b, memo);
+                match (x, y) {
+                    (Some(x), _) if x.is_zero() => Some(zero()),
+                    (_, Some(y)) if y.is_zero() => Some(zero()),
+                    (Some(x), Some(y)) => Some(x * y),
+                    _ => None,
+                }
+            }
+            Op::Div(a, b) => {
+                let y = self.exact_rec(*b, memo)?;
+                if y.is_zero() {
+                    None
+                } else {
+                    Some(self.exact_rec(*a, memo)? / y)
+                }
+            }
+            Op::Neg(a) => Some(-self.exact_rec(*a, memo)?),
+            Op::Powi(a, n) => {
+                let x = self.exact_rec(*a, memo)?;
+                if (x.is_zero() && *n < 0) || n.unsigned_abs() > 64 {
+                    None
+                } else {
+                    Some(rational_powi(&x, *n))
+                }
+            }
+            Op::Sin(a) | Op::Tanh(a) => {
+                let x = self.exact_rec(*a, memo)?;
+                x.is_zero().then(zero)
+            }
+            Op::Cos(a) | Op::Exp(a) => {
+                let x = self.exact_rec(*a, memo)?;
+                x.is_zero().then(BigRational::one)
+            }
+            Op::Sqrt(a) => rational_sqrt_exact(&self.exact_rec(*a, memo)?),
+        };
+        memo.insert(id, v.clone());
+        v
+    }
+
+    /// Evaluate `id` in `f64` at the point `x` (variables beyond `x.len()` are an error
+    /// reported as NaN). For one-off evaluations; use a [`Tape`] in loops.
+    pub fn eval_f64(&self, id: Id, x: &[f64]) -> f64 {
+        Tape::new(self, &[id]).eval_f64(x)[0]
+    }
+}
+
+/// q^n for an integer n (q ≠ 0 when n < 0).
+fn rational_powi(q: &BigRational, n: i32) -> BigRational {
+    let mut r = BigRational::one();
+    for _ in 0..n.unsigned_abs() {
+        r *= q;
+    }
+    if n < 0 {
+        r.recip()
+    } else {
+        r
+    }
+}
+
+/// √q when q is the square of a rational.
+fn rational_sqrt_exact(q: &BigRational) -> Option<BigRational> {
+    if q.is_negative() {
+        return None;
+    }
+    let (n, d) = (q.numer(), q.denom());
+    let (rn, rd) = (n.sqrt(), d.sqrt());
+    (&rn * &rn == *n && &rd * &rd == *d).then(|| BigRational::new(rn, rd))
+}
+
+/// Arithmetic a tape can evaluate in.
+pub trait Scalar: Copy {
+    /// From an exact constant.
+    fn from_const(q: &BigRational) -> Self;
+    /// π.
+    fn pi() -> Self;
+    /// a + b.
+    fn add(self, b: Self) -> Self;
+    /// a − b.
+    fn sub(self, b: Self) -> Self;
+    /// a · b.
+    fn mul(self, b: Self) -> Self;
+    /// a / b.
+    fn div(self, b: Self) -> Self;
+    /// −a.
+    fn neg(self) -> Self;
+    /// a^n.
+    fn powi(self, n: i32) -> Self;
+    /// sin.
+    fn sin(self) -> Self;
+    /// cos.
+    fn cos(self) -> Self;
+    /// tanh.
+    fn tanh(self) -> Self;
+    /// exp.
+    fn exp(self) -> Self;
+    /// √.
+    fn sqrt(self) -> Self;
+}
+
+impl Scalar for f64 {
+    fn from_const(q: &BigRational) -> Self {
+        q.to_f64().unwrap_or(f64::NAN)
+    }
+    fn pi() -> Self {
+        std::f64::consts::PI
+    }
+    fn add(self, b: Self) -> Self {
+        self + b
+    }
+    fn sub(self, b: Self) -> Self {
+        self - b
+    }
+    fn mul(self, b: Self) -> Self {
+        self * b
+    }
+    fn div(self, b: Self) -> Self {
+        self / b
+    }
+    fn neg(self) -> Self {
+        -self
+    }
+    fn powi(self, n: i32) -> Self {
+        f64::powi(self, n)
+    }
+    fn sin(self) -> Self {
+        f64::sin(self)
+    }
+    fn cos(self) -> Self {
+        f64::cos(self)
+    }
+    fn tanh(self) -> Self {
+        f64::tanh(self)
+    }
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+}
+
+impl Scalar for Interval {
+    fn from_const(q: &BigRational) -> Self {
+        Interval::from_rational(q)
+    }
+    fn pi() -> Self {
+        Interval::pi()
+    }
+    fn add(self, b: Self) -> Self {
+        self + b
+    }
+    fn sub(self, b: Self) -> Self {
+        self - b
+    }
+    fn mul(self, b: Self) -> Self {
+        self * b
+    }
+    fn div(self, b: Self) -> Self {
+        self / b
+    }
+    fn neg(self) -> Self {
+        -self
+    }
+    fn powi(self, n: i32) -> Self {
+        Interval::powi(self, n)
+    }
+    fn sin(self) -> Self {
+        Interval::sin(self)
+    }
+    fn cos(self) -> Self {
+        Interval::cos(self)
+    }
+    fn tanh(self) -> Self {
+        Interval::tanh(self)
+    }
+    fn exp(self) -> Self {
+        Interval::exp(self)
+    }
+    fn sqrt(self) -> Self {
+        Interval::sqrt(self)
+    }
+}
+
+#[derive(Clone, Debug)]
+enum Ins {
+    Const(usize),
+    Pi,
+    Var(u32),
+    Add(u32, u32),
+    Sub(u32, u32),
+    Mul(u32, u32),
+    Div(u32, u32),
+    Neg(u32),
+    Powi(u32, i32),
+    Sin(u32),
+    Cos(u32),
+    Tanh(u32),
+    Exp(u32),
+    Sqrt(u32),
+}
+
+/// A compiled, flat evaluation program for a set of output nodes of a pool.
+#[derive(Clone, Debug)]
+pub struct Tape {
+    ins: Vec<Ins>,
+    consts: Vec<BigRational>,
+    const_f64: Vec<f64>,
+    const_iv: Vec<Interval>,
+    outputs: Vec<u32>,
+    n_vars: u32,
+}
+
+impl Tape {
+    /// Compile the nodes `outputs` of `pool` (and everything they depend on).
+    pub fn new(pool: &Pool, outputs: &[Id]) -> Self {
+        let mut needed = vec![false; pool.len()];
+        let mut stack: Vec<Id> = outputs.to_vec();
+        while let Some(n) = stack.pop() {
+            if needed[n as usize] {
+                continue;
+            }
+            needed[n as usize] = true;
+            stack.extend(pool.children(n));
+        }
+        let mut slot = vec![u32::MAX; pool.len()];
+        let mut ins = Vec::new();
+        let mut consts = Vec::new();
+        let mut n_vars = 0;
+        for (n, need) in needed.iter().enumerate() {
+            if !need {
+                continue;
+            }
+            let s = |x: &Id| slot[*x as usize];
+            let i = match pool.op(n as Id) {
+                Op::Const(q) => {
+                    consts.push(q.clone());
+                    Ins::Const(consts.len() - 1)
+                }
+                Op::Pi => Ins::Pi,
+                Op::Var(k) => {
+                    n_vars = n_vars.max(k + 1);
+                    Ins::Var(*k)
+                }
+                Op::Add(a, b) => Ins::Add(s(a), s(b)),
+                Op::Sub(a, b) | Op::Dev(a, b) => Ins::Sub(s(a), s(b)),
+                Op::Mul(a, b) => Ins::Mul(s(a), s(b)),
+                Op::Div(a, b) => Ins::Div(s(a), s(b)),
+                Op::Neg(a) => Ins::Neg(s(a)),
+                Op::Powi(a, k) => Ins::Powi(s(a), *k),
+                Op::Sin(a) => Ins::Sin(s(a)),
+                Op::Cos(a) => Ins::Cos(s(a)),
+                Op::Tanh(a) => Ins::Tanh(s(a)),
+                Op::Exp(a) => Ins::Exp(s(a)),
+                Op::Sqrt(a) => Ins::Sqrt(s(a)),
+            };
+            slot[n] = ins.len() as u32;
+            ins.push(i);
+        }
+        let const_f64 = consts.iter().map(<f64 as Scalar>::from_const).collect();
+        let const_iv = consts.iter().map(<Interval as Scalar>::from_const).collect();
+        let outputs = outputs.iter().map(|o| slot[*o as usize]).collect();
+        Tape { ins, consts, const_f64, const_iv, outputs, n_vars }
+    }
+
+    /// Number of variables the tape reads (1 + the largest variable index).
+    pub fn n_vars(&self) -> u32 {
+        self.n_vars
+    }
+
+    /// Number of instructions.
+    pub fn len(&self) -> usize {
+        self.ins.len()
+    }
+
+    /// True if the tape has no instructions.
+    pub fn is_empty(&self) -> bool {
+        self.ins.is_empty()
+    }
+
+    /// Evaluate in any [`Scalar`], with `consts[i]` already converted; `work` is scratch.
+    fn eval_with<T: Scalar>(&self, x: &[T], consts: &[T], work: &mut Vec<T>, out: &mut Vec<T>) {
+        work.clear();
+        for i in &self.ins {
+            let w = |k: &u32| work[*k as usize];
+            let v = match i {
+                Ins::Const(c) => consts[*c],
+                Ins::Pi => T::pi(),
+                Ins::Var(k) => x[*k as usize],
+                Ins::Add(a, b) => w(a).add(w(b)),
+                Ins::Sub(a, b) => w(a).sub(w(b)),
+                Ins::Mul(a, b) => w(a).mul(w(b)),
+                Ins::Div(a, b) => w(a).div(w(b)),
+                Ins::Neg(a) => w(a).neg(),
+                Ins::Powi(a, n) => w(a).powi(*n),
+                Ins::Sin(a) => w(a).sin(),
+                Ins::Cos(a) => w(a).cos(),
+                Ins::Tanh(a) => w(a).tanh(),
+                Ins::Exp(a) => w(a).exp(),
+                Ins::Sqrt(a) => w(a).sqrt(),
+            };
+            work.push(v);
+        }
+        out.clear();
+        out.extend(self.outputs.iter().map(|o| work[*o as usize]));
+    }
+
+    /// Evaluate the outputs in `f64`. Panics if `x` is shorter than [`Tape::n_vars`].
+    pub fn eval_f64(&self, x: &[f64]) -> Vec<f64> {
+        let (mut w, mut o) = (Vec::with_capacity(self.ins.len()), Vec::new());
+        self.eval_with(x, &self.const_f64, &mut w, &mut o);
+        o
+    }
+
+    /// Evaluate the outputs in `f64` into `out`, reusing `work`.
+    pub fn eval_f64_into(&self, x: &[f64], work: &mut Vec<f64>, out: &mut Vec<f64>) {
+        self.eval_with(x, &self.const_f64, work, out);
+    }
+
+    /// Evaluate the outputs in outward-rounded interval arithmetic: each output encloses
+    /// the range of its expression over the box `x`.
+    pub fn eval_interval(&self, x: &[Interval]) -> Vec<Interval> {
+        let (mut w, mut o) = (Vec::with_capacity(self.ins.len()), Vec::new());
+        self.eval_with(x, &self.const_iv, &mut w, &mut o);
+        o
+    }
+
+    /// Interval evaluation into `out`, reusing `work`.
+    pub fn eval_interval_into(&self, x: &[Interval], work: &mut Vec<Interval>, out: &mut Vec<Interval>) {
+        self.eval_with(x, &self.const_iv, work, out);
+    }
+
+    /// Evaluate in another [`Scalar`] type (used by the dual-number test oracle).
+    pub fn eval_generic<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+        let consts: Vec<T> = self.consts.iter().map(T::from_const).collect();
+        let (mut w, mut o) = (Vec::new(), Vec::new());
+        self.eval_with(x, &consts, &mut w, &mut o);
+        o
+    }
+}
+
+/// Syntactic affinity test: is node `id` affine in the variables for which `is_input`
+/// holds? (No such variable inside a function, a denominator, a power other than 1, or a
+/// product with another input-dependent factor.) A `true` answer is sound: the expression
+/// then is b(x) + Σ_j a_j(x) u_j.
+pub fn is_affine_in(pool: &Pool, id: Id, is_input: &dyn Fn(u32) -> bool) -> bool {
+    // degree: 0 = independent of inputs, 1 = affine, 2 = not affine.
+    fn deg(pool: &Pool, id: Id, is_input: &dyn Fn(u32) -> bool, memo: &mut HashMap<Id, u8>) -> u8 {
+        if let Some(&d) = memo.get(&id) {
+            return d;
+        }
+        let d = match pool.op(id) {
+            Op::Const(_) | Op::Pi => 0,
+            Op::Var(k) => u8::from(is_input(*k)),
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Dev(a, b) => {
+                deg(pool, *a, is_input, memo).max(deg(pool, *b, is_input, memo))
+            }
+            Op::Mul(a, b) => (deg(pool, *a, is_input, memo) + deg(pool, *b, is_input, memo)).min(2),
+            Op::Div(a, b) => {
+                if deg(pool, *b, is_input, memo) == 0 {
+                    deg(pool, *a, is_input, memo)
+                } else {
+                    2
+                }
+            }
+            Op::Neg(a) => deg(pool, *a, is_input, memo),
+            Op::Powi(a, n) => match deg(pool, *a, is_input, memo) {
+                0 => 0,
+                1 if *n == 1 => 1,
+                _ => 2,
+            },
+            Op::Sin(a) | Op::Cos(a) | Op::Tanh(a) | Op::Exp(a) | Op::Sqrt(a) => {
+                if deg(pool, *a, is_input, memo) == 0 {
+                    0
+                } else {
+                    2
+                }
+            }
+        };
+        memo.insert(id, d);
+        d
+    }
+    deg(pool, id, is_input, &mut HashMap::new()) <= 1
+}

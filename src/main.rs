@@ -1,0 +1,158 @@
+//! `netlyap`: the command-line tool. See README.md for the quickstart.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use netlyap::cli;
+
+#[derive(Parser)]
+#[command(
+    name = "netlyap",
+    version,
+    about = "Certified stability of networks of nonlinear subsystems"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Write a built-in case study as a problem file (mg3, mg4, ieee123).
+    Case {
+        /// mg3 | mg4 | ieee123
+        name: String,
+        /// Output file (default: stdout).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Import a network.
+    Import {
+        #[command(subcommand)]
+        what: ImportCmd,
+    },
+    /// Parse and validate a problem file; print its nodes, terms and derived set points.
+    Info {
+        /// The problem file.
+        problem: PathBuf,
+    },
+    /// Print the coupling Jacobian M = dc/dy(0) and the linearised network A = dF/dx(0).
+    Linearize {
+        /// The problem file.
+        problem: PathBuf,
+    },
+    /// Simulate the true nonlinear network (adaptive Dopri5) and write CSV.
+    Simulate {
+        /// The problem file.
+        problem: PathBuf,
+        /// Initial state, comma-separated, stacked in node order.
+        #[arg(long, allow_hyphen_values = true)]
+        x0: String,
+        /// End time.
+        #[arg(long)]
+        t_end: f64,
+        /// Secondary gain of a node: NODE=K11,K12;K21,K22 (rows separated by `;`). Repeatable.
+        #[arg(long)]
+        gain: Vec<String>,
+        /// Take the gains from a certificate instead.
+        #[arg(long)]
+        gains_from: Option<PathBuf>,
+        /// Output CSV (default: stdout).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+        /// Also plot the trajectories to STEM.svg and STEM.png.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Output sampling interval.
+        #[arg(long, default_value_t = 0.01)]
+        dt: f64,
+    },
+}
+
+#[derive(Subcommand)]
+enum ImportCmd {
+    /// A MATPOWER case, Kron-reduced to the given coupling (PCC) buses, with droop control.
+    Matpower {
+        /// The MATPOWER case file (.m).
+        case: PathBuf,
+        /// The PCC buses, one per microgrid: MATPOWER bus numbers (e.g. 56) or IEEE names (ieee:150).
+        #[arg(long, num_args = 1.., required = true)]
+        pcc: Vec<String>,
+        /// Model loads as constant-impedance shunts at 1 p.u.
+        #[arg(long)]
+        load_shunts: bool,
+        /// Droop parameters ([[mg]] tables with J_delta, J_E, D_delta, D_E, delta_deg, E).
+        #[arg(long)]
+        droop: Option<PathBuf>,
+        /// The problem name.
+        #[arg(long, default_value = "imported")]
+        name: String,
+        /// Domain half-widths for angle and voltage deviations.
+        #[arg(long, default_value = "1")]
+        angle_box: String,
+        /// Domain half-width for voltage deviations.
+        #[arg(long, default_value = "0.5")]
+        voltage_box: String,
+        /// Output problem file (default: stdout).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Cmd::Case { name, output } => cli::case(&name, output.as_deref()),
+        Cmd::Import {
+            what:
+                ImportCmd::Matpower {
+                    case,
+                    pcc,
+                    load_shunts,
+                    droop,
+                    name,
+                    angle_box,
+                    voltage_box,
+                    output,
+                },
+        } => cli::import_matpower(
+            &case,
+            &pcc,
+            load_shunts,
+            droop.as_deref(),
+            &name,
+            (&angle_box, &voltage_box),
+            output.as_deref(),
+        ),
+        Cmd::Info { problem } => cli::info(&problem),
+        Cmd::Linearize { problem } => cli::linearize(&problem),
+        Cmd::Simulate {
+            problem,
+            x0,
+            t_end,
+            gain,
+            gains_from,
+            output,
+            plot,
+            dt,
+        } => cli::simulate(
+            &problem,
+            &x0,
+            t_end,
+            &gain,
+            gains_from.as_deref(),
+            output.as_deref(),
+            plot.as_deref(),
+            dt,
+        ),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("netlyap: {}", e.message);
+            ExitCode::from(e.code)
+        }
+    }
+}

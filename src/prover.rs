@@ -1,0 +1,435 @@
+//! Branch and bound for "G ≥ 0 (or > 0) on a box" (DESIGN §4), with the leaf methods
+//! `natural`, `centered` and `taylor2`. The search records its tree in preorder — exactly the
+//! certificate's tree format — and returns a [`Verdict`]: `Certified(tree)`,
+//! `Refuted(point)` (a point where G < 0, confirmed with intervals), or `Inconclusive` with
+//! the unproved leaves. Each query is searched sequentially and deterministically;
+//! independent queries run in parallel ([`prove_all`]).
+
+use num_bigint::BigInt;
+use num_rational::BigRational;
+use num_traits::{Signed, ToPrimitive, Zero};
+use rayon::prelude::*;
+
+use crate::exact::{check_positive_definite, format_rational};
+use crate::expr::{Id, Tape};
+use crate::interval::Interval;
+use crate::query::{QBox, Query};
+
+/// A leaf proof method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// Natural interval extension.
+    Natural,
+    /// Mean-value (centered) form.
+    Centered,
+    /// Second-order Taylor at the origin with an interval Hessian.
+    Taylor2,
+}
+
+/// One preorder entry of a proof tree.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Entry {
+    /// Split coordinate `var` at `at`.
+    Split {
+        /// Coordinate.
+        var: usize,
+        /// Split point (strictly inside).
+        at: BigRational,
+    },
+    /// A leaf and its method.
+    Leaf(Method),
+}
+
+/// A proof tree in preorder.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Tree {
+    /// Entries in preorder.
+    pub entries: Vec<Entry>,
+}
+
+impl Tree {
+    /// The certificate form: `"S j p"`, `"N"`, `"C"`, `"T"`.
+    pub fn to_wire(&self) -> Vec<String> {
+        self.entries
+            .iter()
+            .map(|e| match e {
+                Entry::Split { var, at } => format!("S {var} {}", format_rational(at)),
+                Entry::Leaf(Method::Natural) => "N".into(),
+                Entry::Leaf(Method::Centered) => "C".into(),
+                Entry::Leaf(Method::Taylor2) => "T".into(),
+            })
+            .collect()
+    }
+
+    /// Number of leaves.
+    pub fn leaves(&self) -> usize {
+        self.entries.iter().filter(|e| matches!(e, Entry::Leaf(_))).count()
+    }
+
+    /// Leaves per method: (natural, centered, taylor2).
+    pub fn method_counts(&self) -> (usize, usize, usize) {
+        let mut c = (0, 0, 0);
+        for e in &self.entries {
+            match e {
+                Entry::Leaf(Method::Natural) => c.0 += 1,
+                Entry::Leaf(Method::Centered) => c.1 += 1,
+                Entry::Leaf(Method::Taylor2) => c.2 += 1,
+                Entry::Split { .. } => {}
+            }
+        }
+        c
+    }
+}
+
+/// The outcome of a query.
+#[derive(Clone, Debug)]
+pub enum Verdict {
+    /// Proved; the tree is the proof.
+    Certified(Tree),
+    /// A point where G < 0 (resp. ≤ 0 for strict queries), with G's enclosure there.
+    Refuted {
+        /// The point.
+        point: Vec<f64>,
+        /// An enclosure of G at the point (its upper bound is < 0, or ≤ 0 if strict).
+        value: Interval,
+    },
+    /// Limits reached; the leaves that were not proved (as f64 boxes, with G's natural
+    /// enclosure on each).
+    Inconclusive {
+        /// Unproved leaves.
+        unproved: Vec<(Vec<[f64; 2]>, Interval)>,
+        /// Which limit.
+        reason: String,
+    },
+}
+
+impl Verdict {
+    /// True if certified.
+    pub fn is_certified(&self) -> bool {
+        matches!(self, Verdict::Certified(_))
+    }
+}
+
+/// Search limits.
+#[derive(Clone, Debug)]
+pub struct ProverOptions {
+    /// Maximum number of leaves in one query's tree.
+    pub max_leaves: usize,
+    /// Maximum tree depth.
+    pub max_depth: usize,
+    /// Stop at the first unproved leaf (for scale searches) instead of collecting them.
+    pub fail_fast: bool,
+    /// Relative slack demanded of natural and centered leaves: the lower bound must be
+    /// ≥ slack·(upper − lower) (0 = just ≥ 0). A positive slack leaves room for a checker
+    /// whose enclosures differ from ours.
+    pub slack: f64,
+}
+
+impl Default for ProverOptions {
+    fn default() -> Self {
+        ProverOptions { max_leaves: 200_000, max_depth: 60, fail_fast: false, slack: 0.0 }
+    }
+}
+
+/// A query compiled for fast evaluation.
+pub struct Compiled<'q> {
+    q: &'q Query,
+    n: usize,
+    g: Tape,
+    g_grad: Tape,
+    hess: Option<Tape>,
+    root_width: Vec<f64>,
+}
+
+impl<'q> Compiled<'q> {
+    /// Compile `q` (symbolic gradient, and the Hessian if taylor2 is allowed).
+    pub fn new(q: &'q Query) -> Self {
+        let mut pool = q.pool.clone();
+        let n = q.dim();
+        let grad = pool.gradient(q.g, n as u32);
+        let mut outs = vec![q.g];
+        outs.extend(&grad);
+        let g = Tape::new(&pool, &[q.g]);
+        let g_grad = Tape::new(&pool, &outs);
+        let hess = q.taylor2.then(|| {
+            let h = pool.hessian(q.g, n as u32);
+            let mut ids: Vec<Id> = Vec::new();
+            for j in 0..n {
+                for k in j..n {
+                    ids.push(h[j][k]);
+                }
+            }
+            Tape::new(&pool, &ids)
+        });
+        let root_width = q
+            .bx
+            .iter()
+            .map(|[lo, hi]| (hi - lo).to_f64().unwrap_or(1.0).max(0.0))
+            .collect();
+        Compiled { q, n, g, g_grad, hess, root_width }
+    }
+}
+
+fn to_iv(b: &[BigRational; 2]) -> Interval {
+    let lo = Interval::from_rational(&b[0]).lo();
+    let hi = Interval::from_rational(&b[1]).hi();
+    Interval::new(lo, hi)
+}
+
+fn accept(lo: f64, hi: f64, strict: bool, slack: f64) -> bool {
+    let need = slack * (hi - lo).max(0.0);
+    if strict {
+        lo > 0.0 && lo >= need
+    } else {
+        lo >= 0.0 && lo >= need
+    }
+}
+
+struct Search<'a, 'q> {
+    c: &'a Compiled<'q>,
+    opts: &'a ProverOptions,
+    tree: Tree,
+    leaves: usize,
+    unproved: Vec<(Vec<[f64; 2]>, Interval)>,
+    refuted: Option<(Vec<f64>, Interval)>,
+    stop: bool,
+    work: Vec<Interval>,
+    out: Vec<Interval>,
+}
+
+impl Search<'_, '_> {
+    fn natural(&mut self, x: &[Interval]) -> Interval {
+        self.c.g.eval_interval_into(x, &mut self.work, &mut self.out);
+        self.out[0]
+    }
+
+    fn centered(&mut self, bx: &QBox, x: &[Interval]) -> Option<Interval> {
+        let n = self.c.n;
+        // Mean value form around the exact midpoint m (enclosed by intervals).
+        let two = BigRational::from_integer(BigInt::from(2));
+        let m: Vec<Interval> = bx.iter().map(|[lo, hi]| Interval::from_rational(&((lo + hi) / &two))).collect();
+        self.c.g_grad.eval_interval_into(&m, &mut self.work, &mut self.out);
+        let gm = self.out[0];
+        self.c.g_grad.eval_interval_into(x, &mut self.work, &mut self.out);
+        let mut acc = gm;
+        for j in 0..n {
+            acc = acc + self.out[1 + j] * (x[j] - m[j]);
+        }
+        Some(acc)
+    }
+
+    fn taylor2(&mut self, x: &[Interval]) -> bool {
+        let Some(h) = &self.c.hess else { return false };
+        let n = self.c.n;
+        h.eval_interval_into(x, &mut self.work, &mut self.out);
+        // Hc, Δ from the f64 endpoints; quick float screen first.
+        let mut hc = vec![vec![0.0f64; n]; n];
+        let mut dl = vec![vec![0.0f64; n]; n];
+        let mut idx = 0;
+        for j in 0..n {
+            for k in j..n {
+                let iv = self.out[idx];
+                idx += 1;
+                if !iv.lo().is_finite() || !iv.hi().is_finite() {
+                    return false;
+                }
+                let (c, r) = ((iv.lo() + iv.hi()) / 2.0, (iv.hi() - iv.lo()) / 2.0);
+                hc[j][k] = c;
+                hc[k][j] = c;
+                dl[j][k] = r;
+                dl[k][j] = r;
+            }
+        }
+        let delta = dl.iter().map(|r| r.iter().sum::<f64>()).fold(0.0, f64::max);
+        // Float Cholesky screen with a relative margin.
+        let mut a = hc.clone();
+        for (j, row) in a.iter_mut().enumerate() {
+            row[j] -= delta * (1.0 + 1e-9) + 1e-300;
+        }
+        if !cholesky_ok(&mut a) {
+            return false;
+        }
+        // Exact: Hc − δI ≻ 0 with Hc, Δ rational from the interval endpoints.
+        let two = BigRational::from_integer(BigInt::from(2));
+        let mut hq = vec![vec![BigRational::zero(); n]; n];
+        let mut dq = BigRational::zero();
+        let mut rows = vec![BigRational::zero(); n];
+        idx = 0;
+        for j in 0..n {
+            for k in j..n {
+                let iv = self.out[idx];
+                idx += 1;
+                let lo = BigRational::from_float(iv.lo()).unwrap_or_default();
+                let hi = BigRational::from_float(iv.hi()).unwrap_or_default();
+                let c = (&lo + &hi) / &two;
+                let r = (&hi - &lo) / &two;
+                hq[j][k] = c.clone();
+                hq[k][j] = c;
+                rows[j] += &r;
+                if k != j {
+                    rows[k] += &r;
+                }
+            }
+        }
+        for r in &rows {
+            if *r > dq {
+                dq = r.clone();
+            }
+        }
+        for (j, row) in hq.iter_mut().enumerate() {
+            row[j] -= &dq;
+        }
+        let order: Vec<usize> = (0..n).collect();
+        check_positive_definite(&hq, &order).is_ok()
+    }
+
+    fn rec(&mut self, bx: &mut QBox, depth: usize) {
+        if self.stop {
+            return;
+        }
+        let x: Vec<Interval> = bx.iter().map(to_iv).collect();
+        let strict = self.c.q.strict;
+        let g = self.natural(&x);
+        if accept(g.lo(), g.hi(), strict, self.opts.slack) {
+            self.leaf(Method::Natural);
+            return;
+        }
+        let contains_origin = bx.iter().all(|[lo, hi]| !lo.is_positive() && !hi.is_negative());
+        if self.c.q.taylor2 && contains_origin && self.taylor2(&x) {
+            self.leaf(Method::Taylor2);
+            return;
+        }
+        if let Some(c) = self.centered(bx, &x) {
+            if accept(c.lo(), c.hi(), strict, self.opts.slack) {
+                self.leaf(Method::Centered);
+                return;
+            }
+        }
+        // Refutation: G at the midpoint.
+        let m: Vec<f64> = x.iter().map(|i| i.mid()).collect();
+        let mi: Vec<Interval> = m.iter().map(|&v| Interval::point(v)).collect();
+        let gm = self.natural(&mi);
+        if gm.hi() < 0.0 || (strict && gm.hi() <= 0.0) {
+            self.refuted = Some((m, gm));
+            self.stop = true;
+            return;
+        }
+        // Choose the split coordinate: widest scaled side.
+        let mut best = None;
+        let mut bw = 0.0;
+        for j in 0..self.c.n {
+            let w = (x[j].hi() - x[j].lo()) / self.c.root_width[j].max(1e-300);
+            if bx[j][0] < bx[j][1] && w > bw {
+                bw = w;
+                best = Some(j);
+            }
+        }
+        let too_deep = depth >= self.opts.max_depth || self.leaves >= self.opts.max_leaves;
+        let Some(j) = best.filter(|_| !too_deep) else {
+            self.unproved.push((x.iter().map(|i| [i.lo(), i.hi()]).collect(), g));
+            self.leaves += 1;
+            self.tree.entries.push(Entry::Leaf(Method::Natural));
+            if self.opts.fail_fast || self.unproved.len() > 1000 {
+                self.stop = true;
+            }
+            return;
+        };
+        let two = BigRational::from_integer(BigInt::from(2));
+        let at = split_point(&bx[j][0], &bx[j][1], &two);
+        self.tree.entries.push(Entry::Split { var: j, at: at.clone() });
+        let saved = bx[j].clone();
+        bx[j] = [saved[0].clone(), at.clone()];
+        self.rec(bx, depth + 1);
+        bx[j] = [at, saved[1].clone()];
+        self.rec(bx, depth + 1);
+        bx[j] = saved;
+    }
+
+    fn leaf(&mut self, m: Method) {
+        self.leaves += 1;
+        self.tree.entries.push(Entry::Leaf(m));
+    }
+}
+
+/// A split point strictly inside (lo, hi): the midpoint, rounded to a short dyadic when
+/// that stays comfortably inside (keeps the certificate numbers short).
+fn split_point(lo: &BigRational, hi: &BigRational, two: &BigRational) -> BigRational {
+    let mid = (lo + hi) / two;
+    let w = (hi - lo).to_f64().unwrap_or(0.0);
+    if w > 0.0 {
+        // Round to a multiple of 2^-k with 2^-k ≤ w/16.
+        let k = (-(w / 16.0).log2()).ceil().max(0.0) as u32 + 1;
+        if k < 1000 {
+            let scale = BigRational::from_integer(BigInt::from(1) << k);
+            let r = (&mid * &scale).round() / &scale;
+            if &r > lo && &r < hi {
+                return r;
+            }
+        }
+    }
+    mid
+}
+
+fn cholesky_ok(a: &mut [Vec<f64>]) -> bool {
+    let n = a.len();
+    for j in 0..n {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[j][k] * a[j][k];
+        }
+        if !(d > 0.0) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j][j] = d;
+        for i in j + 1..n {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= a[i][k] * a[j][k];
+            }
+            a[i][j] = s / d;
+        }
+    }
+    true
+}
+
+/// Prove one query.
+pub fn prove(q: &Query, opts: &ProverOptions) -> Verdict {
+    let c = Compiled::new(q);
+    prove_compiled(&c, opts)
+}
+
+/// Prove one compiled query.
+pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
+    let mut s = Search {
+        c,
+        opts,
+        tree: Tree::default(),
+        leaves: 0,
+        unproved: Vec::new(),
+        refuted: None,
+        stop: false,
+        work: Vec::new(),
+        out: Vec::new(),
+    };
+    let mut bx = c.q.bx.clone();
+    s.rec(&mut bx, 0);
+    if let Some((point, value)) = s.refuted {
+        return Verdict::Refuted { point, value };
+    }
+    if !s.unproved.is_empty() {
+        let reason = if s.leaves >= opts.max_leaves {
+            format!("leaf limit {} reached", opts.max_leaves)
+        } else {
+            format!("depth limit {} reached", opts.max_depth)
+        };
+        return Verdict::Inconclusive { unproved: s.unproved, reason };
+    }
+    Verdict::Certified(s.tree)
+}
+
+/// Prove independent queries in parallel; the results are in input order and do not depend
+/// on the number of threads.
+pub fn prove_all(qs: &[Query], opts: &ProverOptions) -> Vec<Verdict> {
+    qs.par_iter().map(|q| prove(q, opts)).collect()
+}

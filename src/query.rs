@@ -1,0 +1,330 @@
+//! The queries "G ≥ 0 (or > 0) on a box" behind conditions (C2), (C3), (C4) and (C6)
+//! (certificates/README.md gives the exact G of each). Each query owns a fresh expression
+//! pool whose variables are the query's coordinates.
+
+use std::collections::HashMap;
+
+use num_rational::BigRational;
+use num_traits::Zero;
+
+use crate::expr::{Id, Pool};
+use crate::problem::{Problem, VarKind};
+use crate::storage::{QMat, Storage};
+
+/// A box of exact bounds.
+pub type QBox = Vec<[BigRational; 2]>;
+
+/// One query.
+#[derive(Clone, Debug)]
+pub struct Query {
+    /// Where it belongs, for messages and certificates (e.g. `node mg1 c2[0]`).
+    pub label: String,
+    /// Its expressions; variables 0..n are the coordinates.
+    pub pool: Pool,
+    /// G.
+    pub g: Id,
+    /// The box.
+    pub bx: QBox,
+    /// G > 0 required (else G ≥ 0).
+    pub strict: bool,
+    /// taylor2 leaves allowed (C2 queries: G(0) = 0, ∇G(0) = 0 by construction).
+    pub taylor2: bool,
+    /// Coordinate names.
+    pub names: Vec<String>,
+}
+
+impl Query {
+    /// Dimension.
+    pub fn dim(&self) -> usize {
+        self.bx.len()
+    }
+}
+
+/// X_i = s·D_i.
+pub fn node_box(problem: &Problem, i: usize, scale: &BigRational) -> QBox {
+    problem.nodes[i].domain.iter().map(|[lo, hi]| [lo * scale, hi * scale]).collect()
+}
+
+/// Import node `i`'s dynamics f_i(x, c, v) into `pool` with the given images of its
+/// states, inputs and secondary inputs.
+fn dynamics(problem: &Problem, i: usize, pool: &mut Pool, states: &HashMap<u32, Id>, inputs: &[Id], secondary: &[Id]) -> Vec<Id> {
+    let node = &problem.nodes[i];
+    let mut out = Vec::new();
+    for &d in &node.dynamics {
+        let mut memo = HashMap::new();
+        let mut sub = |p: &mut Pool, v: u32| -> Id {
+            match problem.vars[v as usize].kind {
+                VarKind::State { .. } => states[&v],
+                VarKind::Input { index, .. } => inputs[index],
+                VarKind::Secondary { index, .. } => secondary[index],
+                VarKind::Arg { .. } => p.zero(),
+            }
+        };
+        out.push(pool.import(&problem.pool, d, &mut sub, &mut memo));
+    }
+    out
+}
+
+/// Σ of the given coupling terms (in state form), per input of node `i`.
+fn input_sums(problem: &Problem, i: usize, terms: &[usize], pool: &mut Pool, states: &HashMap<u32, Id>) -> Result<Vec<Id>, String> {
+    let mut sums: Vec<Id> = (0..problem.nodes[i].inputs.len()).map(|_| pool.zero()).collect();
+    for &t in terms {
+        let c = &problem.couplings[t];
+        if c.feeds.0 != i {
+            return Err(format!("term {} does not feed node {}", c.name, problem.nodes[i].name));
+        }
+        let mut memo = HashMap::new();
+        let mut missing = None;
+        let mut sub = |p: &mut Pool, v: u32| -> Id {
+            match states.get(&v) {
+                Some(&id) => id,
+                None => {
+                    missing = Some(v);
+                    p.zero()
+                }
+            }
+        };
+        let e = pool.import(&problem.pool, c.phi_states, &mut sub, &mut memo);
+        if let Some(v) = missing {
+            return Err(format!("term {} reads {}, which is not a coordinate of this query", c.name, problem.vars[v as usize].name));
+        }
+        sums[c.feeds.1] = pool.add(sums[c.feeds.1], e);
+    }
+    Ok(sums)
+}
+
+/// zᵀQz as an expression.
+fn quad_form(pool: &mut Pool, q: &QMat, z: &[Id]) -> Id {
+    let mut terms = Vec::new();
+    for j in 0..z.len() {
+        for k in 0..z.len() {
+            if q[j][k].is_zero() {
+                continue;
+            }
+            let c = pool.constant(q[j][k].clone());
+            let zz = pool.mul(z[j], z[k]);
+            terms.push(pool.mul(c, zz));
+        }
+    }
+    pool.sum(&terms)
+}
+
+/// v = K x.
+fn gain_times(pool: &mut Pool, k: &QMat, x: &[Id]) -> Vec<Id> {
+    k.iter()
+        .map(|row| {
+            let t: Vec<Id> = row
+                .iter()
+                .zip(x)
+                .filter(|(c, _)| !c.is_zero())
+                .map(|(c, &xv)| {
+                    let cc = pool.constant(c.clone());
+                    pool.mul(cc, xv)
+                })
+                .collect();
+            pool.sum(&t)
+        })
+        .collect()
+}
+
+/// −∇V(x)·F as an expression, given V over the state nodes `x` (which must be variables).
+fn minus_lie(pool: &mut Pool, storage: &Storage, x_vars: &[u32], f: &[Id]) -> Id {
+    let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
+    let v = storage.value_expr(pool, &x);
+    let mut terms = Vec::new();
+    for (j, &k) in x_vars.iter().enumerate() {
+        let dv = pool.deriv(v, k);
+        terms.push(pool.mul(dv, f[j]));
+    }
+    let s = pool.sum(&terms);
+    pool.neg(s)
+}
+
+/// The exact-mode (C2) query of piece `terms` of node `i` (certificates/README.md).
+#[allow(clippy::too_many_arguments)]
+pub fn c2_exact_piece(
+    problem: &Problem,
+    i: usize,
+    piece: usize,
+    storage: &Storage,
+    gain: &QMat,
+    terms: &[usize],
+    drift: &BigRational,
+    q: &QMat,
+    scale: &BigRational,
+) -> Result<Query, String> {
+    let mut np: Vec<usize> = terms.iter().flat_map(|&t| problem.couplings[t].nodes_read()).filter(|&k| k != i).collect();
+    np.sort_unstable();
+    np.dedup();
+    let mut pool = Pool::new();
+    let mut states: HashMap<u32, Id> = HashMap::new();
+    let mut bx = QBox::new();
+    let mut names = Vec::new();
+    let mut next = 0u32;
+    for &k in &np {
+        for (j, &s) in problem.nodes[k].states.iter().enumerate() {
+            states.insert(s, pool.var(next));
+            names.push(problem.vars[s as usize].name.clone());
+            bx.push(node_box(problem, k, scale)[j].clone());
+            next += 1;
+        }
+    }
+    let mut x_vars = Vec::new();
+    for (j, &s) in problem.nodes[i].states.iter().enumerate() {
+        states.insert(s, pool.var(next));
+        x_vars.push(next);
+        names.push(problem.vars[s as usize].name.clone());
+        bx.push(node_box(problem, i, scale)[j].clone());
+        next += 1;
+    }
+    let n = next as usize;
+    if q.len() != n || q.iter().any(|r| r.len() != n) {
+        return Err(format!("Q of piece {piece} of node {} must be {n}x{n}", problem.nodes[i].name));
+    }
+    let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
+    let v = gain_times(&mut pool, gain, &x);
+    let cp = input_sums(problem, i, terms, &mut pool, &states)?;
+    let zeros: Vec<Id> = cp.iter().map(|_| pool.zero()).collect();
+    let f_c = dynamics(problem, i, &mut pool, &states, &cp, &v);
+    let f_0 = dynamics(problem, i, &mut pool, &states, &zeros, &v);
+    let w = pool.constant(drift.clone());
+    let fp: Vec<Id> = f_c
+        .iter()
+        .zip(&f_0)
+        .map(|(&fc, &f0)| {
+            let wf0 = pool.mul(w, f0);
+            let d = pool.sub(fc, f0);
+            pool.add(wf0, d)
+        })
+        .collect();
+    let z: Vec<Id> = (0..n as u32).map(|k| pool.var(k)).collect();
+    let qf = quad_form(&mut pool, q, &z);
+    let ml = minus_lie(&mut pool, storage, &x_vars, &fp);
+    let g = pool.add(qf, ml);
+    Ok(Query { label: format!("node {} c2[{piece}]", problem.nodes[i].name), pool, g, bx, strict: false, taylor2: true, names })
+}
+
+/// The (C2) query of node `i` with free inputs u ∈ U (linearized and bounded modes):
+/// G = [u; x]ᵀR[u; x] − ∇V·f_i(x, u, Kx).
+pub fn c2_free_input(
+    problem: &Problem,
+    i: usize,
+    storage: &Storage,
+    gain: &QMat,
+    r: &QMat,
+    input_box: &QBox,
+    scale: &BigRational,
+) -> Result<Query, String> {
+    let node = &problem.nodes[i];
+    let nu = node.inputs.len();
+    let mut pool = Pool::new();
+    let mut names: Vec<String> = node.inputs.iter().map(|&v| problem.vars[v as usize].name.clone()).collect();
+    let u: Vec<Id> = (0..nu as u32).map(|k| pool.var(k)).collect();
+    let mut states = HashMap::new();
+    let mut x_vars = Vec::new();
+    for (j, &s) in node.states.iter().enumerate() {
+        let k = (nu + j) as u32;
+        states.insert(s, pool.var(k));
+        x_vars.push(k);
+        names.push(problem.vars[s as usize].name.clone());
+    }
+    let n = nu + node.states.len();
+    if r.len() != n || r.iter().any(|row| row.len() != n) || input_box.len() != nu {
+        return Err(format!("supply or input box of node {} has the wrong size", node.name));
+    }
+    let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
+    let v = gain_times(&mut pool, gain, &x);
+    let f = dynamics(problem, i, &mut pool, &states, &u, &v);
+    let z: Vec<Id> = (0..n as u32).map(|k| pool.var(k)).collect();
+    let qf = quad_form(&mut pool, r, &z);
+    let ml = minus_lie(&mut pool, storage, &x_vars, &f);
+    let g = pool.add(qf, ml);
+    let mut bx = input_box.clone();
+    bx.extend(node_box(problem, i, scale));
+    Ok(Query { label: format!("node {} c2[0]", node.name), pool, g, bx, strict: false, taylor2: true, names })
+}
+
+/// The (C3) query of node `i`, state `j`, lower (`upper = false`) or upper face:
+/// V_i(x) − c > 0 on the face.
+pub fn c3_face(problem: &Problem, i: usize, j: usize, upper: bool, storage: &Storage, c: &BigRational, scale: &BigRational) -> Query {
+    let node = &problem.nodes[i];
+    let mut pool = Pool::new();
+    let x: Vec<Id> = (0..node.states.len() as u32).map(|k| pool.var(k)).collect();
+    let v = storage.value_expr(&mut pool, &x);
+    let cc = pool.constant(c.clone());
+    let g = pool.sub(v, cc);
+    let mut bx = node_box(problem, i, scale);
+    let b = if upper { bx[j][1].clone() } else { bx[j][0].clone() };
+    bx[j] = [b.clone(), b];
+    let names = node.states.iter().map(|&s| problem.vars[s as usize].name.clone()).collect();
+    let face = 2 * j + usize::from(upper);
+    Query { label: format!("node {} c3[{face}]", node.name), pool, g, bx, strict: true, taylor2: false, names }
+}
+
+/// The distinct outputs read by the terms feeding input `j` of node `i`, ordered by
+/// (node, output index).
+pub fn outputs_read_by_input(problem: &Problem, i: usize, j: usize) -> Vec<(usize, usize)> {
+    let mut v: Vec<(usize, usize)> = problem
+        .couplings
+        .iter()
+        .filter(|c| c.feeds == (i, j))
+        .flat_map(|c| c.args.iter().map(|a| a.output))
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// The (C4) query of bounded mode for input `j` of node `i`: upper: hi − c_ij ≥ 0, lower:
+/// c_ij − lo ≥ 0, over the outputs the input's terms read (y = x).
+pub fn c4_bound(problem: &Problem, i: usize, j: usize, upper: bool, bound: &BigRational, scale: &BigRational) -> Result<Query, String> {
+    let outs = outputs_read_by_input(problem, i, j);
+    let mut pool = Pool::new();
+    let mut states = HashMap::new();
+    let mut bx = QBox::new();
+    let mut names = Vec::new();
+    for (k, &(nd, o)) in outs.iter().enumerate() {
+        let s = problem.nodes[nd].states[o];
+        states.insert(s, pool.var(k as u32));
+        bx.push(node_box(problem, nd, scale)[o].clone());
+        names.push(problem.vars[s as usize].name.clone());
+    }
+    let terms: Vec<usize> = (0..problem.couplings.len()).filter(|&t| problem.couplings[t].feeds == (i, j)).collect();
+    let sums = input_sums(problem, i, &terms, &mut pool, &states)?;
+    let b = pool.constant(bound.clone());
+    let g = if upper { pool.sub(b, sums[j]) } else { pool.sub(sums[j], b) };
+    let entry = 2 * j + usize::from(!upper);
+    Ok(Query { label: format!("node {} c4[{entry}]", problem.nodes[i].name), pool, g, bx, strict: false, taylor2: false, names })
+}
+
+/// The (C6) query of coupling term `t`: γ² − Σ_j (∂φ/∂w_j(w) − J_j)² ≥ 0 on W_t.
+pub fn c6_term(problem: &Problem, t: usize, jrow: &[BigRational], gamma: &BigRational, scale: &BigRational) -> Result<Query, String> {
+    let c = &problem.couplings[t];
+    if jrow.len() != c.args.len() {
+        return Err(format!("J of term {} needs {} entries", c.name, c.args.len()));
+    }
+    let mut src = problem.pool.clone();
+    let grads: Vec<Id> = c.args.iter().map(|a| src.deriv(c.phi_args, a.var)).collect();
+    let mut pool = Pool::new();
+    let amap: HashMap<u32, usize> = c.args.iter().enumerate().map(|(k, a)| (a.var, k)).collect();
+    let mut terms = Vec::new();
+    for (k, &gk) in grads.iter().enumerate() {
+        let mut memo = HashMap::new();
+        let mut sub = |p: &mut Pool, v: u32| -> Id {
+            match amap.get(&v) {
+                Some(&k) => p.var(k as u32),
+                None => p.zero(),
+            }
+        };
+        let d = pool.import(&src, gk, &mut sub, &mut memo);
+        let jc = pool.constant(jrow[k].clone());
+        let diff = pool.sub(d, jc);
+        terms.push(pool.powi(diff, 2));
+    }
+    let s = pool.sum(&terms);
+    let g2 = pool.constant(gamma * gamma);
+    let g = pool.sub(g2, s);
+    let bx = c.args.iter().map(|a| node_box(problem, a.output.0, scale)[a.output.1].clone()).collect();
+    let names = c.args.iter().map(|a| a.name.clone()).collect();
+    Ok(Query { label: format!("bounded term {}", c.name), pool, g, bx, strict: false, taylor2: false, names })
+}

@@ -1,0 +1,152 @@
+//! Storage functions behind one interface: quadratic V(x) = xᵀPx, and the bias-free tanh
+//! network plus a quadratic term, V(x) = |W2 tanh(W1 x)|² + xᵀPx (DESIGN §4). Both have
+//! V(0) = 0 and ∇V(0) = 0 exactly by construction; (C1) holds with α whenever
+//! P − αI ≻ 0.
+
+use num_rational::BigRational;
+use num_traits::{ToPrimitive, Zero};
+
+use crate::certificate::StorageCert;
+use crate::exact::{format_rational, parse_rational};
+use crate::expr::{Id, Pool};
+
+/// A rational matrix, row-major.
+pub type QMat = Vec<Vec<BigRational>>;
+
+/// A storage function V_i.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Storage {
+    /// xᵀPx.
+    Quadratic {
+        /// P (symmetric).
+        p: QMat,
+    },
+    /// |W2 tanh(W1 x)|² + xᵀPx.
+    Neural {
+        /// W1 (h × d).
+        w1: QMat,
+        /// W2 (m × h).
+        w2: QMat,
+        /// P (symmetric).
+        p: QMat,
+    },
+}
+
+/// Matrix to wire strings.
+pub fn mat_to_wire(m: &QMat) -> Vec<Vec<String>> {
+    m.iter().map(|r| r.iter().map(format_rational).collect()).collect()
+}
+
+/// Wire strings to a matrix.
+pub fn mat_from_wire(m: &[Vec<String>]) -> Result<QMat, String> {
+    m.iter()
+        .map(|r| r.iter().map(|s| parse_rational(s).map_err(|e| format!("`{s}`: {e}"))).collect())
+        .collect()
+}
+
+/// An f64 copy of a rational matrix.
+pub fn mat_f64(m: &QMat) -> Vec<Vec<f64>> {
+    m.iter().map(|r| r.iter().map(|q| q.to_f64().unwrap_or(f64::NAN)).collect()).collect()
+}
+
+impl Storage {
+    /// The quadratic part P.
+    pub fn p(&self) -> &QMat {
+        match self {
+            Storage::Quadratic { p } | Storage::Neural { p, .. } => p,
+        }
+    }
+
+    /// State dimension.
+    pub fn dim(&self) -> usize {
+        self.p().len()
+    }
+
+    /// V as an expression over the given state nodes.
+    pub fn value_expr(&self, pool: &mut Pool, x: &[Id]) -> Id {
+        let mut terms = Vec::new();
+        let p = self.p();
+        for j in 0..x.len() {
+            for k in 0..x.len() {
+                if p[j][k].is_zero() {
+                    continue;
+                }
+                let c = pool.constant(p[j][k].clone());
+                let xx = pool.mul(x[j], x[k]);
+                terms.push(pool.mul(c, xx));
+            }
+        }
+        if let Storage::Neural { w1, w2, .. } = self {
+            let t: Vec<Id> = w1
+                .iter()
+                .map(|row| {
+                    let lin: Vec<Id> = row
+                        .iter()
+                        .zip(x)
+                        .filter(|(w, _)| !w.is_zero())
+                        .map(|(w, &xv)| {
+                            let c = pool.constant(w.clone());
+                            pool.mul(c, xv)
+                        })
+                        .collect();
+                    let s = pool.sum(&lin);
+                    pool.tanh(s)
+                })
+                .collect();
+            for row in w2 {
+                let lin: Vec<Id> = row
+                    .iter()
+                    .zip(&t)
+                    .filter(|(w, _)| !w.is_zero())
+                    .map(|(w, &tv)| {
+                        let c = pool.constant(w.clone());
+                        pool.mul(c, tv)
+                    })
+                    .collect();
+                let a = pool.sum(&lin);
+                terms.push(pool.powi(a, 2));
+            }
+        }
+        pool.sum(&terms)
+    }
+
+    /// V(x) in f64.
+    pub fn eval_f64(&self, x: &[f64]) -> f64 {
+        let p = mat_f64(self.p());
+        let mut v = 0.0;
+        for j in 0..x.len() {
+            for k in 0..x.len() {
+                v += p[j][k] * x[j] * x[k];
+            }
+        }
+        if let Storage::Neural { w1, w2, .. } = self {
+            let (w1, w2) = (mat_f64(w1), mat_f64(w2));
+            let t: Vec<f64> = w1.iter().map(|r| r.iter().zip(x).map(|(a, b)| a * b).sum::<f64>().tanh()).collect();
+            for r in &w2 {
+                let a: f64 = r.iter().zip(&t).map(|(a, b)| a * b).sum();
+                v += a * a;
+            }
+        }
+        v
+    }
+
+    /// To the wire form.
+    pub fn to_wire(&self) -> StorageCert {
+        match self {
+            Storage::Quadratic { p } => StorageCert::Quadratic { p: mat_to_wire(p) },
+            Storage::Neural { w1, w2, p } => {
+                StorageCert::Neural { w1: mat_to_wire(w1), w2: mat_to_wire(w2), p: mat_to_wire(p) }
+            }
+        }
+    }
+
+    /// From the wire form.
+    pub fn from_wire(w: &StorageCert) -> Result<Storage, String> {
+        Ok(match w {
+            StorageCert::Quadratic { p } => Storage::Quadratic { p: mat_from_wire(p)? },
+            StorageCert::Neural { w1, w2, p } => {
+                Storage::Neural { w1: mat_from_wire(w1)?, w2: mat_from_wire(w2)?, p: mat_from_wire(p)? }
+            }
+        })
+    }
+}
