@@ -185,7 +185,8 @@ pub struct LmiCert {
 impl Certificate {
     /// Serialise deterministically (pretty, fixed field order, trailing newline).
     pub fn to_json(&self) -> String {
-        let mut s = serde_json::to_string_pretty(self).expect("certificate serialisation cannot fail");
+        let mut s =
+            serde_json::to_string_pretty(self).expect("certificate serialisation cannot fail");
         s.push('\n');
         s
     }

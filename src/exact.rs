@@ -789,24 +789,89 @@ enum Stop {
     AtNonPositive,
 }
 
-/// Symmetric Gaussian elimination on the sparse upper triangle of A' (right-looking).
+/// Row i of the current Schur complement, entries j ≥ i, as integers over one common
+/// denominator: A'_ij = num[j] / den, with den > 0 and gcd(den, num[·]) = 1 (the row in
+/// lowest terms). One denominator per row instead of one per entry replaces a gcd per
+/// arithmetic operation by a few gcds per row update.
+struct RationalRow {
+    num: BTreeMap<usize, BigInt>,
+    den: BigInt,
+}
+
+impl RationalRow {
+    fn from_sparse(row: BTreeMap<usize, BigRational>) -> Self {
+        let den = row
+            .values()
+            .fold(BigInt::one(), |acc, q| acc.lcm(q.denom()));
+        let num = row
+            .into_iter()
+            .map(|(j, q)| {
+                let (p, d) = q.into_raw();
+                (j, p * (&den / d))
+            })
+            .collect();
+        RationalRow { num, den }
+    }
+
+    /// Divides numerators and denominator by their gcd g (g > 0 as den > 0). A numerator
+    /// already divisible by the running g costs a division instead of a gcd.
+    fn reduce(&mut self) {
+        let mut g = self.den.clone();
+        for v in self.num.values() {
+            if g.is_one() {
+                return;
+            }
+            if !v.is_multiple_of(&g) {
+                g = g.gcd(v);
+            }
+        }
+        if g.is_one() {
+            return;
+        }
+        for v in self.num.values_mut() {
+            *v /= &g; // exact
+        }
+        self.den /= &g; // exact
+    }
+}
+
+/// Symmetric Gaussian elimination on the sparse upper triangle of A' (right-looking), over ℚ.
 ///
-/// Step k: D_k = A'_kk (current); for i, j > k the Schur complement update is
-/// A'_ij ← A'_ij − A'_ik·A'_kj / D_k, done for i ≤ j only (symmetry) and only where
-/// A'_ki ≠ 0 and A'_kj ≠ 0 (a zero multiplier changes nothing). With a perfect elimination
-/// order (e.g. leaves first on a tree) no new non-zeros appear.
+/// Step k: D_k = A'_kk (current). For i, j > k the Schur complement update is
+///   A'_ij ← A'_ij − L_ik·A'_kj,   L_ik = A'_ki / D_k,
+/// done for j ≥ i only (the Schur complement stays symmetric, so A'_ik = A'_ki is read from
+/// row k) and only for rows with A'_ki ≠ 0 (a zero multiplier changes nothing). With the
+/// rows as integers over a common denominator (row k: N_k / c_k, row i: N_i / c_i),
+/// L_ik = N_k[i] / N_k[k], and with P = N_k[k]·c_k, β = N_k[i]·c_i:
+///   A'_ij − L_ik·A'_kj = N_i[j]/c_i − N_k[i]·N_k[j]/(N_k[k]·c_k)
+///                      = (N_i[j]·P − β·N_k[j]) / (c_i·P),
+/// after which row i is brought back to lowest terms; P and β are negated together when
+/// P < 0 to keep the denominator positive. The pivot D_k = N_k[k]/c_k is then reduced.
+/// New non-zeros (fill) can only appear at columns j where A'_kj ≠ 0; with a perfect
+/// elimination order (e.g. leaves first on a tree) there are none.
 ///
 /// Returns Err((position, pivot)) at the stop condition.
 fn ldlt_core(
-    mut rows: SparseUpper<BigRational>,
+    rows: SparseUpper<BigRational>,
     stop: Stop,
 ) -> Result<Elimination, (usize, BigRational)> {
+    let mut rows: Vec<RationalRow> = rows.into_iter().map(RationalRow::from_sparse).collect();
     let n = rows.len();
     let mut pivots = Vec::with_capacity(n);
     let mut fill = 0;
     for k in 0..n {
-        let mut row_k = std::mem::take(&mut rows[k]);
-        let d = row_k.remove(&k).unwrap_or_else(BigRational::zero);
+        let RationalRow {
+            num: mut n_k,
+            den: c_k,
+        } = std::mem::replace(
+            &mut rows[k],
+            RationalRow {
+                num: BTreeMap::new(),
+                den: BigInt::one(),
+            },
+        );
+        let n_kk = n_k.remove(&k).unwrap_or_else(BigInt::zero);
+        let d = BigRational::new(n_kk.clone(), c_k.clone()); // c_k > 0
         let bad = match stop {
             Stop::AtZeroBeforeLast => d.is_zero() && k + 1 < n,
             Stop::AtNonPositive => !d.is_positive(),
@@ -814,20 +879,33 @@ fn ldlt_core(
         if bad {
             return Err((k, d));
         }
-        if !row_k.is_empty() {
+        if !n_k.is_empty() {
+            // Here D_k ≠ 0: a zero pivot is either reported above or the last one, and the
+            // last row has nothing right of the diagonal.
+            let mut p = &n_kk * &c_k;
+            let negate = p.is_negative();
+            if negate {
+                p = -p;
+            }
             // Entries of row k right of the diagonal, all non-zero, in column order.
-            let off: Vec<(usize, BigRational)> = row_k.into_iter().collect();
-            for (t, (i, a_ki)) in off.iter().enumerate() {
-                let l_i = a_ki / &d; // multiplier L_ik
-                let row_i = &mut rows[*i];
-                for (j, a_kj) in &off[t..] {
-                    let delta = &l_i * a_kj;
-                    match row_i.entry(*j) {
+            let off: Vec<(usize, BigInt)> = n_k.into_iter().collect();
+            for (t, (i, n_ki)) in off.iter().enumerate() {
+                let row = &mut rows[*i];
+                let mut beta = n_ki * &row.den;
+                if negate {
+                    beta = -beta;
+                }
+                if !p.is_one() {
+                    for v in row.num.values_mut() {
+                        *v *= &p;
+                    }
+                    row.den *= &p;
+                }
+                for (j, n_kj) in &off[t..] {
+                    let delta = &beta * n_kj;
+                    match row.num.entry(*j) {
                         std::collections::btree_map::Entry::Occupied(mut e) => {
                             *e.get_mut() -= delta;
-                            if e.get().is_zero() {
-                                e.remove();
-                            }
                         }
                         std::collections::btree_map::Entry::Vacant(e) => {
                             fill += 1;
@@ -835,6 +913,8 @@ fn ldlt_core(
                         }
                     }
                 }
+                row.num.retain(|_, v| !v.is_zero());
+                row.reduce();
             }
         }
         pivots.push(d);

@@ -596,7 +596,11 @@ impl Pool {
         }
     }
 
-    fn exact_rec(&self, id: Id, memo: &mut HashMap<Id, Option<BigRational>>) -> Option<BigRational> {
+    fn exact_rec(
+        &self,
+        id: Id,
+        memo: &mut HashMap<Id, Option<BigRational>>,
+    ) -> Option<BigRational> {
         if let Some(v) = memo.get(&id) {
             return v.clone();
         }
@@ -869,9 +873,19 @@ impl Tape {
             ins.push(i);
         }
         let const_f64 = consts.iter().map(<f64 as Scalar>::from_const).collect();
-        let const_iv = consts.iter().map(<Interval as Scalar>::from_const).collect();
+        let const_iv = consts
+            .iter()
+            .map(<Interval as Scalar>::from_const)
+            .collect();
         let outputs = outputs.iter().map(|o| slot[*o as usize]).collect();
-        Tape { ins, consts, const_f64, const_iv, outputs, n_vars }
+        Tape {
+            ins,
+            consts,
+            const_f64,
+            const_iv,
+            outputs,
+            n_vars,
+        }
     }
 
     /// Number of variables the tape reads (1 + the largest variable index).
@@ -937,7 +951,12 @@ impl Tape {
     }
 
     /// Interval evaluation into `out`, reusing `work`.
-    pub fn eval_interval_into(&self, x: &[Interval], work: &mut Vec<Interval>, out: &mut Vec<Interval>) {
+    pub fn eval_interval_into(
+        &self,
+        x: &[Interval],
+        work: &mut Vec<Interval>,
+        out: &mut Vec<Interval>,
+    ) {
         self.eval_with(x, &self.const_iv, work, out);
     }
 

@@ -28,3 +28,4 @@ pub mod query;
 pub mod sdp;
 pub mod simulate;
 pub mod storage;
+pub mod synth;

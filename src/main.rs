@@ -43,6 +43,23 @@ enum Cmd {
         /// The problem file.
         problem: PathBuf,
     },
+    /// Certify a problem: synthesis, interval proofs, exact LMI; writes a certificate.
+    Certify {
+        /// The problem file.
+        problem: PathBuf,
+        /// Storage-function form (quadratic).
+        #[arg(long, default_value = "quadratic")]
+        storage: String,
+        /// Interconnection mode: exact (the true network), linearized (the paper's model) or bounded.
+        #[arg(long, default_value = "exact")]
+        mode: String,
+        /// Seed of every random choice.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output certificate (default: next to the problem, quadratic[-MODE].cert.json).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
     /// Simulate the true nonlinear network (adaptive Dopri5) and write CSV.
     Simulate {
         /// The problem file.
@@ -127,6 +144,7 @@ fn main() -> ExitCode {
             output.as_deref(),
         ),
         Cmd::Info { problem } => cli::info(&problem),
+        Cmd::Certify { problem, storage, mode, seed, output } => cli::certify(&problem, &storage, &mode, seed, output.as_deref()),
         Cmd::Linearize { problem } => cli::linearize(&problem),
         Cmd::Simulate {
             problem,

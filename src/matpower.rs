@@ -31,9 +31,11 @@
 //!
 //! # Errors
 //!
-//! Nothing here panics on bad input. [`parse_case`] reports problems as `file:line: message`
+//! Nothing here panics on bad input: [`parse_case`] reports problems as `file:line: message`
 //! (see [`MatpowerError::Parse`]); [`kron_reduce`] and [`reduce_case`] report bad PCC lists,
-//! islands without a kept bus and singular eliminations.
+//! islands without a kept bus and singular eliminations. The only panics are documented
+//! programming errors: [`admittance`] on a hand-built [`Case`] that fails
+//! [`Case::validate`], and [`injections`] with mismatched lengths.
 
 use std::collections::HashMap;
 use std::fmt;

@@ -157,7 +157,12 @@ impl Network {
             }
         }
         let tape = Tape::new(&pool, &rhs);
-        Ok(Network { pool, rhs, tape, names: problem.state_names() })
+        Ok(Network {
+            pool,
+            rhs,
+            tape,
+            names: problem.state_names(),
+        })
     }
 
     /// Number of states.

@@ -110,7 +110,11 @@ struct Parser<'a> {
 
 /// Parse an expression string.
 pub fn parse_expr(src: &str) -> Result<Ast, SyntaxError> {
-    let mut p = Parser { s: src.as_bytes(), pos: 0, depth: 0 };
+    let mut p = Parser {
+        s: src.as_bytes(),
+        pos: 0,
+        depth: 0,
+    };
     p.skip_ws();
     if p.pos >= p.s.len() {
         return Err(p.err("expected an expression, found the end of the string"));
@@ -128,7 +132,10 @@ pub fn parse_expr(src: &str) -> Result<Ast, SyntaxError> {
 
 impl Parser<'_> {
     fn err(&self, m: &str) -> SyntaxError {
-        SyntaxError { offset: self.pos, message: m.to_string() }
+        SyntaxError {
+            offset: self.pos,
+            message: m.to_string(),
+        }
     }
 
     fn skip_ws(&mut self) {
@@ -246,7 +253,9 @@ impl Parser<'_> {
 
     fn atom(&mut self) -> Result<Ast, SyntaxError> {
         match self.peek() {
-            None => Err(self.err("expected a number, a name or `(`, found the end of the expression")),
+            None => {
+                Err(self.err("expected a number, a name or `(`, found the end of the expression"))
+            }
             Some(b'(') => {
                 self.pos += 1;
                 let e = self.expr()?;
@@ -264,7 +273,9 @@ impl Parser<'_> {
                 {
                     self.pos += 1;
                 }
-                let name = std::str::from_utf8(&self.s[start..self.pos]).unwrap_or("").to_string();
+                let name = std::str::from_utf8(&self.s[start..self.pos])
+                    .unwrap_or("")
+                    .to_string();
                 if name == "pi" {
                     return Ok(Ast::Pi);
                 }
@@ -288,7 +299,10 @@ impl Parser<'_> {
                 }
                 Ok(Ast::Name(name, start))
             }
-            Some(c) => Err(self.err(&format!("expected a number, a name or `(`, found `{}`", c as char))),
+            Some(c) => Err(self.err(&format!(
+                "expected a number, a name or `(`, found `{}`",
+                c as char
+            ))),
         }
     }
 
@@ -337,7 +351,9 @@ impl Parser<'_> {
             }
         }
         let int_part = String::from_utf8_lossy(&self.s[start..int_end]).into_owned();
-        let mantissa: BigInt = format!("{int_part}{frac}").parse().unwrap_or_else(|_| BigInt::zero());
+        let mantissa: BigInt = format!("{int_part}{frac}")
+            .parse()
+            .unwrap_or_else(|_| BigInt::zero());
         let scale = exp - frac.len() as i64;
         let ten = BigInt::from(10);
         let p = num_traits::pow(ten, scale.unsigned_abs() as usize);
@@ -346,7 +362,9 @@ impl Parser<'_> {
         } else {
             BigRational::new(mantissa, p)
         };
-        if self.pos < self.s.len() && (self.s[self.pos].is_ascii_alphabetic() || self.s[self.pos] == b'_') {
+        if self.pos < self.s.len()
+            && (self.s[self.pos].is_ascii_alphabetic() || self.s[self.pos] == b'_')
+        {
             return Err(self.err("expected an operator after the number"));
         }
         Ok(Ast::Num(q))
@@ -409,7 +427,10 @@ mod tests {
     #[test]
     fn deep_nesting_is_an_error_not_a_crash() {
         let src = "(".repeat(10_000) + "1" + &")".repeat(10_000);
-        assert!(parse_expr(&src).unwrap_err().message.contains("nested too deeply"));
+        assert!(parse_expr(&src)
+            .unwrap_err()
+            .message
+            .contains("nested too deeply"));
         let src = "-".repeat(10_000) + "1";
         assert!(parse_expr(&src).is_err());
     }

@@ -233,6 +233,44 @@ fn thin(seg: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     out
 }
 
+/// Strips trailing zeros (and a trailing point) from a decimal mantissa.
+fn trim_zeros(s: &str) -> &str {
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.')
+    } else {
+        s
+    }
+}
+
+/// Tick label for `v` on an axis spanning `[lo, hi]`: enough digits for ~10 ticks, no
+/// trailing zeros, scientific notation for very large or very small magnitudes, never `-0`.
+fn tick_label(v: f64, lo: f64, hi: f64) -> String {
+    let step = (hi - lo) / 10.0;
+    if !(v.is_finite() && step.is_finite() && step > 0.0) {
+        return format!("{v}");
+    }
+    if v.abs() < step * 1e-6 {
+        return "0".to_string();
+    }
+    let mag = lo.abs().max(hi.abs());
+    let s = if !(1e-3..1e5).contains(&mag) {
+        let p = ((mag / step).log10().ceil() as i64 + 1).clamp(0, 10) as usize;
+        let s = format!("{v:.p$e}");
+        match s.split_once('e') {
+            Some((m, e)) => format!("{}e{e}", trim_zeros(m)),
+            None => s,
+        }
+    } else {
+        let d = ((-step.log10()).ceil() as i64 + 1).clamp(0, 12) as usize;
+        trim_zeros(&format!("{v:.d$}")).to_string()
+    };
+    if s.parse::<f64>() == Ok(0.0) {
+        "0".to_string()
+    } else {
+        s
+    }
+}
+
 fn colour(k: usize) -> RGBColor {
     PALETTE[k % PALETTE.len()]
 }
@@ -275,8 +313,12 @@ impl Figure for TrajectoryFigure<'_> {
                 self.y_range.0..self.y_range.1,
             )
             .map_err(draw_err)?;
+        let (x0, x1) = self.x_range;
+        let (y0, y1) = self.y_range;
         chart
             .configure_mesh()
+            .x_label_formatter(&|v| tick_label(*v, x0, x1))
+            .y_label_formatter(&|v| tick_label(*v, y0, y1))
             .x_desc("t")
             .y_desc("state")
             .light_line_style(MESH_COLOUR)
@@ -447,8 +489,12 @@ impl Figure for RegionFigure<'_> {
                     Rectangle::new([(x, y - 6), (x + 22, y + 6)], INSIDE_COLOUR.filled())
                 });
         }
+        let (x0, x1) = self.x_range;
+        let (y0, y1) = self.y_range;
         chart
             .configure_mesh()
+            .x_label_formatter(&|v| tick_label(*v, x0, x1))
+            .y_label_formatter(&|v| tick_label(*v, y0, y1))
             .x_desc(self.x_label)
             .y_desc(self.y_label)
             .light_line_style(MESH_COLOUR.mix(0.6))
@@ -684,6 +730,16 @@ mod tests {
         };
         plot_trajectories(&dir.path().join("one"), "", &["x".to_string()], &one).unwrap();
         check_files(&dir.path().join("one"));
+        // Extreme but finite magnitudes.
+        for (k, scale) in [1e-300, 1e-9, 1e12, 1e200].into_iter().enumerate() {
+            let tr = Trajectory {
+                t: vec![0.0, 1e6, 2e6],
+                x: vec![vec![scale], vec![-2.0 * scale], vec![1.5 * scale]],
+            };
+            let stem = dir.path().join(format!("scale{k}"));
+            plot_trajectories(&stem, "scale", &["x".to_string()], &tr).unwrap();
+            check_files(&stem);
+        }
         // Bad inputs are errors, and write nothing.
         let bad_names = plot_trajectories(&dir.path().join("bad"), "t", &[], &one);
         assert!(matches!(bad_names, Err(PlotError::InvalidInput(_))));
@@ -704,7 +760,12 @@ mod tests {
         let missing = dir.path().join("no/such/dir/fig");
         let r = plot_trajectories(&missing, "t", &["x".to_string()], &one);
         assert!(matches!(r, Err(PlotError::Io(_))));
-        only_files(dir.path(), &["many.svg", "many.png", "one.svg", "one.png"]);
+        let mut want = vec!["many.svg", "many.png", "one.svg", "one.png"];
+        let scaled: Vec<String> = (0..4)
+            .flat_map(|k| [format!("scale{k}.svg"), format!("scale{k}.png")])
+            .collect();
+        want.extend(scaled.iter().map(String::as_str));
+        only_files(dir.path(), &want);
     }
 
     fn ellipse_grid(n: usize) -> RegionGrid {
@@ -840,6 +901,19 @@ mod tests {
             dir.path(),
             &["empty.svg", "empty.png", "single.svg", "single.png"],
         );
+    }
+
+    #[test]
+    fn tick_labels_are_tidy() {
+        assert_eq!(tick_label(0.5, -1.5, 1.5), "0.5");
+        assert_eq!(tick_label(1.0, -1.5, 1.5), "1");
+        assert_eq!(tick_label(0.25, 0.0, 3.0), "0.25");
+        assert_eq!(tick_label(-1e-17, -1.0, 1.0), "0");
+        assert_eq!(tick_label(0.1 + 0.2, 0.0, 1.0), "0.3");
+        assert_eq!(tick_label(4.0, 0.0, 12.0), "4");
+        assert_eq!(tick_label(2e-7, -5e-7, 5e-7), "2e-7");
+        assert_eq!(tick_label(2.5e6, 0.0, 1e7), "2.5e6");
+        assert_eq!(tick_label(0.99995, 0.9999, 1.0001), "0.99995");
     }
 
     #[test]

@@ -32,7 +32,11 @@ pub struct ProblemError {
 
 impl fmt::Display for ProblemError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}:{}:{}: {}", self.file, self.line, self.col, self.message)
+        write!(
+            f,
+            "{}:{}:{}: {}",
+            self.file, self.line, self.col, self.message
+        )
     }
 }
 
@@ -249,7 +253,12 @@ impl Ctx<'_> {
         let before = &self.text[..offset];
         let line = before.matches('\n').count() + 1;
         let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-        ProblemError { file: self.file.to_string(), line, col, message: message.into() }
+        ProblemError {
+            file: self.file.to_string(),
+            line,
+            col,
+            message: message.into(),
+        }
     }
 
     fn err<T>(&self, s: &Spanned<T>, message: impl Into<String>) -> ProblemError {
@@ -328,9 +337,15 @@ impl Problem {
             message: format!("cannot read the problem file: {e}"),
         })?;
         let text = String::from_utf8(bytes).map_err(|e| {
-            let ctx = Ctx { file: &file, text: "" };
+            let ctx = Ctx {
+                file: &file,
+                text: "",
+            };
             let mut err = ctx.err_at(0, "the problem file is not valid UTF-8");
-            err.message = format!("the problem file is not valid UTF-8 (byte {})", e.utf8_error().valid_up_to());
+            err.message = format!(
+                "the problem file is not valid UTF-8 (byte {})",
+                e.utf8_error().valid_up_to()
+            );
             err
         })?;
         Problem::from_str(&text, &file)
@@ -369,7 +384,9 @@ impl Problem {
 
     /// The coupling terms feeding node `i` (indices, in file order).
     pub fn terms_feeding(&self, i: usize) -> Vec<usize> {
-        (0..self.couplings.len()).filter(|&t| self.couplings[t].feeds.0 == i).collect()
+        (0..self.couplings.len())
+            .filter(|&t| self.couplings[t].feeds.0 == i)
+            .collect()
     }
 
     /// N(i): the nodes other than `i` read by the terms feeding `i`, increasing.
@@ -446,14 +463,30 @@ impl Problem {
 
 fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemError> {
     if w.format.get_ref() != FORMAT {
-        return Err(ctx.err(&w.format, format!("expected format = \"{FORMAT}\", found \"{}\"", w.format.get_ref())));
+        return Err(ctx.err(
+            &w.format,
+            format!(
+                "expected format = \"{FORMAT}\", found \"{}\"",
+                w.format.get_ref()
+            ),
+        ));
     }
     let name = w.name.get_ref().clone();
-    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
-        return Err(ctx.err(&w.name, "the problem name must be non-empty letters, digits, `-` or `_`"));
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(ctx.err(
+            &w.name,
+            "the problem name must be non-empty letters, digits, `-` or `_`",
+        ));
     }
     if w.node.is_empty() {
-        return Err(ctx.err_at(0, "the problem has no [[node]]: at least one node is required"));
+        return Err(ctx.err_at(
+            0,
+            "the problem has no [[node]]: at least one node is required",
+        ));
     }
     let mut pool = Pool::new();
     let mut vars: Vec<VarInfo> = Vec::new();
@@ -484,7 +517,13 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             }
             let (ast, base) = &asts[n];
             if active.iter().any(|a| a == n) {
-                return Err(ctx.err_at(*base, format!("parameter {n} depends on itself (cycle: {} -> {n})", active.join(" -> "))));
+                return Err(ctx.err_at(
+                    *base,
+                    format!(
+                        "parameter {n} depends on itself (cycle: {} -> {n})",
+                        active.join(" -> ")
+                    ),
+                ));
             }
             active.push(n.to_string());
             for (m, off) in ast.names() {
@@ -500,20 +539,36 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             Ok(id)
         }
         for pname in param_ast.keys() {
-            let id = visit(pname, &param_ast, &mut param_ids, &mut pool, &mut Vec::new(), ctx)?;
-            params.push(Param { name: pname.clone(), value: id });
+            let id = visit(
+                pname,
+                &param_ast,
+                &mut param_ids,
+                &mut pool,
+                &mut Vec::new(),
+                ctx,
+            )?;
+            params.push(Param {
+                name: pname.clone(),
+                value: id,
+            });
         }
     }
 
     // Variables: names unique across the problem, not parameters or reserved.
     let mut taken: HashSet<String> = HashSet::new();
-    let declare = |s: &Spanned<String>, what: &str, taken: &mut HashSet<String>| -> Result<(), ProblemError> {
+    let declare = |s: &Spanned<String>,
+                   what: &str,
+                   taken: &mut HashSet<String>|
+     -> Result<(), ProblemError> {
         let n = s.get_ref();
         if !valid_name(n) {
             return Err(ctx.err(s, format!("`{n}` is not a valid {what} name")));
         }
         if RESERVED.contains(&n.as_str()) || param_ids.contains_key(n) {
-            return Err(ctx.err(s, format!("{what} `{n}` clashes with a parameter or reserved name")));
+            return Err(ctx.err(
+                s,
+                format!("{what} `{n}` clashes with a parameter or reserved name"),
+            ));
         }
         if !taken.insert(n.clone()) {
             return Err(ctx.err(s, format!("{what} name `{n}` is used twice (state, input, secondary and output names are unique across the problem)")));
@@ -537,18 +592,40 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
         if wn.outputs.get_ref().is_empty() {
             return Err(ctx.err(&wn.outputs, format!("node {nname} has no outputs")));
         }
-        let mut mk = |list: &[Spanned<String>], what: &str, kind: &dyn Fn(usize) -> VarKind, taken: &mut HashSet<String>| -> Result<Vec<u32>, ProblemError> {
+        let mut mk = |list: &[Spanned<String>],
+                      what: &str,
+                      kind: &dyn Fn(usize) -> VarKind,
+                      taken: &mut HashSet<String>|
+         -> Result<Vec<u32>, ProblemError> {
             let mut out = Vec::new();
             for (k, s) in list.iter().enumerate() {
                 declare(s, what, taken)?;
                 out.push(vars.len() as u32);
-                vars.push(VarInfo { name: s.get_ref().clone(), kind: kind(k) });
+                vars.push(VarInfo {
+                    name: s.get_ref().clone(),
+                    kind: kind(k),
+                });
             }
             Ok(out)
         };
-        let states = mk(wn.states.get_ref(), "state", &|k| VarKind::State { node: i, index: k }, &mut taken)?;
-        let inputs = mk(&wn.inputs, "input", &|k| VarKind::Input { node: i, index: k }, &mut taken)?;
-        let secondary = mk(&wn.secondary, "secondary input", &|k| VarKind::Secondary { node: i, index: k }, &mut taken)?;
+        let states = mk(
+            wn.states.get_ref(),
+            "state",
+            &|k| VarKind::State { node: i, index: k },
+            &mut taken,
+        )?;
+        let inputs = mk(
+            &wn.inputs,
+            "input",
+            &|k| VarKind::Input { node: i, index: k },
+            &mut taken,
+        )?;
+        let secondary = mk(
+            &wn.secondary,
+            "secondary input",
+            &|k| VarKind::Secondary { node: i, index: k },
+            &mut taken,
+        )?;
         for s in wn.outputs.get_ref() {
             declare(s, "output", &mut taken)?;
         }
@@ -574,22 +651,70 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             .chain(&nodes[i].secondary)
             .map(|&v| (vars[v as usize].name.clone(), v))
             .collect();
-        let scope_out: HashMap<String, u32> =
-            nodes[i].states.iter().map(|&v| (vars[v as usize].name.clone(), v)).collect();
-        let state_names: Vec<String> = wn.states.get_ref().iter().map(|s| s.get_ref().clone()).collect();
-        let output_names: Vec<String> = wn.outputs.get_ref().iter().map(|s| s.get_ref().clone()).collect();
-        check_keys(ctx, &wn.dynamics, &state_names, &format!("node {nname} dynamics"), "state")?;
-        check_keys(ctx, &wn.output, &output_names, &format!("node {nname} output"), "output")?;
-        check_keys(ctx, &wn.domain, &state_names, &format!("node {nname} domain"), "state")?;
+        let scope_out: HashMap<String, u32> = nodes[i]
+            .states
+            .iter()
+            .map(|&v| (vars[v as usize].name.clone(), v))
+            .collect();
+        let state_names: Vec<String> = wn
+            .states
+            .get_ref()
+            .iter()
+            .map(|s| s.get_ref().clone())
+            .collect();
+        let output_names: Vec<String> = wn
+            .outputs
+            .get_ref()
+            .iter()
+            .map(|s| s.get_ref().clone())
+            .collect();
+        check_keys(
+            ctx,
+            &wn.dynamics,
+            &state_names,
+            &format!("node {nname} dynamics"),
+            "state",
+        )?;
+        check_keys(
+            ctx,
+            &wn.output,
+            &output_names,
+            &format!("node {nname} output"),
+            "output",
+        )?;
+        check_keys(
+            ctx,
+            &wn.domain,
+            &state_names,
+            &format!("node {nname} domain"),
+            "state",
+        )?;
         for s in &state_names {
             let src = &wn.dynamics.get_ref()[s];
-            let id = expr_in_scope(ctx, src, &scope_dyn, &param_ids, &mut pool, &format!("node {nname} dynamics of {s}"))?;
+            let id = expr_in_scope(
+                ctx,
+                src,
+                &scope_dyn,
+                &param_ids,
+                &mut pool,
+                &format!("node {nname} dynamics of {s}"),
+            )?;
             nodes[i].dynamics.push(id);
         }
         for o in &output_names {
             let src = &wn.output.get_ref()[o];
-            let id = expr_in_scope(ctx, src, &scope_out, &param_ids, &mut pool, &format!("node {nname} output {o}"))?;
-            nodes[i].outputs.push(Output { name: o.clone(), expr: id });
+            let id = expr_in_scope(
+                ctx,
+                src,
+                &scope_out,
+                &param_ids,
+                &mut pool,
+                &format!("node {nname} output {o}"),
+            )?;
+            nodes[i].outputs.push(Output {
+                name: o.clone(),
+                expr: id,
+            });
         }
         for s in &state_names {
             let b = &wn.domain.get_ref()[s];
@@ -600,7 +725,10 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             let lo = exact_number(ctx, &b.get_ref()[0], &what)?;
             let hi = exact_number(ctx, &b.get_ref()[1], &what)?;
             if !(lo.is_negative() && hi.is_positive()) {
-                return Err(ctx.err(b, format!("{what}: need lo < 0 < hi (the origin must be interior)")));
+                return Err(ctx.err(
+                    b,
+                    format!("{what}: need lo < 0 < hi (the origin must be interior)"),
+                ));
             }
             nodes[i].domain.push([lo, hi]);
         }
@@ -613,18 +741,33 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
         let wc = sc.get_ref();
         let cname = wc.name.get_ref().clone();
         if !term_names.insert(cname.clone()) {
-            return Err(ctx.err(&wc.name, format!("coupling term name `{cname}` is used twice")));
+            return Err(ctx.err(
+                &wc.name,
+                format!("coupling term name `{cname}` is used twice"),
+            ));
         }
         let what = format!("coupling term {cname}");
         let (fnode, finput) = {
             let s = wc.feeds.get_ref();
-            let (nn, inp) = s.split_once('.').ok_or_else(|| ctx.err(&wc.feeds, format!("{what}: feeds must be \"node.input\", found \"{s}\"")))?;
-            let ni = *node_names.get(nn).ok_or_else(|| ctx.err(&wc.feeds, format!("{what}: feeds names node `{nn}`, which does not exist")))?;
+            let (nn, inp) = s.split_once('.').ok_or_else(|| {
+                ctx.err(
+                    &wc.feeds,
+                    format!("{what}: feeds must be \"node.input\", found \"{s}\""),
+                )
+            })?;
+            let ni = *node_names.get(nn).ok_or_else(|| {
+                ctx.err(
+                    &wc.feeds,
+                    format!("{what}: feeds names node `{nn}`, which does not exist"),
+                )
+            })?;
             let ii = nodes[ni]
                 .inputs
                 .iter()
                 .position(|&v| vars[v as usize].name == inp)
-                .ok_or_else(|| ctx.err(&wc.feeds, format!("{what}: node {nn} has no input `{inp}`")))?;
+                .ok_or_else(|| {
+                    ctx.err(&wc.feeds, format!("{what}: node {nn} has no input `{inp}`"))
+                })?;
             (ni, ii)
         };
         if wc.args.get_ref().is_empty() {
@@ -637,23 +780,55 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             let wa = sa.get_ref();
             let an = wa.name.get_ref();
             if !valid_name(an) || RESERVED.contains(&an.as_str()) || param_ids.contains_key(an) {
-                return Err(ctx.err(&wa.name, format!("{what}: `{an}` is not a valid argument name (or clashes with a parameter)")));
+                return Err(ctx.err(
+                    &wa.name,
+                    format!(
+                        "{what}: `{an}` is not a valid argument name (or clashes with a parameter)"
+                    ),
+                ));
             }
             let os = wa.output.get_ref();
-            let (nn, on) = os.split_once('.').ok_or_else(|| ctx.err(&wa.output, format!("{what}: output must be \"node.output\", found \"{os}\"")))?;
-            let ni = *node_names.get(nn).ok_or_else(|| ctx.err(&wa.output, format!("{what}: argument {an} reads node `{nn}`, which does not exist")))?;
+            let (nn, on) = os.split_once('.').ok_or_else(|| {
+                ctx.err(
+                    &wa.output,
+                    format!("{what}: output must be \"node.output\", found \"{os}\""),
+                )
+            })?;
+            let ni = *node_names.get(nn).ok_or_else(|| {
+                ctx.err(
+                    &wa.output,
+                    format!("{what}: argument {an} reads node `{nn}`, which does not exist"),
+                )
+            })?;
             let oi = nodes[ni]
                 .outputs
                 .iter()
                 .position(|o| o.name == on)
-                .ok_or_else(|| ctx.err(&wa.output, format!("{what}: node {nn} has no output `{on}`")))?;
+                .ok_or_else(|| {
+                    ctx.err(
+                        &wa.output,
+                        format!("{what}: node {nn} has no output `{on}`"),
+                    )
+                })?;
             if !seen_outputs.insert((ni, oi)) {
-                return Err(ctx.err(&wa.output, format!("{what}: two arguments read the same output {os}")));
+                return Err(ctx.err(
+                    &wa.output,
+                    format!("{what}: two arguments read the same output {os}"),
+                ));
             }
             let var = vars.len() as u32;
-            vars.push(VarInfo { name: format!("{cname}.{an}"), kind: VarKind::Arg { coupling: t, index: k } });
+            vars.push(VarInfo {
+                name: format!("{cname}.{an}"),
+                kind: VarKind::Arg {
+                    coupling: t,
+                    index: k,
+                },
+            });
             if arg_scope.insert(an.clone(), var).is_some() {
-                return Err(ctx.err(&wa.name, format!("{what}: argument name `{an}` is used twice")));
+                return Err(ctx.err(
+                    &wa.name,
+                    format!("{what}: argument name `{an}` is used twice"),
+                ));
             }
             let (ast, base) = value_expr(ctx, &wa.at, &format!("{what} set point of {an}"))?;
             for (m, off) in ast.names() {
@@ -663,20 +838,37 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             }
             let env = |s: &str| param_ids.get(s).copied();
             let at = lower(&mut pool, &ast, &env);
-            args.push(Arg { name: an.clone(), var, output: (ni, oi), at });
+            args.push(Arg {
+                name: an.clone(),
+                var,
+                output: (ni, oi),
+                at,
+            });
         }
         let mut read: Vec<usize> = args.iter().map(|a| a.output.0).collect();
         read.sort_unstable();
         read.dedup();
         if read.len() > 2 {
-            return Err(ctx.err(&wc.args, format!("{what}: reads the outputs of {} nodes; at most two are allowed", read.len())));
+            return Err(ctx.err(
+                &wc.args,
+                format!(
+                    "{what}: reads the outputs of {} nodes; at most two are allowed",
+                    read.len()
+                ),
+            ));
         }
         // Parse F once, lower three times.
         let base = ctx.content_start(&wc.f);
-        let ast = parse_expr(wc.f.get_ref()).map_err(|e| ctx.err_at(base + e.offset, format!("{what} F: {}", e.message)))?;
+        let ast = parse_expr(wc.f.get_ref())
+            .map_err(|e| ctx.err_at(base + e.offset, format!("{what} F: {}", e.message)))?;
         for (m, off) in ast.names() {
             if !arg_scope.contains_key(m) && !param_ids.contains_key(m) {
-                return Err(ctx.err_at(base + off, format!("unknown name `{m}` in {what} F (F may use its arguments and parameters)")));
+                return Err(ctx.err_at(
+                    base + off,
+                    format!(
+                        "unknown name `{m}` in {what} F (F may use its arguments and parameters)"
+                    ),
+                ));
             }
         }
         // φ(w) in argument deviations.
@@ -756,10 +948,13 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             match problem.pool.exact_at_origin(o.expr) {
                 Ok(v) if v.is_zero() => {}
                 _ => {
-                    return Err(ctx.err_at(ctx.content_start(src), format!(
-                        "node {}: output {} is not exactly 0 at the origin",
-                        n.name, o.name
-                    )))
+                    return Err(ctx.err_at(
+                        ctx.content_start(src),
+                        format!(
+                            "node {}: output {} is not exactly 0 at the origin",
+                            n.name, o.name
+                        ),
+                    ))
                 }
             }
         }
@@ -788,28 +983,55 @@ fn check_keys<T>(
 }
 
 /// A TOML value holding an expression: a string, or an integer.
-fn value_expr(ctx: &Ctx, v: &Spanned<toml::Value>, what: &str) -> Result<(Ast, usize), ProblemError> {
+fn value_expr(
+    ctx: &Ctx,
+    v: &Spanned<toml::Value>,
+    what: &str,
+) -> Result<(Ast, usize), ProblemError> {
     match v.get_ref() {
         toml::Value::String(s) => {
             let base = ctx.content_start(v);
-            let ast = parse_expr(s).map_err(|e| ctx.err_at(base + e.offset, format!("{what}: {}", e.message)))?;
+            let ast = parse_expr(s)
+                .map_err(|e| ctx.err_at(base + e.offset, format!("{what}: {}", e.message)))?;
             Ok((ast, base))
         }
-        toml::Value::Integer(n) => Ok((Ast::Num(BigRational::from_integer((*n).into())), v.span().start)),
-        toml::Value::Float(_) => Err(ctx.err(v, format!("{what}: TOML floats are not exact; write the number as a string, e.g. \"1.2\""))),
-        other => Err(ctx.err(v, format!("{what}: expected a string expression or an integer, found a {}", other.type_str()))),
+        toml::Value::Integer(n) => Ok((
+            Ast::Num(BigRational::from_integer((*n).into())),
+            v.span().start,
+        )),
+        toml::Value::Float(_) => Err(ctx.err(
+            v,
+            format!(
+                "{what}: TOML floats are not exact; write the number as a string, e.g. \"1.2\""
+            ),
+        )),
+        other => Err(ctx.err(
+            v,
+            format!(
+                "{what}: expected a string expression or an integer, found a {}",
+                other.type_str()
+            ),
+        )),
     }
 }
 
 /// An exact number: a string decimal / `p/q`, or an integer.
-fn exact_number(ctx: &Ctx, v: &Spanned<toml::Value>, what: &str) -> Result<BigRational, ProblemError> {
+fn exact_number(
+    ctx: &Ctx,
+    v: &Spanned<toml::Value>,
+    what: &str,
+) -> Result<BigRational, ProblemError> {
     match v.get_ref() {
         toml::Value::String(s) => {
             // An exact number is a constant rational expression (e.g. "-1.5", "-3/2").
             let base = ctx.content_start(v);
-            let ast = parse_expr(s).map_err(|e| ctx.err_at(base + e.offset, format!("{what}: {}", e.message)))?;
+            let ast = parse_expr(s)
+                .map_err(|e| ctx.err_at(base + e.offset, format!("{what}: {}", e.message)))?;
             if let Some((m, off)) = ast.names().first() {
-                return Err(ctx.err_at(base + off, format!("{what}: expected an exact number, found the name `{m}`")));
+                return Err(ctx.err_at(
+                    base + off,
+                    format!("{what}: expected an exact number, found the name `{m}`"),
+                ));
             }
             let mut pool = Pool::new();
             let id = lower(&mut pool, &ast, &|_| None);
@@ -817,8 +1039,19 @@ fn exact_number(ctx: &Ctx, v: &Spanned<toml::Value>, what: &str) -> Result<BigRa
                 .map_err(|_| ctx.err_at(base, format!("{what}: expected an exact rational number")))
         }
         toml::Value::Integer(n) => Ok(BigRational::from_integer((*n).into())),
-        toml::Value::Float(_) => Err(ctx.err(v, format!("{what}: TOML floats are not exact; write the number as a string, e.g. \"1.5\""))),
-        other => Err(ctx.err(v, format!("{what}: expected an exact number, found a {}", other.type_str()))),
+        toml::Value::Float(_) => Err(ctx.err(
+            v,
+            format!(
+                "{what}: TOML floats are not exact; write the number as a string, e.g. \"1.5\""
+            ),
+        )),
+        other => Err(ctx.err(
+            v,
+            format!(
+                "{what}: expected an exact number, found a {}",
+                other.type_str()
+            ),
+        )),
     }
 }
 
@@ -831,13 +1064,17 @@ fn expr_in_scope(
     what: &str,
 ) -> Result<Id, ProblemError> {
     let base = ctx.content_start(src);
-    let ast = parse_expr(src.get_ref()).map_err(|e| ctx.err_at(base + e.offset, format!("{what}: {}", e.message)))?;
+    let ast = parse_expr(src.get_ref())
+        .map_err(|e| ctx.err_at(base + e.offset, format!("{what}: {}", e.message)))?;
     for (m, off) in ast.names() {
         if !scope.contains_key(m) && !params.contains_key(m) {
             return Err(ctx.err_at(base + off, format!("unknown name `{m}` in {what}")));
         }
     }
-    let vars: HashMap<String, Id> = scope.iter().map(|(k, &v)| (k.clone(), pool.var(v))).collect();
+    let vars: HashMap<String, Id> = scope
+        .iter()
+        .map(|(k, &v)| (k.clone(), pool.var(v)))
+        .collect();
     let env = |s: &str| vars.get(s).copied().or_else(|| params.get(s).copied());
     Ok(lower(pool, &ast, &env))
 }

@@ -63,7 +63,10 @@ impl Tree {
 
     /// Number of leaves.
     pub fn leaves(&self) -> usize {
-        self.entries.iter().filter(|e| matches!(e, Entry::Leaf(_))).count()
+        self.entries
+            .iter()
+            .filter(|e| matches!(e, Entry::Leaf(_)))
+            .count()
     }
 
     /// Leaves per method: (natural, centered, taylor2).
@@ -127,7 +130,12 @@ pub struct ProverOptions {
 
 impl Default for ProverOptions {
     fn default() -> Self {
-        ProverOptions { max_leaves: 200_000, max_depth: 60, fail_fast: false, slack: 0.0 }
+        ProverOptions {
+            max_leaves: 200_000,
+            max_depth: 60,
+            fail_fast: false,
+            slack: 0.0,
+        }
     }
 }
 
@@ -161,12 +169,18 @@ impl<'q> Compiled<'q> {
             }
             Tape::new(&pool, &ids)
         });
-        let root_width = q
-            .bx
-            .iter()
-            .map(|[lo, hi]| (hi - lo).to_f64().unwrap_or(1.0).max(0.0))
-            .collect();
-        Compiled { q, n, g, g_grad, hess, root_width }
+        let root_width =
+            q.bx.iter()
+                .map(|[lo, hi]| (hi - lo).to_f64().unwrap_or(1.0).max(0.0))
+                .collect();
+        Compiled {
+            q,
+            n,
+            g,
+            g_grad,
+            hess,
+            root_width,
+        }
     }
 }
 
@@ -199,7 +213,9 @@ struct Search<'a, 'q> {
 
 impl Search<'_, '_> {
     fn natural(&mut self, x: &[Interval]) -> Interval {
-        self.c.g.eval_interval_into(x, &mut self.work, &mut self.out);
+        self.c
+            .g
+            .eval_interval_into(x, &mut self.work, &mut self.out);
         self.out[0]
     }
 
@@ -207,10 +223,17 @@ impl Search<'_, '_> {
         let n = self.c.n;
         // Mean value form around the exact midpoint m (enclosed by intervals).
         let two = BigRational::from_integer(BigInt::from(2));
-        let m: Vec<Interval> = bx.iter().map(|[lo, hi]| Interval::from_rational(&((lo + hi) / &two))).collect();
-        self.c.g_grad.eval_interval_into(&m, &mut self.work, &mut self.out);
+        let m: Vec<Interval> = bx
+            .iter()
+            .map(|[lo, hi]| Interval::from_rational(&((lo + hi) / &two)))
+            .collect();
+        self.c
+            .g_grad
+            .eval_interval_into(&m, &mut self.work, &mut self.out);
         let gm = self.out[0];
-        self.c.g_grad.eval_interval_into(x, &mut self.work, &mut self.out);
+        self.c
+            .g_grad
+            .eval_interval_into(x, &mut self.work, &mut self.out);
         let mut acc = gm;
         for j in 0..n {
             acc = acc + self.out[1 + j] * (x[j] - m[j]);
@@ -294,7 +317,9 @@ impl Search<'_, '_> {
             self.leaf(Method::Natural);
             return;
         }
-        let contains_origin = bx.iter().all(|[lo, hi]| !lo.is_positive() && !hi.is_negative());
+        let contains_origin = bx
+            .iter()
+            .all(|[lo, hi]| !lo.is_positive() && !hi.is_negative());
         if self.c.q.taylor2 && contains_origin && self.taylor2(&x) {
             self.leaf(Method::Taylor2);
             return;
@@ -326,7 +351,8 @@ impl Search<'_, '_> {
         }
         let too_deep = depth >= self.opts.max_depth || self.leaves >= self.opts.max_leaves;
         let Some(j) = best.filter(|_| !too_deep) else {
-            self.unproved.push((x.iter().map(|i| [i.lo(), i.hi()]).collect(), g));
+            self.unproved
+                .push((x.iter().map(|i| [i.lo(), i.hi()]).collect(), g));
             self.leaves += 1;
             self.tree.entries.push(Entry::Leaf(Method::Natural));
             if self.opts.fail_fast || self.unproved.len() > 1000 {
@@ -336,7 +362,10 @@ impl Search<'_, '_> {
         };
         let two = BigRational::from_integer(BigInt::from(2));
         let at = split_point(&bx[j][0], &bx[j][1], &two);
-        self.tree.entries.push(Entry::Split { var: j, at: at.clone() });
+        self.tree.entries.push(Entry::Split {
+            var: j,
+            at: at.clone(),
+        });
         let saved = bx[j].clone();
         bx[j] = [saved[0].clone(), at.clone()];
         self.rec(bx, depth + 1);
@@ -423,7 +452,10 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
         } else {
             format!("depth limit {} reached", opts.max_depth)
         };
-        return Verdict::Inconclusive { unproved: s.unproved, reason };
+        return Verdict::Inconclusive {
+            unproved: s.unproved,
+            reason,
+        };
     }
     Verdict::Certified(s.tree)
 }

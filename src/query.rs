@@ -42,12 +42,23 @@ impl Query {
 
 /// X_i = s·D_i.
 pub fn node_box(problem: &Problem, i: usize, scale: &BigRational) -> QBox {
-    problem.nodes[i].domain.iter().map(|[lo, hi]| [lo * scale, hi * scale]).collect()
+    problem.nodes[i]
+        .domain
+        .iter()
+        .map(|[lo, hi]| [lo * scale, hi * scale])
+        .collect()
 }
 
 /// Import node `i`'s dynamics f_i(x, c, v) into `pool` with the given images of its
 /// states, inputs and secondary inputs.
-fn dynamics(problem: &Problem, i: usize, pool: &mut Pool, states: &HashMap<u32, Id>, inputs: &[Id], secondary: &[Id]) -> Vec<Id> {
+fn dynamics(
+    problem: &Problem,
+    i: usize,
+    pool: &mut Pool,
+    states: &HashMap<u32, Id>,
+    inputs: &[Id],
+    secondary: &[Id],
+) -> Vec<Id> {
     let node = &problem.nodes[i];
     let mut out = Vec::new();
     for &d in &node.dynamics {
@@ -66,12 +77,23 @@ fn dynamics(problem: &Problem, i: usize, pool: &mut Pool, states: &HashMap<u32, 
 }
 
 /// Σ of the given coupling terms (in state form), per input of node `i`.
-fn input_sums(problem: &Problem, i: usize, terms: &[usize], pool: &mut Pool, states: &HashMap<u32, Id>) -> Result<Vec<Id>, String> {
-    let mut sums: Vec<Id> = (0..problem.nodes[i].inputs.len()).map(|_| pool.zero()).collect();
+fn input_sums(
+    problem: &Problem,
+    i: usize,
+    terms: &[usize],
+    pool: &mut Pool,
+    states: &HashMap<u32, Id>,
+) -> Result<Vec<Id>, String> {
+    let mut sums: Vec<Id> = (0..problem.nodes[i].inputs.len())
+        .map(|_| pool.zero())
+        .collect();
     for &t in terms {
         let c = &problem.couplings[t];
         if c.feeds.0 != i {
-            return Err(format!("term {} does not feed node {}", c.name, problem.nodes[i].name));
+            return Err(format!(
+                "term {} does not feed node {}",
+                c.name, problem.nodes[i].name
+            ));
         }
         let mut memo = HashMap::new();
         let mut missing = None;
@@ -86,7 +108,10 @@ fn input_sums(problem: &Problem, i: usize, terms: &[usize], pool: &mut Pool, sta
         };
         let e = pool.import(&problem.pool, c.phi_states, &mut sub, &mut memo);
         if let Some(v) = missing {
-            return Err(format!("term {} reads {}, which is not a coordinate of this query", c.name, problem.vars[v as usize].name));
+            return Err(format!(
+                "term {} reads {}, which is not a coordinate of this query",
+                c.name, problem.vars[v as usize].name
+            ));
         }
         sums[c.feeds.1] = pool.add(sums[c.feeds.1], e);
     }
@@ -140,22 +165,90 @@ fn minus_lie(pool: &mut Pool, storage: &Storage, x_vars: &[u32], f: &[Id]) -> Id
     pool.neg(s)
 }
 
-/// The exact-mode (C2) query of piece `terms` of node `i` (certificates/README.md).
-#[allow(clippy::too_many_arguments)]
-pub fn c2_exact_piece(
+/// The vector field of a (C2) query: F(z) over the query coordinates z, with the
+/// positions of the node's own states among them.
+#[derive(Clone, Debug)]
+pub struct Field {
+    /// Expressions; variables 0..n are the coordinates.
+    pub pool: Pool,
+    /// F, one entry per state of the node.
+    pub f: Vec<Id>,
+    /// The coordinates holding the node's states x_i.
+    pub x_vars: Vec<u32>,
+    /// The query box.
+    pub bx: QBox,
+    /// Coordinate names.
+    pub names: Vec<String>,
+}
+
+impl Field {
+    /// Number of coordinates.
+    pub fn dim(&self) -> usize {
+        self.bx.len()
+    }
+
+    /// ∂F/∂z at z = 0 (rows: states, columns: coordinates), in f64.
+    pub fn jacobian_at_origin(&self) -> Vec<Vec<f64>> {
+        let mut pool = self.pool.clone();
+        let n = self.dim();
+        let ids: Vec<Id> = self
+            .f
+            .iter()
+            .flat_map(|&fj| (0..n as u32).map(move |k| (fj, k)))
+            .collect::<Vec<_>>()
+            .into_iter()
+            .map(|(fj, k)| pool.deriv(fj, k))
+            .collect();
+        let v = crate::expr::Tape::new(&pool, &ids).eval_f64(&vec![0.0; n]);
+        v.chunks(n).map(|c| c.to_vec()).collect()
+    }
+
+    /// The query G = zᵀQz − ∇V(x)·F(z).
+    pub fn c2_query(&self, label: String, storage: &Storage, q: &QMat) -> Result<Query, String> {
+        let n = self.dim();
+        if q.len() != n || q.iter().any(|r| r.len() != n) {
+            return Err(format!("{label}: Q must be {n}x{n}"));
+        }
+        let mut pool = self.pool.clone();
+        let z: Vec<Id> = (0..n as u32).map(|k| pool.var(k)).collect();
+        let qf = quad_form(&mut pool, q, &z);
+        let ml = minus_lie(&mut pool, storage, &self.x_vars, &self.f);
+        let g = pool.add(qf, ml);
+        Ok(Query {
+            label,
+            pool,
+            g,
+            bx: self.bx.clone(),
+            strict: false,
+            taylor2: true,
+            names: self.names.clone(),
+        })
+    }
+}
+
+/// The neighbours N_p read by the terms of a piece of node `i` (increasing, without i).
+pub fn piece_neighbours(problem: &Problem, i: usize, terms: &[usize]) -> Vec<usize> {
+    let mut np: Vec<usize> = terms
+        .iter()
+        .flat_map(|&t| problem.couplings[t].nodes_read())
+        .filter(|&k| k != i)
+        .collect();
+    np.sort_unstable();
+    np.dedup();
+    np
+}
+
+/// The exact-mode field of a (C2) piece of node `i` (certificates/README.md): z = [u_p; x_i],
+/// F_p = w f_i(x, 0, v) + f_i(x, c_p(z), v) − f_i(x, 0, v), v = K x.
+pub fn piece_field(
     problem: &Problem,
     i: usize,
-    piece: usize,
-    storage: &Storage,
     gain: &QMat,
     terms: &[usize],
     drift: &BigRational,
-    q: &QMat,
     scale: &BigRational,
-) -> Result<Query, String> {
-    let mut np: Vec<usize> = terms.iter().flat_map(|&t| problem.couplings[t].nodes_read()).filter(|&k| k != i).collect();
-    np.sort_unstable();
-    np.dedup();
+) -> Result<Field, String> {
+    let np = piece_neighbours(problem, i, terms);
     let mut pool = Pool::new();
     let mut states: HashMap<u32, Id> = HashMap::new();
     let mut bx = QBox::new();
@@ -177,10 +270,6 @@ pub fn c2_exact_piece(
         bx.push(node_box(problem, i, scale)[j].clone());
         next += 1;
     }
-    let n = next as usize;
-    if q.len() != n || q.iter().any(|r| r.len() != n) {
-        return Err(format!("Q of piece {piece} of node {} must be {n}x{n}", problem.nodes[i].name));
-    }
     let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
     let v = gain_times(&mut pool, gain, &x);
     let cp = input_sums(problem, i, terms, &mut pool, &states)?;
@@ -188,7 +277,7 @@ pub fn c2_exact_piece(
     let f_c = dynamics(problem, i, &mut pool, &states, &cp, &v);
     let f_0 = dynamics(problem, i, &mut pool, &states, &zeros, &v);
     let w = pool.constant(drift.clone());
-    let fp: Vec<Id> = f_c
+    let f: Vec<Id> = f_c
         .iter()
         .zip(&f_0)
         .map(|(&fc, &f0)| {
@@ -197,11 +286,80 @@ pub fn c2_exact_piece(
             pool.add(wf0, d)
         })
         .collect();
-    let z: Vec<Id> = (0..n as u32).map(|k| pool.var(k)).collect();
-    let qf = quad_form(&mut pool, q, &z);
-    let ml = minus_lie(&mut pool, storage, &x_vars, &fp);
-    let g = pool.add(qf, ml);
-    Ok(Query { label: format!("node {} c2[{piece}]", problem.nodes[i].name), pool, g, bx, strict: false, taylor2: true, names })
+    Ok(Field {
+        pool,
+        f,
+        x_vars,
+        bx,
+        names,
+    })
+}
+
+/// The field of node `i` with free inputs u ∈ U (linearized and bounded modes):
+/// z = [u; x], F = f_i(x, u, Kx).
+pub fn free_input_field(
+    problem: &Problem,
+    i: usize,
+    gain: &QMat,
+    input_box: &QBox,
+    scale: &BigRational,
+) -> Result<Field, String> {
+    let node = &problem.nodes[i];
+    let nu = node.inputs.len();
+    if input_box.len() != nu {
+        return Err(format!(
+            "input box of node {} needs {nu} entries",
+            node.name
+        ));
+    }
+    let mut pool = Pool::new();
+    let mut names: Vec<String> = node
+        .inputs
+        .iter()
+        .map(|&v| problem.vars[v as usize].name.clone())
+        .collect();
+    let u: Vec<Id> = (0..nu as u32).map(|k| pool.var(k)).collect();
+    let mut states = HashMap::new();
+    let mut x_vars = Vec::new();
+    for (j, &s) in node.states.iter().enumerate() {
+        let k = (nu + j) as u32;
+        states.insert(s, pool.var(k));
+        x_vars.push(k);
+        names.push(problem.vars[s as usize].name.clone());
+    }
+    let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
+    let v = gain_times(&mut pool, gain, &x);
+    let f = dynamics(problem, i, &mut pool, &states, &u, &v);
+    let mut bx = input_box.clone();
+    bx.extend(node_box(problem, i, scale));
+    Ok(Field {
+        pool,
+        f,
+        x_vars,
+        bx,
+        names,
+    })
+}
+
+/// The exact-mode (C2) query of piece `piece` of node `i`.
+#[allow(clippy::too_many_arguments)]
+pub fn c2_exact_piece(
+    problem: &Problem,
+    i: usize,
+    piece: usize,
+    storage: &Storage,
+    gain: &QMat,
+    terms: &[usize],
+    drift: &BigRational,
+    q: &QMat,
+    scale: &BigRational,
+) -> Result<Query, String> {
+    let field = piece_field(problem, i, gain, terms, drift, scale)?;
+    field.c2_query(
+        format!("node {} c2[{piece}]", problem.nodes[i].name),
+        storage,
+        q,
+    )
 }
 
 /// The (C2) query of node `i` with free inputs u ∈ U (linearized and bounded modes):
@@ -215,38 +373,21 @@ pub fn c2_free_input(
     input_box: &QBox,
     scale: &BigRational,
 ) -> Result<Query, String> {
-    let node = &problem.nodes[i];
-    let nu = node.inputs.len();
-    let mut pool = Pool::new();
-    let mut names: Vec<String> = node.inputs.iter().map(|&v| problem.vars[v as usize].name.clone()).collect();
-    let u: Vec<Id> = (0..nu as u32).map(|k| pool.var(k)).collect();
-    let mut states = HashMap::new();
-    let mut x_vars = Vec::new();
-    for (j, &s) in node.states.iter().enumerate() {
-        let k = (nu + j) as u32;
-        states.insert(s, pool.var(k));
-        x_vars.push(k);
-        names.push(problem.vars[s as usize].name.clone());
-    }
-    let n = nu + node.states.len();
-    if r.len() != n || r.iter().any(|row| row.len() != n) || input_box.len() != nu {
-        return Err(format!("supply or input box of node {} has the wrong size", node.name));
-    }
-    let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
-    let v = gain_times(&mut pool, gain, &x);
-    let f = dynamics(problem, i, &mut pool, &states, &u, &v);
-    let z: Vec<Id> = (0..n as u32).map(|k| pool.var(k)).collect();
-    let qf = quad_form(&mut pool, r, &z);
-    let ml = minus_lie(&mut pool, storage, &x_vars, &f);
-    let g = pool.add(qf, ml);
-    let mut bx = input_box.clone();
-    bx.extend(node_box(problem, i, scale));
-    Ok(Query { label: format!("node {} c2[0]", node.name), pool, g, bx, strict: false, taylor2: true, names })
+    let field = free_input_field(problem, i, gain, input_box, scale)?;
+    field.c2_query(format!("node {} c2[0]", problem.nodes[i].name), storage, r)
 }
 
 /// The (C3) query of node `i`, state `j`, lower (`upper = false`) or upper face:
 /// V_i(x) − c > 0 on the face.
-pub fn c3_face(problem: &Problem, i: usize, j: usize, upper: bool, storage: &Storage, c: &BigRational, scale: &BigRational) -> Query {
+pub fn c3_face(
+    problem: &Problem,
+    i: usize,
+    j: usize,
+    upper: bool,
+    storage: &Storage,
+    c: &BigRational,
+    scale: &BigRational,
+) -> Query {
     let node = &problem.nodes[i];
     let mut pool = Pool::new();
     let x: Vec<Id> = (0..node.states.len() as u32).map(|k| pool.var(k)).collect();
@@ -254,11 +395,27 @@ pub fn c3_face(problem: &Problem, i: usize, j: usize, upper: bool, storage: &Sto
     let cc = pool.constant(c.clone());
     let g = pool.sub(v, cc);
     let mut bx = node_box(problem, i, scale);
-    let b = if upper { bx[j][1].clone() } else { bx[j][0].clone() };
+    let b = if upper {
+        bx[j][1].clone()
+    } else {
+        bx[j][0].clone()
+    };
     bx[j] = [b.clone(), b];
-    let names = node.states.iter().map(|&s| problem.vars[s as usize].name.clone()).collect();
+    let names = node
+        .states
+        .iter()
+        .map(|&s| problem.vars[s as usize].name.clone())
+        .collect();
     let face = 2 * j + usize::from(upper);
-    Query { label: format!("node {} c3[{face}]", node.name), pool, g, bx, strict: true, taylor2: false, names }
+    Query {
+        label: format!("node {} c3[{face}]", node.name),
+        pool,
+        g,
+        bx,
+        strict: true,
+        taylor2: false,
+        names,
+    }
 }
 
 /// The distinct outputs read by the terms feeding input `j` of node `i`, ordered by
@@ -277,7 +434,14 @@ pub fn outputs_read_by_input(problem: &Problem, i: usize, j: usize) -> Vec<(usiz
 
 /// The (C4) query of bounded mode for input `j` of node `i`: upper: hi − c_ij ≥ 0, lower:
 /// c_ij − lo ≥ 0, over the outputs the input's terms read (y = x).
-pub fn c4_bound(problem: &Problem, i: usize, j: usize, upper: bool, bound: &BigRational, scale: &BigRational) -> Result<Query, String> {
+pub fn c4_bound(
+    problem: &Problem,
+    i: usize,
+    j: usize,
+    upper: bool,
+    bound: &BigRational,
+    scale: &BigRational,
+) -> Result<Query, String> {
     let outs = outputs_read_by_input(problem, i, j);
     let mut pool = Pool::new();
     let mut states = HashMap::new();
@@ -289,22 +453,50 @@ pub fn c4_bound(problem: &Problem, i: usize, j: usize, upper: bool, bound: &BigR
         bx.push(node_box(problem, nd, scale)[o].clone());
         names.push(problem.vars[s as usize].name.clone());
     }
-    let terms: Vec<usize> = (0..problem.couplings.len()).filter(|&t| problem.couplings[t].feeds == (i, j)).collect();
+    let terms: Vec<usize> = (0..problem.couplings.len())
+        .filter(|&t| problem.couplings[t].feeds == (i, j))
+        .collect();
     let sums = input_sums(problem, i, &terms, &mut pool, &states)?;
     let b = pool.constant(bound.clone());
-    let g = if upper { pool.sub(b, sums[j]) } else { pool.sub(sums[j], b) };
+    let g = if upper {
+        pool.sub(b, sums[j])
+    } else {
+        pool.sub(sums[j], b)
+    };
     let entry = 2 * j + usize::from(!upper);
-    Ok(Query { label: format!("node {} c4[{entry}]", problem.nodes[i].name), pool, g, bx, strict: false, taylor2: false, names })
+    Ok(Query {
+        label: format!("node {} c4[{entry}]", problem.nodes[i].name),
+        pool,
+        g,
+        bx,
+        strict: false,
+        taylor2: false,
+        names,
+    })
 }
 
 /// The (C6) query of coupling term `t`: γ² − Σ_j (∂φ/∂w_j(w) − J_j)² ≥ 0 on W_t.
-pub fn c6_term(problem: &Problem, t: usize, jrow: &[BigRational], gamma: &BigRational, scale: &BigRational) -> Result<Query, String> {
+pub fn c6_term(
+    problem: &Problem,
+    t: usize,
+    jrow: &[BigRational],
+    gamma: &BigRational,
+    scale: &BigRational,
+) -> Result<Query, String> {
     let c = &problem.couplings[t];
     if jrow.len() != c.args.len() {
-        return Err(format!("J of term {} needs {} entries", c.name, c.args.len()));
+        return Err(format!(
+            "J of term {} needs {} entries",
+            c.name,
+            c.args.len()
+        ));
     }
     let mut src = problem.pool.clone();
-    let grads: Vec<Id> = c.args.iter().map(|a| src.deriv(c.phi_args, a.var)).collect();
+    let grads: Vec<Id> = c
+        .args
+        .iter()
+        .map(|a| src.deriv(c.phi_args, a.var))
+        .collect();
     let mut pool = Pool::new();
     let amap: HashMap<u32, usize> = c.args.iter().enumerate().map(|(k, a)| (a.var, k)).collect();
     let mut terms = Vec::new();
@@ -324,7 +516,19 @@ pub fn c6_term(problem: &Problem, t: usize, jrow: &[BigRational], gamma: &BigRat
     let s = pool.sum(&terms);
     let g2 = pool.constant(gamma * gamma);
     let g = pool.sub(g2, s);
-    let bx = c.args.iter().map(|a| node_box(problem, a.output.0, scale)[a.output.1].clone()).collect();
+    let bx = c
+        .args
+        .iter()
+        .map(|a| node_box(problem, a.output.0, scale)[a.output.1].clone())
+        .collect();
     let names = c.args.iter().map(|a| a.name.clone()).collect();
-    Ok(Query { label: format!("bounded term {}", c.name), pool, g, bx, strict: false, taylor2: false, names })
+    Ok(Query {
+        label: format!("bounded term {}", c.name),
+        pool,
+        g,
+        bx,
+        strict: false,
+        taylor2: false,
+        names,
+    })
 }

@@ -800,12 +800,6 @@ impl AffMat {
         out
     }
 
-    fn model(&self) -> u64 {
-        self.data
-            .iter()
-            .fold(NO_MODEL, |m, e| join_model(m, e.model))
-    }
-
     fn max_abs(&self) -> f64 {
         self.data.iter().fold(0.0, |m, e| m.max(e.max_abs()))
     }
@@ -1224,8 +1218,11 @@ impl Sdp {
         for e in &x.data {
             self.check_expr(e, "frobenius distance objective")?;
         }
-        let mut quad = self.quad.clone();
-        let mut affine: Vec<AffExpr> = Vec::with_capacity(x.data.len() + 1);
+        // Contributions are collected first and merged only if all are finite, so a
+        // failed call leaves the model unchanged.
+        let mut quad: Vec<((usize, usize), f64)> = Vec::new();
+        let mut affine: Vec<AffExpr> = Vec::with_capacity(x.data.len() + 2);
+        affine.push(self.quad_affine.clone());
         let mut constant = 0.0;
         for i in 0..x.rows {
             for j in 0..x.cols {
@@ -1234,7 +1231,7 @@ impl Sdp {
                 for (p, &(ip, gp)) in e.terms.iter().enumerate() {
                     for &(iq, gq) in &e.terms[p..] {
                         // ip ≤ iq (terms are sorted): upper-triangle entry (row ip, col iq).
-                        *quad.entry((iq, ip)).or_insert(0.0) += 2.0 * gp * gq;
+                        quad.push(((iq, ip), 2.0 * gp * gq));
                     }
                 }
                 let mut lin = e.clone();
@@ -1243,16 +1240,14 @@ impl Sdp {
                 constant += c * c;
             }
         }
-        if !constant.is_finite() || quad.values().any(|v| !v.is_finite()) {
-            return Err(SdpError::NonFinite("frobenius distance objective"));
-        }
-        affine.push(self.quad_affine.clone());
         affine.push(AffExpr::constant(constant));
         let quad_affine = AffExpr::lin_comb(affine.iter().map(|e| (1.0, e)));
-        if !quad_affine.is_finite() {
+        if !quad_affine.is_finite() || quad.iter().any(|(_, v)| !v.is_finite()) {
             return Err(SdpError::NonFinite("frobenius distance objective"));
         }
-        self.quad = quad;
+        for (key, v) in quad {
+            *self.quad.entry(key).or_insert(0.0) += v;
+        }
         self.quad_affine = quad_affine;
         Ok(())
     }

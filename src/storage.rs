@@ -34,19 +34,27 @@ pub enum Storage {
 
 /// Matrix to wire strings.
 pub fn mat_to_wire(m: &QMat) -> Vec<Vec<String>> {
-    m.iter().map(|r| r.iter().map(format_rational).collect()).collect()
+    m.iter()
+        .map(|r| r.iter().map(format_rational).collect())
+        .collect()
 }
 
 /// Wire strings to a matrix.
 pub fn mat_from_wire(m: &[Vec<String>]) -> Result<QMat, String> {
     m.iter()
-        .map(|r| r.iter().map(|s| parse_rational(s).map_err(|e| format!("`{s}`: {e}"))).collect())
+        .map(|r| {
+            r.iter()
+                .map(|s| parse_rational(s).map_err(|e| format!("`{s}`: {e}")))
+                .collect()
+        })
         .collect()
 }
 
 /// An f64 copy of a rational matrix.
 pub fn mat_f64(m: &QMat) -> Vec<Vec<f64>> {
-    m.iter().map(|r| r.iter().map(|q| q.to_f64().unwrap_or(f64::NAN)).collect()).collect()
+    m.iter()
+        .map(|r| r.iter().map(|q| q.to_f64().unwrap_or(f64::NAN)).collect())
+        .collect()
 }
 
 impl Storage {
@@ -121,7 +129,10 @@ impl Storage {
         }
         if let Storage::Neural { w1, w2, .. } = self {
             let (w1, w2) = (mat_f64(w1), mat_f64(w2));
-            let t: Vec<f64> = w1.iter().map(|r| r.iter().zip(x).map(|(a, b)| a * b).sum::<f64>().tanh()).collect();
+            let t: Vec<f64> = w1
+                .iter()
+                .map(|r| r.iter().zip(x).map(|(a, b)| a * b).sum::<f64>().tanh())
+                .collect();
             for r in &w2 {
                 let a: f64 = r.iter().zip(&t).map(|(a, b)| a * b).sum();
                 v += a * a;
@@ -134,19 +145,25 @@ impl Storage {
     pub fn to_wire(&self) -> StorageCert {
         match self {
             Storage::Quadratic { p } => StorageCert::Quadratic { p: mat_to_wire(p) },
-            Storage::Neural { w1, w2, p } => {
-                StorageCert::Neural { w1: mat_to_wire(w1), w2: mat_to_wire(w2), p: mat_to_wire(p) }
-            }
+            Storage::Neural { w1, w2, p } => StorageCert::Neural {
+                w1: mat_to_wire(w1),
+                w2: mat_to_wire(w2),
+                p: mat_to_wire(p),
+            },
         }
     }
 
     /// From the wire form.
     pub fn from_wire(w: &StorageCert) -> Result<Storage, String> {
         Ok(match w {
-            StorageCert::Quadratic { p } => Storage::Quadratic { p: mat_from_wire(p)? },
-            StorageCert::Neural { w1, w2, p } => {
-                Storage::Neural { w1: mat_from_wire(w1)?, w2: mat_from_wire(w2)?, p: mat_from_wire(p)? }
-            }
+            StorageCert::Quadratic { p } => Storage::Quadratic {
+                p: mat_from_wire(p)?,
+            },
+            StorageCert::Neural { w1, w2, p } => Storage::Neural {
+                w1: mat_from_wire(w1)?,
+                w2: mat_from_wire(w2)?,
+                p: mat_from_wire(p)?,
+            },
         })
     }
 }

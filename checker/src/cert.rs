@@ -1,0 +1,271 @@
+//! Certificate domain types, and `interp_*`: wire → exact values. A failure here is a
+//! malformed certificate (exit 2) and names the JSON field.
+
+use crate::num::{parse_q, Q};
+use crate::wire::*;
+
+/// Interconnection mode (docs/design.md §3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Mode {
+    /// u_i = neighbours' outputs; the true network.
+    Exact,
+    /// u = M y; only the linearised network.
+    Linearized,
+    /// u = c(y) bounded around M y; the true network.
+    Bounded,
+}
+
+/// A dense exact matrix (dimensions are checked against the problem later).
+pub type Mat = Vec<Vec<Q>>;
+/// An exact box.
+pub type QBox = Vec<(Q, Q)>;
+
+/// A leaf method.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// `N`
+    Natural,
+    /// `C`
+    Centered,
+    /// `T`
+    Taylor2,
+}
+
+/// One preorder tree entry.
+#[derive(Clone, Debug)]
+pub enum Token {
+    /// `S j p`.
+    Split(usize, Q),
+    /// A leaf.
+    Leaf(Method),
+}
+
+/// A query box and its tree.
+#[derive(Debug)]
+pub struct Proof {
+    /// The box as written.
+    pub bx: QBox,
+    /// The tree entries.
+    pub tree: Vec<Token>,
+}
+
+/// V_i.
+#[derive(Debug)]
+pub enum Storage {
+    /// xᵀPx.
+    Quadratic {
+        /// P
+        p: Mat,
+    },
+    /// |W2 tanh(W1 x)|² + xᵀPx.
+    Neural {
+        /// W1
+        w1: Mat,
+        /// W2
+        w2: Mat,
+        /// P
+        p: Mat,
+    },
+}
+
+impl Storage {
+    /// The P matrix.
+    pub fn p(&self) -> &Mat {
+        match self {
+            Storage::Quadratic { p } | Storage::Neural { p, .. } => p,
+        }
+    }
+}
+
+/// A (C2) piece.
+#[derive(Debug)]
+pub struct Piece {
+    /// Term names.
+    pub terms: Vec<String>,
+    /// w_p.
+    pub drift: Q,
+    /// Q_p.
+    pub q: Mat,
+    /// Box and tree.
+    pub proof: Proof,
+}
+
+/// Per-node certificate data.
+#[derive(Debug)]
+pub struct NodeCert {
+    /// Name.
+    pub name: String,
+    /// V_i.
+    pub storage: Storage,
+    /// α_i.
+    pub alpha: Q,
+    /// K_i.
+    pub gain: Mat,
+    /// R_i.
+    pub supply: Mat,
+    /// U_i.
+    pub input_box: Option<QBox>,
+    /// (C2).
+    pub c2: Vec<Piece>,
+    /// (C3).
+    pub c3: Vec<Proof>,
+    /// (C4).
+    pub c4: Vec<Proof>,
+}
+
+/// A (C6) entry.
+#[derive(Debug)]
+pub struct TermBound {
+    /// Term name.
+    pub name: String,
+    /// J_k.
+    pub j: Vec<Q>,
+    /// γ_k.
+    pub gamma: Q,
+    /// τ_k.
+    pub tau: Q,
+    /// W_k and tree.
+    pub proof: Proof,
+}
+
+/// A whole certificate, numbers exact.
+#[derive(Debug)]
+pub struct Cert {
+    /// problem.name.
+    pub problem_name: String,
+    /// problem.sha256.
+    pub sha256: String,
+    /// mode.
+    pub mode: Mode,
+    /// s.
+    pub scale: Q,
+    /// c.
+    pub level: Q,
+    /// ε.
+    pub epsilon: Q,
+    /// Nodes.
+    pub nodes: Vec<NodeCert>,
+    /// linearized.M.
+    pub lin_m: Option<Mat>,
+    /// bounded.terms.
+    pub bounded: Option<Vec<TermBound>>,
+    /// lmi.order.
+    pub order: Vec<u64>,
+    /// lmi.pivots.
+    pub pivots: Vec<Q>,
+}
+
+fn num(s: &str, at: &str) -> Result<Q, String> {
+    parse_q(s).map_err(|e| format!("{at}: {e}"))
+}
+fn mat(m: &WMat, at: &str) -> Result<Mat, String> {
+    m.iter().enumerate().map(|(i, r)| r.iter().enumerate().map(|(j, x)| num(x, &format!("{at}[{i}][{j}]"))).collect()).collect()
+}
+fn qbox(b: &WBox, at: &str) -> Result<QBox, String> {
+    b.iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
+}
+
+/// Parses one tree entry: `S j p`, `N`, `C` or `T`.
+pub fn interp_token(t: &str) -> Result<Token, String> {
+    match t {
+        "N" => return Ok(Token::Leaf(Method::Natural)),
+        "C" => return Ok(Token::Leaf(Method::Centered)),
+        "T" => return Ok(Token::Leaf(Method::Taylor2)),
+        _ => {}
+    }
+    let parts: Vec<&str> = t.split(' ').collect();
+    match parts.as_slice() {
+        ["S", j, p] if !j.is_empty() && j.len() <= 9 && j.bytes().all(|b| b.is_ascii_digit()) => {
+            let j = j.parse::<usize>().map_err(|e| e.to_string())?;
+            Ok(Token::Split(j, parse_q(p)?))
+        }
+        _ => Err(format!("bad tree entry {:?} (expected \"S j p\", \"N\", \"C\" or \"T\")", t.chars().take(60).collect::<String>())),
+    }
+}
+
+fn proof(b: &WBox, tree: &[String], at: &str) -> Result<Proof, String> {
+    let tree = tree.iter().enumerate().map(|(i, t)| interp_token(t).map_err(|e| format!("{at}.tree[{i}]: {e}"))).collect::<Result<_, _>>()?;
+    Ok(Proof { bx: qbox(b, &format!("{at}.box"))?, tree })
+}
+
+/// Wire → domain. Errors name the JSON field.
+pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
+    if w.format_version != 1 {
+        return Err(format!("format_version: expected 1, got {}", w.format_version));
+    }
+    let h = &w.problem.sha256;
+    if h.len() != 64 || !h.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
+        return Err("problem.sha256: expected 64 lowercase hex digits".into());
+    }
+    let mode = match w.mode.as_str() {
+        "exact" => Mode::Exact,
+        "linearized" => Mode::Linearized,
+        "bounded" => Mode::Bounded,
+        m => return Err(format!("mode: unknown mode {m:?} (expected exact, linearized or bounded)")),
+    };
+    let mut nodes = Vec::new();
+    for (i, n) in w.nodes.iter().enumerate() {
+        let at = format!("nodes[{i}]");
+        let s = &n.storage;
+        let p = mat(&s.p, &format!("{at}.storage.P"))?;
+        let storage = match (s.kind.as_str(), &s.w1, &s.w2) {
+            ("quadratic", None, None) => Storage::Quadratic { p },
+            ("neural", Some(w1), Some(w2)) => Storage::Neural { w1: mat(w1, &format!("{at}.storage.W1"))?, w2: mat(w2, &format!("{at}.storage.W2"))?, p },
+            ("quadratic" | "neural", _, _) => return Err(format!("{at}.storage: a quadratic storage has only P; a neural one has W1, W2 and P")),
+            (k, _, _) => return Err(format!("{at}.storage.type: unknown type {k:?}")),
+        };
+        let c2 = n
+            .c2
+            .iter()
+            .enumerate()
+            .map(|(k, pc)| {
+                let a = format!("{at}.c2[{k}]");
+                Ok(Piece { terms: pc.terms.clone(), drift: num(&pc.drift, &format!("{a}.drift"))?, q: mat(&pc.q, &format!("{a}.Q"))?, proof: proof(&pc.bx, &pc.tree, &a)? })
+            })
+            .collect::<Result<_, String>>()?;
+        let proofs = |v: &[WProof], f: &str| v.iter().enumerate().map(|(k, p)| proof(&p.bx, &p.tree, &format!("{at}.{f}[{k}]"))).collect::<Result<Vec<_>, _>>();
+        nodes.push(NodeCert {
+            name: n.name.clone(),
+            storage,
+            alpha: num(&n.alpha, &format!("{at}.alpha"))?,
+            gain: mat(&n.gain, &format!("{at}.gain"))?,
+            supply: mat(&n.supply, &format!("{at}.supply"))?,
+            input_box: n.input_box.as_ref().map(|b| qbox(b, &format!("{at}.input_box"))).transpose()?,
+            c2,
+            c3: proofs(&n.c3, "c3")?,
+            c4: proofs(&n.c4, "c4")?,
+        });
+    }
+    let bounded = match &w.bounded {
+        None => None,
+        Some(b) => Some(
+            b.terms
+                .iter()
+                .enumerate()
+                .map(|(k, t)| {
+                    let a = format!("bounded.terms[{k}]");
+                    Ok(TermBound {
+                        name: t.name.clone(),
+                        j: t.j.iter().enumerate().map(|(j, x)| num(x, &format!("{a}.J[{j}]"))).collect::<Result<_, _>>()?,
+                        gamma: num(&t.gamma, &format!("{a}.gamma"))?,
+                        tau: num(&t.tau, &format!("{a}.tau"))?,
+                        proof: proof(&t.bx, &t.tree, &a)?,
+                    })
+                })
+                .collect::<Result<_, String>>()?,
+        ),
+    };
+    Ok(Cert {
+        problem_name: w.problem.name.clone(),
+        sha256: h.clone(),
+        mode,
+        scale: num(&w.scale, "scale")?,
+        level: num(&w.level, "level")?,
+        epsilon: num(&w.epsilon, "epsilon")?,
+        nodes,
+        lin_m: w.linearized.as_ref().map(|l| mat(&l.m, "linearized.M")).transpose()?,
+        bounded,
+        order: w.lmi.order.clone(),
+        pivots: w.lmi.pivots.iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,
+    })
+}

@@ -1,0 +1,611 @@
+//! `check_*`: the conditions of docs/design.md §3 against the problem, in order — the
+//! header, per node (C1) (C2) (C3) (C4), the mode's extra conditions ((C4) exactly and the
+//! Jacobian tolerance of M in linearized mode; (C6) in bounded mode), and the network LMI
+//! (C5 / C5'). Every error is `where: what`.
+
+use crate::cert::{Cert, Mat, Mode, NodeCert, Proof, QBox};
+use crate::expr::{affine_in_inputs, eval_ad, Env};
+use crate::ad::Ad;
+use crate::ival::Iv;
+use crate::linalg::{check_shape, check_symmetric, ldlt_pivots, positive_definite};
+use crate::num::{f64_to_q, Q};
+use crate::problem::Problem;
+use crate::query::{Drift, Inputs, QuadForm, Query, StorageIv, TermEval};
+use crate::tree::{prove_leaf, replay, Rules};
+use num_traits::{One, Signed, Zero};
+use std::collections::BTreeSet;
+
+fn zeros(r: usize, c: usize) -> Mat {
+    vec![vec![Q::zero(); c]; r]
+}
+fn fmt_box(b: &[(Q, Q)]) -> String {
+    b.iter().map(|(l, h)| format!("[{l}, {h}]")).collect::<Vec<_>>().join(" x ")
+}
+
+/// Derived network data shared by the checks.
+pub struct Net<'a> {
+    p: &'a Problem,
+    c: &'a Cert,
+    /// y-offset of each node (y = x stacked).
+    yoff: Vec<usize>,
+    /// Offset of each node's inputs in the stacked input vector.
+    uoff: Vec<usize>,
+    /// n_y.
+    ny: usize,
+    /// Total number of primary inputs.
+    nu: usize,
+    /// X_i = s·D_i.
+    pub xbox: Vec<QBox>,
+    /// Terms feeding each node.
+    feeds: Vec<Vec<usize>>,
+}
+
+impl<'a> Net<'a> {
+    fn new(p: &'a Problem, c: &'a Cert) -> Net<'a> {
+        let (mut yoff, mut uoff, mut ny, mut nu) = (Vec::new(), Vec::new(), 0, 0);
+        for n in &p.nodes {
+            yoff.push(ny);
+            uoff.push(nu);
+            ny += n.states.len();
+            nu += n.inputs.len();
+        }
+        let xbox = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| (l * &c.scale, h * &c.scale)).collect()).collect();
+        let mut feeds = vec![Vec::new(); p.nodes.len()];
+        for (k, t) in p.terms.iter().enumerate() {
+            feeds[t.node].push(k);
+        }
+        Net { p, c, yoff, uoff, ny, nu, xbox, feeds }
+    }
+
+    /// Nodes other than i read by these terms, increasing.
+    fn nbrs(&self, i: usize, terms: &[usize]) -> Vec<usize> {
+        let s: BTreeSet<usize> = terms.iter().flat_map(|&t| self.p.terms[t].args.iter().map(|a| a.node)).filter(|&k| k != i).collect();
+        s.into_iter().collect()
+    }
+
+    fn dim(&self, k: usize) -> usize {
+        self.p.nodes[k].states.len()
+    }
+
+    fn prove(&self, q: &Query, proof: &Proof, w: &str, rules: Rules) -> Result<(), String> {
+        let p = self.p;
+        replay(&proof.bx, &proof.tree, &mut |i, m, qb, fb| prove_leaf(q, p, i, m, qb, fb, rules)).map_err(|e| format!("{w} {e}"))
+    }
+}
+
+fn check_box(got: &QBox, want: &QBox, w: &str) -> Result<(), String> {
+    if got.len() != want.len() {
+        return Err(format!("{w} box: {} variables, expected {} (the query box)", got.len(), want.len()));
+    }
+    for (j, (g, e)) in got.iter().zip(want).enumerate() {
+        if g != e {
+            return Err(format!("{w} box: variable {j} is [{}, {}], expected [{}, {}] (the query box must be covered exactly)", g.0, g.1, e.0, e.1));
+        }
+    }
+    Ok(())
+}
+
+fn ivm(m: &Mat) -> Vec<Vec<Iv>> {
+    m.iter().map(|r| r.iter().map(Iv::from_q).collect()).collect()
+}
+
+/// Checks the certificate against the problem whose bytes hash to `sha`.
+pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
+    if c.sha256 != sha {
+        return Err(format!("problem: sha256 {} does not match the problem file (sha256 {sha})", c.sha256));
+    }
+    if c.problem_name != p.name {
+        return Err(format!("problem: name {:?} does not match the problem's name {:?}", c.problem_name, p.name));
+    }
+    if !(c.scale.is_positive() && c.scale <= Q::one()) {
+        return Err(format!("scale: s = {} must satisfy 0 < s <= 1", c.scale));
+    }
+    if !c.level.is_positive() {
+        return Err(format!("level: c = {} must be > 0", c.level));
+    }
+    if !c.epsilon.is_positive() {
+        return Err(format!("epsilon: {} must be > 0", c.epsilon));
+    }
+    match (c.mode, c.lin_m.is_some(), c.bounded.is_some()) {
+        (Mode::Exact, false, false) | (Mode::Linearized, true, false) | (Mode::Bounded, false, true) => {}
+        _ => return Err("mode: `linearized` must be present iff mode is linearized, `bounded` iff bounded".into()),
+    }
+    if c.nodes.len() != p.nodes.len() {
+        return Err(format!("nodes: {} entries, the problem has {} nodes", c.nodes.len(), p.nodes.len()));
+    }
+    for (nc, nd) in c.nodes.iter().zip(&p.nodes) {
+        if nc.name != nd.name {
+            return Err(format!("nodes: entry {:?} where node {:?} was expected (problem order)", nc.name, nd.name));
+        }
+        if !nd.output_is_state {
+            return Err(format!("node {}: certification requires y = x (output j must be exactly state j)", nd.name));
+        }
+    }
+    let net = Net::new(p, c);
+    if let Some(m) = &c.lin_m {
+        check_shape(m, net.nu, net.ny, "linearized.M")?;
+    }
+    if let Some(b) = &c.bounded {
+        if b.len() != p.terms.len() {
+            return Err(format!("bounded.terms: {} entries, the problem has {} coupling terms", b.len(), p.terms.len()));
+        }
+    }
+    for i in 0..p.nodes.len() {
+        check_node(&net, i)?;
+    }
+    match c.mode {
+        Mode::Linearized => check_jacobian(&net)?,
+        Mode::Bounded => check_sector(&net)?,
+        Mode::Exact => {}
+    }
+    check_lmi(&net)
+}
+
+fn check_node(net: &Net, i: usize) -> Result<(), String> {
+    let (p, c) = (net.p, net.c);
+    let nd = &p.nodes[i];
+    let nc: &NodeCert = &c.nodes[i];
+    let w = format!("node {}", nd.name);
+    let d = nd.states.len();
+    // Storage and (C1).
+    let pm = nc.storage.p();
+    check_symmetric(pm, d, &format!("{w} storage.P"))?;
+    if let crate::cert::Storage::Neural { w1, w2, .. } = &nc.storage {
+        if w1.is_empty() || w2.is_empty() {
+            return Err(format!("{w} storage: W1 and W2 need at least one row"));
+        }
+        check_shape(w1, w1.len(), d, &format!("{w} storage.W1"))?;
+        check_shape(w2, w2.len(), w1.len(), &format!("{w} storage.W2"))?;
+    }
+    if !nc.alpha.is_positive() {
+        return Err(format!("{w} alpha: {} must be > 0", nc.alpha));
+    }
+    let mut shifted = pm.clone();
+    for (j, row) in shifted.iter_mut().enumerate() {
+        row[j] -= &nc.alpha;
+    }
+    if let Err((k, v)) = positive_definite(&shifted) {
+        return Err(format!("{w} alpha: P - alpha*I is not positive definite (C1): LDLT pivot {k} = {v} <= 0"));
+    }
+    check_shape(&nc.gain, nd.secondary.len(), d, &format!("{w} gain"))?;
+    let feeds = &net.feeds[i];
+    let nb = net.nbrs(i, feeds);
+    let nu = match c.mode {
+        Mode::Exact => nb.iter().map(|&k| net.dim(k)).sum(),
+        _ => nd.inputs.len(),
+    };
+    check_symmetric(&nc.supply, nu + d, &format!("{w} supply"))?;
+    let ubox: QBox = match (c.mode, &nc.input_box) {
+        (Mode::Exact, None) => nb.iter().flat_map(|&k| net.xbox[k].clone()).collect(),
+        (Mode::Exact, Some(_)) => return Err(format!("{w} input_box: must be absent in exact mode (U_i is the neighbours' boxes)")),
+        (_, None) => return Err(format!("{w} input_box: required in this mode")),
+        (_, Some(b)) => {
+            if b.len() != nd.inputs.len() {
+                return Err(format!("{w} input_box: {} entries, the node has {} inputs", b.len(), nd.inputs.len()));
+            }
+            if let Some(j) = b.iter().position(|(l, h)| l > h) {
+                return Err(format!("{w} input_box[{j}]: lo > hi"));
+            }
+            b.clone()
+        }
+    };
+    let st = StorageIv::new(&nc.storage);
+    check_c2(net, i, &w, &st, &ubox)?;
+    // (C3) level containment, strict, on the 2d faces of X_i.
+    if nc.c3.len() != 2 * d {
+        return Err(format!("{w} c3: {} entries, expected 2*{d} (one per face)", nc.c3.len()));
+    }
+    let level = Query::Level { st: &st, c: Iv::from_q(&c.level) };
+    for (k, pr) in nc.c3.iter().enumerate() {
+        let mut face = net.xbox[i].clone();
+        let b = if k % 2 == 0 { face[k / 2].0.clone() } else { face[k / 2].1.clone() };
+        face[k / 2] = (b.clone(), b);
+        let wk = format!("{w} c3[{k}]");
+        check_box(&pr.bx, &face, &wk)?;
+        net.prove(&level, pr, &wk, Rules { strict: true, taylor: false })?;
+    }
+    // (C4) input range.
+    match c.mode {
+        Mode::Exact | Mode::Linearized if !nc.c4.is_empty() => Err(format!("{w} c4: must be empty in this mode")),
+        Mode::Exact => Ok(()),
+        Mode::Linearized => check_c4_linear(net, i, &w, &ubox),
+        Mode::Bounded => check_c4_bounded(net, i, &w, &ubox),
+    }
+}
+
+fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result<(), String> {
+    let (p, c) = (net.p, net.c);
+    let nd = &p.nodes[i];
+    let nc = &c.nodes[i];
+    let d = nd.states.len();
+    let feeds = &net.feeds[i];
+    if nc.c2.is_empty() {
+        return Err(format!("{w} c2: at least one piece is required"));
+    }
+    let mut used: Vec<Vec<usize>> = Vec::new();
+    let mut all = BTreeSet::new();
+    let mut sum = Q::zero();
+    for (k, pc) in nc.c2.iter().enumerate() {
+        let mut ts = Vec::new();
+        for name in &pc.terms {
+            let Some(t) = p.terms.iter().position(|t| &t.name == name) else {
+                return Err(format!("{w} c2[{k}] terms: unknown coupling term {name:?}"));
+            };
+            if p.terms[t].node != i {
+                return Err(format!("{w} c2[{k}] terms: {name} does not feed node {}", nd.name));
+            }
+            if !all.insert(t) {
+                return Err(format!("{w} c2[{k}] terms: {name} appears twice (pieces must be disjoint)"));
+            }
+            ts.push(t);
+        }
+        if pc.drift.is_negative() {
+            return Err(format!("{w} c2[{k}] drift: {} must be >= 0", pc.drift));
+        }
+        sum += &pc.drift;
+        used.push(ts);
+    }
+    if let Some(&t) = feeds.iter().find(|t| !all.contains(t)) {
+        return Err(format!("{w} c2: coupling term {} feeds the node but is in no piece", p.terms[t].name));
+    }
+    if !sum.is_one() {
+        return Err(format!("{w} c2: the drifts sum to {sum}, not exactly 1"));
+    }
+    let gain = ivm(&nc.gain);
+    if c.mode != Mode::Exact {
+        if nc.c2.len() != 1 {
+            return Err(format!("{w} c2: this mode takes exactly one piece"));
+        }
+        let pc = &nc.c2[0];
+        if pc.q != nc.supply {
+            return Err(format!("{w} c2[0] Q: must equal the supply matrix R_i in this mode"));
+        }
+        let want: QBox = ubox.iter().chain(&net.xbox[i]).cloned().collect();
+        let wk = format!("{w} c2[0]");
+        check_box(&pc.proof.bx, &want, &wk)?;
+        let qy = Query::Dissip { node: i, st, gain, quad: QuadForm::new(&pc.q), inputs: Inputs::Free, drift: Drift::Full };
+        return net.prove(&qy, &pc.proof, &wk, Rules { strict: false, taylor: true });
+    }
+    if nc.c2.len() > 1 {
+        if let Some(j) = nd.dynamics.iter().position(|e| !affine_in_inputs(e)) {
+            return Err(format!("{w} c2: with more than one piece f_i must be affine in the inputs, and the dynamics of {} is not (syntactic rule)", nd.states[j]));
+        }
+    }
+    // Exact mode: R_i = Σ_p E_pᵀ Q_p E_p, then each piece's query.
+    let nb = net.nbrs(i, feeds);
+    let nu: usize = nb.iter().map(|&k| net.dim(k)).sum();
+    let mut rsum = zeros(nu + d, nu + d);
+    let mut pieces = Vec::new();
+    for (k, (pc, ts)) in nc.c2.iter().zip(&used).enumerate() {
+        let wk = format!("{w} c2[{k}]");
+        let np = net.nbrs(i, ts);
+        let nup: usize = np.iter().map(|&k| net.dim(k)).sum();
+        check_symmetric(&pc.q, nup + d, &format!("{wk} Q"))?;
+        // Position of each z_p coordinate inside [u_i; x_i], and of each node's block in z_p.
+        let mut emap = Vec::new();
+        let mut zpos = vec![usize::MAX; p.nodes.len()];
+        for &kk in &np {
+            zpos[kk] = emap.len();
+            let off: usize = nb.iter().take_while(|&&m| m != kk).map(|&m| net.dim(m)).sum();
+            emap.extend(off..off + net.dim(kk));
+        }
+        zpos[i] = emap.len();
+        emap.extend(nu..nu + d);
+        for (a, ra) in pc.q.iter().enumerate() {
+            for (b, v) in ra.iter().enumerate() {
+                rsum[emap[a]][emap[b]] += v;
+            }
+        }
+        let want: QBox = np.iter().flat_map(|&kk| net.xbox[kk].clone()).chain(net.xbox[i].clone()).collect();
+        check_box(&pc.proof.bx, &want, &wk)?;
+        let per: Vec<Vec<TermEval>> = (0..nd.inputs.len())
+            .map(|inp| {
+                ts.iter()
+                    .filter(|&&t| p.terms[t].input == inp)
+                    .map(|&t| TermEval::new(p, t, p.terms[t].args.iter().map(|a| zpos[a.node] + a.output).collect()))
+                    .collect()
+            })
+            .collect();
+        let drift = if pc.drift.is_one() {
+            Drift::Full
+        } else if ts.is_empty() {
+            Drift::Only(Iv::from_q(&pc.drift))
+        } else {
+            Drift::Mixed(Iv::from_q(&(Q::one() - &pc.drift)))
+        };
+        pieces.push((Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift }, wk));
+    }
+    if rsum != nc.supply {
+        return Err(format!("{w} supply: R_i is not exactly the sum of the pieces' E_p^T Q_p E_p"));
+    }
+    for ((qy, wk), pc) in pieces.iter().zip(&nc.c2) {
+        net.prove(qy, &pc.proof, wk, Rules { strict: false, taylor: true })?;
+    }
+    Ok(())
+}
+
+/// Linearized (C4): Σ_k M_jk X_k ⊆ U_ij exactly, for each input j of node i.
+fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), String> {
+    let Some(m) = &net.c.lin_m else { return Err("linearized: missing".into()) };
+    let ys: Vec<&(Q, Q)> = net.xbox.iter().flatten().collect();
+    for (j, u) in ubox.iter().enumerate() {
+        let row = &m[net.uoff[i] + j];
+        let (mut lo, mut hi) = (Q::zero(), Q::zero());
+        for (mk, (a, b)) in row.iter().zip(&ys) {
+            let (x, y) = (mk * a, mk * b);
+            if x <= y {
+                lo += x;
+                hi += y;
+            } else {
+                lo += y;
+                hi += x;
+            }
+        }
+        if lo < u.0 || hi > u.1 {
+            return Err(format!("{w} c4: input {}: M y ranges over [{lo}, {hi}], not inside input_box [{}, {}] (C4)", net.p.nodes[i].inputs[j], u.0, u.1));
+        }
+    }
+    Ok(())
+}
+
+/// Bounded (C4): trees for U.hi − c_j ≥ 0 and c_j − U.lo ≥ 0 over the outputs c_j reads.
+fn check_c4_bounded(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), String> {
+    let (p, nc) = (net.p, &net.c.nodes[i]);
+    if nc.c4.len() != 2 * ubox.len() {
+        return Err(format!("{w} c4: {} entries, expected 2 per input ({})", nc.c4.len(), 2 * ubox.len()));
+    }
+    for (j, u) in ubox.iter().enumerate() {
+        let ts: Vec<usize> = net.feeds[i].iter().copied().filter(|&t| p.terms[t].input == j).collect();
+        let outs: Vec<(usize, usize)> = ts.iter().flat_map(|&t| p.terms[t].args.iter().map(|a| (a.node, a.output))).collect::<BTreeSet<_>>().into_iter().collect();
+        let want: QBox = outs.iter().map(|&(k, o)| net.xbox[k][o].clone()).collect();
+        for (s, upper) in [(0, true), (1, false)] {
+            let k = 2 * j + s;
+            let wk = format!("{w} c4[{k}]");
+            let pr = &nc.c4[k];
+            check_box(&pr.bx, &want, &wk)?;
+            let terms = ts.iter().map(|&t| TermEval::new(p, t, p.terms[t].args.iter().map(|a| outs.iter().position(|&o| o == (a.node, a.output)).unwrap_or(usize::MAX)).collect())).collect();
+            let bound = Iv::from_q(if upper { &u.1 } else { &u.0 });
+            net.prove(&Query::InputBound { terms, bound, upper }, pr, &wk, Rules { strict: false, taylor: false })?;
+        }
+    }
+    Ok(())
+}
+
+/// Linearized: |M_jk − ∂c_j/∂y_k(0)| ≤ 10⁻⁹, with an interval enclosure of the Jacobian.
+fn check_jacobian(net: &Net) -> Result<(), String> {
+    let (p, Some(m)) = (net.p, &net.c.lin_m) else { return Ok(()) };
+    let mut jac = vec![vec![Iv::ZERO; net.ny]; net.nu];
+    for t in &p.terms {
+        let n = t.args.len();
+        let args: Vec<Ad> = t.args.iter().enumerate().map(|(j, a)| Ad::var(a.at, j, n, 1)).collect();
+        let f = eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &args });
+        for (j, a) in t.args.iter().enumerate() {
+            let e = &mut jac[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output];
+            *e = *e + f.grad(j);
+        }
+    }
+    let tol = Q::new(1.into(), 1_000_000_000.into());
+    for (r, (mr, jr)) in m.iter().zip(&jac).enumerate() {
+        for (k, (mv, jv)) in mr.iter().zip(jr).enumerate() {
+            let (Some(lo), Some(hi)) = (f64_to_q(jv.lo), f64_to_q(jv.hi)) else {
+                return Err(format!("linearized.M[{r}][{k}]: the Jacobian of the coupling at the origin has no finite enclosure"));
+            };
+            if lo < mv - &tol || hi > mv + &tol {
+                return Err(format!("linearized.M[{r}][{k}]: {mv} is not within 1e-9 of dc/dy(0), enclosed in [{}, {}]", jv.lo, jv.hi));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Bounded (C6): γ_k² − ‖Dφ_k − J_k‖² ≥ 0 on W_k, plus the entries' shapes and signs.
+fn check_sector(net: &Net) -> Result<(), String> {
+    let (p, Some(b)) = (net.p, &net.c.bounded) else { return Ok(()) };
+    for (k, (tb, t)) in b.iter().zip(&p.terms).enumerate() {
+        let w = format!("bounded.terms[{k}]");
+        if tb.name != t.name {
+            return Err(format!("{w}: name {:?}, expected {:?} (problem order)", tb.name, t.name));
+        }
+        if tb.j.len() != t.args.len() {
+            return Err(format!("{w} J: {} entries, the term has {} arguments", tb.j.len(), t.args.len()));
+        }
+        if tb.gamma.is_negative() || tb.tau.is_negative() {
+            return Err(format!("{w}: gamma and tau must be >= 0"));
+        }
+        let want: QBox = t.args.iter().map(|a| net.xbox[a.node][a.output].clone()).collect();
+        let w = format!("{w} ({})", t.name);
+        check_box(&tb.proof.bx, &want, &w)?;
+        let qy = Query::Sector { term: TermEval::new(p, k, (0..t.args.len()).collect()), j: tb.j.iter().map(Iv::from_q).collect(), gamma2: Iv::from_q(&(&tb.gamma * &tb.gamma)) };
+        net.prove(&qy, &tb.proof, &w, Rules { strict: false, taylor: false })?;
+    }
+    Ok(())
+}
+
+/// Φ += Sᵀ R S.
+fn add_congruence(phi: &mut Mat, s: &Mat, r: &Mat) {
+    let cols = phi.len();
+    let mut t = zeros(s.len(), cols);
+    for (a, ra) in r.iter().enumerate() {
+        for (b, rab) in ra.iter().enumerate() {
+            if rab.is_zero() {
+                continue;
+            }
+            for (col, sv) in s[b].iter().enumerate() {
+                if !sv.is_zero() {
+                    t[a][col] += rab * sv;
+                }
+            }
+        }
+    }
+    for (a, sa) in s.iter().enumerate() {
+        for (c1, sv) in sa.iter().enumerate() {
+            if sv.is_zero() {
+                continue;
+            }
+            for (c2, tv) in t[a].iter().enumerate() {
+                if !tv.is_zero() {
+                    phi[c1][c2] += sv * tv;
+                }
+            }
+        }
+    }
+}
+
+/// The matrix A whose positive definiteness is the network LMI, built exactly in ℚ.
+pub fn lmi_matrix(net: &Net) -> Mat {
+    let (p, c) = (net.p, net.c);
+    let ny = net.ny;
+    // u = M y (exact: the 0/1 selection of the neighbours' outputs per node).
+    let mut mrows: Vec<Mat> = Vec::new();
+    let bounded_m = c.bounded.as_ref().map(|b| {
+        let mut m = zeros(net.nu, ny);
+        for (tb, t) in b.iter().zip(&p.terms) {
+            for (jk, a) in tb.j.iter().zip(&t.args) {
+                m[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output] += jk;
+            }
+        }
+        m
+    });
+    for (i, nd) in p.nodes.iter().enumerate() {
+        let rows: Mat = match (c.mode, &c.lin_m, &bounded_m) {
+            (Mode::Exact, _, _) => {
+                let mut rows = Vec::new();
+                for k in net.nbrs(i, &net.feeds[i]) {
+                    for o in 0..net.dim(k) {
+                        let mut r = vec![Q::zero(); ny];
+                        r[net.yoff[k] + o] = Q::one();
+                        rows.push(r);
+                    }
+                }
+                rows
+            }
+            (_, Some(m), _) | (_, None, Some(m)) => m[net.uoff[i]..net.uoff[i] + nd.inputs.len()].to_vec(),
+            _ => Vec::new(),
+        };
+        mrows.push(rows);
+    }
+    let mut phi = zeros(ny, ny);
+    for (i, nd) in p.nodes.iter().enumerate() {
+        let mut s = mrows[i].clone();
+        for o in 0..nd.states.len() {
+            let mut r = vec![Q::zero(); ny];
+            r[net.yoff[i] + o] = Q::one();
+            s.push(r);
+        }
+        add_congruence(&mut phi, &s, &c.nodes[i].supply);
+    }
+    let (Some(b), Some(m)) = (&c.bounded, &bounded_m) else {
+        // A = −Φ − εI.
+        for (j, row) in phi.iter_mut().enumerate() {
+            for v in row.iter_mut() {
+                *v = -&*v;
+            }
+            row[j] -= &c.epsilon;
+        }
+        return phi;
+    };
+    // Bounded: L = [[Φ + εI + Σ τγ² CᵀC, Nᵀ B], [Bᵀ N, Bᵀ R¹¹ B − T]], N = R¹¹M + R¹², A = −L.
+    let kt = p.terms.len();
+    let mut r11 = zeros(net.nu, net.nu);
+    let mut nmat = zeros(net.nu, ny);
+    for (i, nd) in p.nodes.iter().enumerate() {
+        let (u0, m_i, y0) = (net.uoff[i], nd.inputs.len(), net.yoff[i]);
+        let r = &c.nodes[i].supply;
+        for a in 0..m_i {
+            for bb in 0..m_i {
+                r11[u0 + a][u0 + bb] = r[a][bb].clone();
+            }
+            for o in 0..nd.states.len() {
+                nmat[u0 + a][y0 + o] = r[a][m_i + o].clone();
+            }
+        }
+    }
+    for (a, na) in nmat.iter_mut().enumerate() {
+        for (col, v) in na.iter_mut().enumerate() {
+            for (bb, r) in r11[a].iter().enumerate() {
+                if !r.is_zero() {
+                    *v += r * &m[bb][col];
+                }
+            }
+        }
+    }
+    let mut l = zeros(ny + kt, ny + kt);
+    for (j, row) in phi.iter().enumerate() {
+        l[j][..ny].clone_from_slice(row);
+        l[j][j] += &c.epsilon;
+    }
+    let inp: Vec<usize> = p.terms.iter().map(|t| net.uoff[t.node] + t.input).collect();
+    for (k, (tb, t)) in b.iter().zip(&p.terms).enumerate() {
+        let tg = &tb.tau * &tb.gamma * &tb.gamma;
+        for a in &t.args {
+            let y = net.yoff[a.node] + a.output;
+            l[y][y] += &tg;
+        }
+        for y in 0..ny {
+            l[y][ny + k] = nmat[inp[k]][y].clone();
+            l[ny + k][y] = nmat[inp[k]][y].clone();
+        }
+        for (kk, &ik) in inp.iter().enumerate() {
+            l[ny + k][ny + kk] = r11[inp[k]][ik].clone();
+        }
+        l[ny + k][ny + k] -= &tb.tau;
+    }
+    for row in l.iter_mut() {
+        for v in row.iter_mut() {
+            *v = -&*v;
+        }
+    }
+    l
+}
+
+fn check_lmi(net: &Net) -> Result<(), String> {
+    let c = net.c;
+    let a = lmi_matrix(net);
+    let n = a.len();
+    let mut seen = vec![false; n];
+    let mut order = Vec::with_capacity(n);
+    if c.order.len() != n {
+        return Err(format!("lmi order: {} entries, the LMI matrix has dimension {n}", c.order.len()));
+    }
+    for (k, &o) in c.order.iter().enumerate() {
+        match usize::try_from(o).ok().filter(|&o| o < n) {
+            Some(o) if !seen[o] => {
+                seen[o] = true;
+                order.push(o);
+            }
+            _ => return Err(format!("lmi order[{k}]: {o} makes the order not a permutation of 0..{n}")),
+        }
+    }
+    if c.pivots.len() != n {
+        return Err(format!("lmi pivots: {} entries, expected {n}", c.pivots.len()));
+    }
+    for (k, (d, rec)) in ldlt_pivots(&a, &order).iter().zip(&c.pivots).enumerate() {
+        if !d.is_positive() {
+            return Err(format!("lmi: pivot {k} is {d}, not > 0: the network LMI does not hold in this order"));
+        }
+        if d != rec {
+            return Err(format!("lmi pivots[{k}]: recorded {rec}, recomputed {d}"));
+        }
+    }
+    Ok(())
+}
+
+/// The claim, in words, of a certificate that checked.
+pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
+    let net = Net::new(p, c);
+    let mut s = format!("problem: {} (sha256 {sha})\n", p.name);
+    s += match c.mode {
+        Mode::Exact => "mode: exact -- about the true nonlinear network, every coupling term exactly as in the problem file\n",
+        Mode::Bounded => "mode: bounded -- about the true nonlinear network (coupling c(y) = M y + e(y), e bounded by certified sector bounds)\n",
+        Mode::Linearized => "mode: linearized -- ONLY about the network with linearised coupling u = M y (M from the certificate), NOT the true nonlinear network\n",
+    };
+    let xs = p.nodes.iter().map(|n| format!("X_{}", n.name)).collect::<Vec<_>>().join(" x ");
+    let vs = p.nodes.iter().map(|n| format!("V_{0}(x_{0})", n.name)).collect::<Vec<_>>().join(" + ");
+    s += &format!("claim: the origin of that network is asymptotically stable, and the set\n  Omega_c = {{ x in {xs} : {vs} <= c }}\n  lies in its region of attraction, where V_i are the storage functions in the certificate,\n");
+    s += &format!("  c = {}, network margin epsilon = {}, scale s = {} of the problem's domains, and\n", c.level, c.epsilon, c.scale);
+    for (nd, b) in p.nodes.iter().zip(&net.xbox) {
+        s += &format!("  X_{} = {} for ({})\n", nd.name, fmt_box(b), nd.states.join(", "));
+    }
+    s
+}
+

@@ -1,0 +1,92 @@
+//! Exact linear algebra over ℚ: shape and symmetry checks, and LDLᵀ pivots in a given order.
+//!
+//! The pivots are computed by fraction-free (Bareiss) elimination on the integer matrix
+//! L·A' (L the lcm of the denominators, A' = A[order, order]): after step k the pivot
+//! entry is the leading principal minor Δ_{k+1}(L·A'), and the LDLᵀ pivot of A' is
+//! D_k = Δ_{k+1}/Δ_k = Δ_{k+1}(LA')/(Δ_k(LA')·L) — the same numbers rational LDLᵀ
+//! without pivoting produces, obtained with exact integer divisions only. Entries that
+//! stay zero (no fill) are skipped, so a tree-structured matrix costs O(n · nnz).
+
+use crate::cert::Mat;
+use crate::num::Q;
+use num_bigint::BigInt;
+use num_integer::Integer;
+use num_traits::{One, Signed, Zero};
+
+/// Checks that `m` is `rows × cols`.
+pub fn check_shape(m: &Mat, rows: usize, cols: usize, what: &str) -> Result<(), String> {
+    if m.len() != rows {
+        return Err(format!("{what}: expected {rows} rows, got {}", m.len()));
+    }
+    match m.iter().position(|r| r.len() != cols) {
+        Some(i) => Err(format!("{what}: expected {cols} columns, row {i} has {}", m[i].len())),
+        None => Ok(()),
+    }
+}
+
+/// Checks that `m` is n × n and exactly symmetric.
+pub fn check_symmetric(m: &Mat, n: usize, what: &str) -> Result<(), String> {
+    check_shape(m, n, n, what)?;
+    for i in 0..n {
+        for j in 0..i {
+            if m[i][j] != m[j][i] {
+                return Err(format!("{what}: not symmetric: entry [{i}][{j}] = {} but [{j}][{i}] = {}", m[i][j], m[j][i]));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The LDLᵀ pivots D_0, D_1, … of A[order, order] (A symmetric, `order` a permutation of
+/// valid indices), up to and including the first pivot ≤ 0, where elimination stops.
+pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
+    let n = order.len();
+    let at = |i: usize, j: usize| &a[order[i]][order[j]];
+    let mut l = BigInt::one();
+    for i in 0..n {
+        for j in 0..=i {
+            let d = at(i, j).denom();
+            if !d.is_one() {
+                l = l.lcm(d);
+            }
+        }
+    }
+    // Lower triangle of the integer matrix L·A'.
+    let mut b: Vec<Vec<BigInt>> = (0..n).map(|i| (0..=i).map(|j| at(i, j).numer() * (&l / at(i, j).denom())).collect()).collect();
+    let mut prev = BigInt::one();
+    let mut piv = Vec::with_capacity(n);
+    for k in 0..n {
+        let p = b[k][k].clone();
+        piv.push(Q::new(p.clone(), &prev * &l));
+        if !p.is_positive() {
+            return piv;
+        }
+        let col: Vec<BigInt> = (k + 1..n).map(|i| b[i][k].clone()).collect();
+        for i in k + 1..n {
+            let bik = &col[i - k - 1];
+            for j in k + 1..=i {
+                let bjk = &col[j - k - 1];
+                let e = &mut b[i][j];
+                if bik.is_zero() || bjk.is_zero() {
+                    if !e.is_zero() {
+                        *e = (&*e * &p) / &prev;
+                    }
+                } else {
+                    *e = (&*e * &p - bik * bjk) / &prev;
+                }
+            }
+        }
+        prev = p;
+    }
+    piv
+}
+
+/// True if every LDLᵀ pivot of A (natural order) is > 0, i.e. A ≻ 0; else the first
+/// failing pivot index and value.
+pub fn positive_definite(a: &Mat) -> Result<(), (usize, Q)> {
+    let order: Vec<usize> = (0..a.len()).collect();
+    match ldlt_pivots(a, &order).into_iter().enumerate().find(|(_, d)| !d.is_positive()) {
+        Some(kd) => Err(kd),
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,252 @@
+//! The functions G of the prover queries (certificates/README.md, "(C2)"–"(C6)"),
+//! evaluated over a box with interval AD. ∇V_i uses the closed forms for the two storage
+//! types, re-derived here: quadratic ∇V = 2Px; neural
+//! ∇V = 2 W1ᵀ((1 − t²) ⊙ W2ᵀ W2 t) + 2Px, t = tanh(W1 x).
+
+use crate::ad::Ad;
+use crate::cert::{Mat, Storage};
+use crate::expr::{eval_ad, Env};
+use crate::ival::Iv;
+use crate::num::Q;
+use crate::problem::Problem;
+
+fn ivm(m: &Mat, k: i64) -> Vec<Vec<Iv>> {
+    let k = Q::from_integer(k.into());
+    m.iter().map(|r| r.iter().map(|x| Iv::from_q(&(x * &k))).collect()).collect()
+}
+
+/// Σ_j c_j x_j (zero coefficients skipped).
+fn lin(c: &[Iv], x: &[Ad]) -> Ad {
+    let mut s = Ad::cst(Iv::ZERO);
+    for (ci, xi) in c.iter().zip(x) {
+        if !ci.is_zero() {
+            s = s.add(&xi.scale(*ci));
+        }
+    }
+    s
+}
+
+/// zᵀQz as Σ_j Q_jj z_j² + Σ_{j<k} 2Q_jk z_j z_k (Q symmetric).
+pub struct QuadForm(Vec<Vec<Iv>>);
+
+impl QuadForm {
+    /// From an exactly symmetric matrix.
+    pub fn new(q: &Mat) -> QuadForm {
+        let two = Q::from_integer(2.into());
+        QuadForm(q.iter().enumerate().map(|(j, r)| r.iter().enumerate().map(|(k, x)| if k == j { Iv::from_q(x) } else { Iv::from_q(&(x * &two)) }).collect()).collect())
+    }
+    fn eval(&self, z: &[Ad]) -> Ad {
+        let mut s = Ad::cst(Iv::ZERO);
+        for (j, row) in self.0.iter().enumerate() {
+            for (k, c) in row.iter().enumerate().skip(j) {
+                if c.is_zero() {
+                    continue;
+                }
+                let (Some(a), Some(b)) = (z.get(j), z.get(k)) else { return Ad::cst(Iv::NAN) };
+                let t = if j == k { a.sqr() } else { a.mul(b) };
+                s = s.add(&t.scale(*c));
+            }
+        }
+        s
+    }
+}
+
+/// V_i with interval coefficients.
+pub struct StorageIv {
+    quad: QuadForm,
+    p2: Vec<Vec<Iv>>,
+    net: Option<(Vec<Vec<Iv>>, Vec<Vec<Iv>>, Vec<Vec<Iv>>)>,
+}
+
+impl StorageIv {
+    /// From the certificate's storage function.
+    pub fn new(s: &Storage) -> StorageIv {
+        let p = s.p();
+        let net = match s {
+            Storage::Neural { w1, w2, .. } => Some((ivm(w1, 1), ivm(w1, 2), ivm(w2, 1))),
+            Storage::Quadratic { .. } => None,
+        };
+        StorageIv { quad: QuadForm::new(p), p2: ivm(p, 2), net }
+    }
+    fn hidden(&self, w1: &[Vec<Iv>], w2: &[Vec<Iv>], x: &[Ad]) -> (Vec<Ad>, Vec<Ad>) {
+        let t: Vec<Ad> = w1.iter().map(|r| lin(r, x).tanh()).collect();
+        let s = w2.iter().map(|r| lin(r, &t)).collect();
+        (t, s)
+    }
+    /// V(x) = |W2 tanh(W1 x)|² + xᵀPx.
+    pub fn value(&self, x: &[Ad]) -> Ad {
+        let mut v = self.quad.eval(x);
+        if let Some((w1, _, w2)) = &self.net {
+            for s in self.hidden(w1, w2, x).1 {
+                v = v.add(&s.sqr());
+            }
+        }
+        v
+    }
+    /// ∇V(x) by the closed form.
+    pub fn grad(&self, x: &[Ad]) -> Vec<Ad> {
+        let mut g: Vec<Ad> = self.p2.iter().map(|r| lin(r, x)).collect();
+        if let Some((w1, w1x2, w2)) = &self.net {
+            let (t, s) = self.hidden(w1, w2, x);
+            // a_j = (1 − t_j²)·(W2ᵀ s)_j
+            let a: Vec<Ad> = t
+                .iter()
+                .enumerate()
+                .map(|(j, tj)| {
+                    let col: Vec<Iv> = w2.iter().map(|r| r.get(j).copied().unwrap_or(Iv::NAN)).collect();
+                    Ad::cst(Iv::ONE).sub(&tj.sqr()).mul(&lin(&col, &s))
+                })
+                .collect();
+            for (l, gl) in g.iter_mut().enumerate() {
+                let col: Vec<Iv> = w1x2.iter().map(|r| r.get(l).copied().unwrap_or(Iv::NAN)).collect();
+                *gl = gl.add(&lin(&col, &a));
+            }
+        }
+        g
+    }
+}
+
+/// A coupling term read from positions of the query vector z.
+pub struct TermEval {
+    /// Term index in the problem.
+    pub term: usize,
+    /// z-position of each argument.
+    pub pos: Vec<usize>,
+    fstar: Iv,
+}
+
+impl TermEval {
+    /// Prepares φ_t with its arguments at z-positions `pos`.
+    pub fn new(p: &Problem, term: usize, pos: Vec<usize>) -> TermEval {
+        let t = &p.terms[term];
+        let at: Vec<Ad> = t.args.iter().map(|a| Ad::cst(a.at)).collect();
+        let fstar = eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &at }).v;
+        TermEval { term, pos, fstar }
+    }
+    /// φ(w) = F(w* + w) − F(w*).
+    pub fn phi(&self, p: &Problem, z: &[Ad]) -> Ad {
+        let t = &p.terms[self.term];
+        let args: Vec<Ad> = t.args.iter().zip(&self.pos).map(|(a, &j)| z.get(j).map_or(Ad::cst(Iv::NAN), |w| w.add_cst(a.at))).collect();
+        eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &args }).add_cst(-self.fstar)
+    }
+}
+
+/// How a (C2) query obtains the node's inputs c_i from z.
+pub enum Inputs {
+    /// c_j = z_j (linearized and bounded modes).
+    Free,
+    /// c_j = Σ of these terms (exact mode; one list per input).
+    Terms(Vec<Vec<TermEval>>),
+}
+
+/// How the drift w_p enters: w f(x,0,v) + f(x,c_p,v) − f(x,0,v), simplified exactly.
+pub enum Drift {
+    /// w = 1: f(x, c_p, v).
+    Full,
+    /// A piece without terms: w·f(x, 0, v).
+    Only(Iv),
+    /// f(x, c_p, v) − (1 − w)·f(x, 0, v); holds 1 − w.
+    Mixed(Iv),
+}
+
+/// A query "G ≥ 0 (or > 0) on a box".
+pub enum Query<'a> {
+    /// (C2): G = zᵀQz − ∇V(x)·F(z), z = [u; x].
+    Dissip {
+        /// Node index.
+        node: usize,
+        /// V_i.
+        st: &'a StorageIv,
+        /// K_i.
+        gain: Vec<Vec<Iv>>,
+        /// Q_p.
+        quad: QuadForm,
+        /// c_i from z.
+        inputs: Inputs,
+        /// w_p.
+        drift: Drift,
+    },
+    /// (C3): G = V(x) − c.
+    Level {
+        /// V_i.
+        st: &'a StorageIv,
+        /// c.
+        c: Iv,
+    },
+    /// (C4) bounded: U.hi − Σφ or Σφ − U.lo.
+    InputBound {
+        /// The terms feeding the input.
+        terms: Vec<TermEval>,
+        /// The bound.
+        bound: Iv,
+        /// Upper (true) or lower.
+        upper: bool,
+    },
+    /// (C6): γ² − Σ_j (∂φ/∂w_j − J_j)², z = w in argument order.
+    Sector {
+        /// The term.
+        term: TermEval,
+        /// J_k.
+        j: Vec<Iv>,
+        /// γ².
+        gamma2: Iv,
+    },
+}
+
+impl Query<'_> {
+    /// G over the box z, with derivatives up to `order` (0, 1 or 2).
+    pub fn eval(&self, p: &Problem, z: &[Iv], order: u8) -> Ad {
+        let n = z.len();
+        let vars = |ord: u8| -> Vec<Ad> { z.iter().enumerate().map(|(j, &v)| Ad::var(v, j, n, ord)).collect() };
+        match self {
+            Query::Dissip { node, st, gain, quad, inputs, drift } => {
+                let nd = &p.nodes[*node];
+                let z = vars(order);
+                let Some(m) = n.checked_sub(nd.states.len()) else { return Ad::cst(Iv::NAN) };
+                let x = &z[m..];
+                let v: Vec<Ad> = gain.iter().map(|r| lin(r, x)).collect();
+                let c: Vec<Ad> = match inputs {
+                    Inputs::Free => z[..m].to_vec(),
+                    Inputs::Terms(per) => per.iter().map(|ts| ts.iter().fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, &z)))).collect(),
+                };
+                let f = |c: &[Ad]| -> Vec<Ad> {
+                    let env = Env { params: &p.params, state: x, input: c, secondary: &v, arg: &[] };
+                    nd.dynamics.iter().map(|e| eval_ad(e, &env)).collect()
+                };
+                let fc = f(&c);
+                let fv: Vec<Ad> = match drift {
+                    Drift::Full => fc,
+                    Drift::Only(w) => fc.iter().map(|a| a.scale(*w)).collect(),
+                    Drift::Mixed(one_minus_w) => {
+                        let zero = vec![Ad::cst(Iv::ZERO); c.len()];
+                        fc.iter().zip(f(&zero)).map(|(a, b)| a.sub(&b.scale(*one_minus_w))).collect()
+                    }
+                };
+                let g = st.grad(x);
+                let dot = g.iter().zip(&fv).fold(Ad::cst(Iv::ZERO), |s, (a, b)| s.add(&a.mul(b)));
+                quad.eval(&z).sub(&dot)
+            }
+            Query::Level { st, c } => st.value(&vars(order)).add_cst(-*c),
+            Query::InputBound { terms, bound, upper } => {
+                let z = vars(order);
+                let s = terms.iter().fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, &z)));
+                if *upper {
+                    s.neg().add_cst(*bound)
+                } else {
+                    s.add_cst(-*bound)
+                }
+            }
+            Query::Sector { term, j, gamma2 } => {
+                let f = term.phi(p, &vars(order + 1));
+                let mut g = Ad::cst(*gamma2);
+                for (k, jk) in j.iter().enumerate() {
+                    let pos = term.pos.get(k).copied().unwrap_or(usize::MAX);
+                    let dg = if order >= 1 { (0..n).map(|l| f.hess(pos, l)).collect() } else { Vec::new() };
+                    let d = Ad { v: f.grad(pos), g: dg, h: Vec::new() };
+                    g = g.sub(&d.add_cst(-*jk).sqr());
+                }
+                g
+            }
+        }
+    }
+}
