@@ -114,7 +114,7 @@ impl Default for CertifyOptions {
             samples: 400,
             seed: 1,
             scale_steps: 5,
-            min_scale: 1.0 / 64.0,
+            min_scale: 1.0 / 1024.0,
             prover: ProverOptions {
                 max_leaves: 60_000,
                 ..ProverOptions::default()
@@ -548,6 +548,15 @@ fn solve_design(problem: &Problem, s: &Setup) -> Result<Option<Design>, String> 
     sdp.minimize(-mu.clone() - eps.clone() * 0.1)
         .map_err(|e| e.to_string())?;
     let sol = sdp.solve(&synth::solve_options());
+    if std::env::var_os("NETLYAP_DEBUG").is_some() {
+        eprintln!(
+            "sdp at scale {}: {:?}, mu = {:e}, eps = {:e}",
+            s.scale,
+            sol.status,
+            sol.value(&mu),
+            sol.value(&eps)
+        );
+    }
     if !sol.status.is_solved() {
         return Ok(None);
     }
@@ -791,6 +800,14 @@ fn attempt(
         let verdicts = prove_many(&qs, &po, &pb);
         pb.finish_and_clear();
         report.t_prove += t1.elapsed().as_secs_f64();
+        if std::env::var_os("NETLYAP_DEBUG").is_some() {
+            for (q, v) in qs.iter().zip(&verdicts) {
+                if !v.is_certified() {
+                    eprintln!("  {}: {}", q.label, describe(v));
+                    debug_query(q, v);
+                }
+            }
+        }
         if verdicts.iter().all(Verdict::is_certified) {
             return Ok(Some((setup, ex, verdicts)));
         }
@@ -822,6 +839,9 @@ pub fn certify_quadratic(
     let mut best: Option<(BigRational, Setup, Exact, Vec<Verdict>)> = None;
     let mut fail_hi: Option<BigRational> = None;
     let mut s = q(1);
+    if let Ok(v) = std::env::var("NETLYAP_DEBUG_SCALE") {
+        s = crate::exact::parse_rational(&v).unwrap_or(s);
+    }
     let min_s = opts.min_scale;
     loop {
         let r = attempt(problem, mode, &s, opts, &mut report)?;
@@ -1172,6 +1192,31 @@ fn finish(
         }),
     };
     Ok((cert, report))
+}
+
+fn debug_query(q: &Query, v: &Verdict) {
+    let mut pool = q.pool.clone();
+    let n = q.dim();
+    let h = pool.hessian(q.g, n as u32);
+    let ids: Vec<_> = h.iter().flatten().copied().collect();
+    let t = Tape::new(&pool, &ids);
+    let hv = t.eval_f64(&vec![0.0; n]);
+    let hm = DMatrix::from_row_slice(n, n, &hv);
+    let e = hm.clone().symmetric_eigen();
+    eprintln!("    names {:?} box {:?}", q.names, synth::box_f64(&q.bx));
+    eprintln!("    hess(0) eig {:?}", e.eigenvalues.as_slice());
+    eprintln!("    hess(0) {}", hm);
+    let half: Vec<f64> = synth::box_f64(&q.bx).iter().map(|[l, h]| (h - l) / 2.0).collect();
+    if let Verdict::Inconclusive { unproved, .. } = v {
+        for (b, g) in unproved.iter().take(8) {
+            let c: Vec<String> = b
+                .iter()
+                .zip(&half)
+                .map(|([l, h], w)| format!("{:+.3}±{:.4}", (l + h) / 2.0 / w, (h - l) / 2.0 / w))
+                .collect();
+            eprintln!("    leaf {} G in [{:.3e}, {:.3e}]", c.join(" "), g.lo(), g.hi());
+        }
+    }
 }
 
 fn describe(v: &Verdict) -> String {

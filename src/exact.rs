@@ -21,7 +21,7 @@
 //! and returns an error instead of panicking.
 //!
 //! The pivots. For a symmetric A and a permutation `order`, let A' = A[order, order] (so
-//! A'_ij = A_{order[i], order[j]}) and let Δ_k be the determinant of its leading
+//! `A'[i][j] = A[order[i]][order[j]]`) and let Δ_k be the determinant of its leading
 //! (k+1)×(k+1) block, Δ_{−1} = 1. Symmetric Gaussian elimination without pivoting succeeds
 //! iff Δ_0, …, Δ_{n−2} ≠ 0, and then A' = L D Lᵀ (L unit lower triangular) with
 //! D_k = Δ_k / Δ_{k−1}. Hence A ≻ 0 iff every D_k > 0 (Sylvester's criterion), which is what
@@ -39,8 +39,13 @@ use num_traits::{One, Signed, Zero};
 // Number strings
 // ---------------------------------------------------------------------------------------------
 
-/// Largest |exponent| accepted in a decimal such as `1.5e-3` (bounds the size of 10^exponent).
-pub const MAX_DECIMAL_EXPONENT: u32 = 10_000;
+/// Largest |exponent| accepted in a decimal such as `1.5e-3` (bounds the size of
+/// 10^exponent). The same bound as the checker's.
+pub const MAX_DECIMAL_EXPONENT: u32 = 1000;
+
+/// Longest number string accepted, in bytes. The same bound as the checker's: a number that
+/// [`format_rational`] writes longer than this cannot go into a certificate.
+pub const MAX_NUMBER_LEN: usize = 2000;
 
 /// [`format_rational`] writes a non-integer as a decimal when it has a finite decimal
 /// expansion with at most this many significant digits (digits not counting the sign, the
@@ -52,6 +57,8 @@ pub const MAX_DECIMAL_DIGITS: usize = 24;
 pub enum ParseRationalErrorKind {
     /// The string is empty.
     Empty,
+    /// The string is longer than [`MAX_NUMBER_LEN`] bytes.
+    TooLong,
     /// A decimal digit was required here; `found` is the character seen (None: end of input).
     ExpectedDigit {
         /// The character found instead, or `None` at the end of the input.
@@ -89,6 +96,12 @@ impl fmt::Display for ParseRationalError {
         write!(f, "invalid number {:?}{}: ", shown, ellipsis)?;
         match &self.kind {
             ParseRationalErrorKind::Empty => write!(f, "empty string")?,
+            ParseRationalErrorKind::TooLong => write!(
+                f,
+                "{} bytes, longer than the limit of {}",
+                self.input.len(),
+                MAX_NUMBER_LEN
+            )?,
             ParseRationalErrorKind::ExpectedDigit { found: Some(c) } => write!(
                 f,
                 "expected a digit at byte {}, found {:?}",
@@ -120,15 +133,16 @@ impl std::error::Error for ParseRationalError {}
 
 /// Parses an exact number in the certificate syntax (`certificates/README.md`, "Numbers").
 ///
-/// Grammar (ASCII only, no whitespace anywhere):
+/// Grammar (ASCII only, no whitespace anywhere, at most [`MAX_NUMBER_LEN`] bytes):
 /// ```text
-/// number   = [sign] digits ( "/" digits | ["." digits] [exponent] )
-/// exponent = ("e" | "E") [sign] digits        |value| ≤ MAX_DECIMAL_EXPONENT
-/// sign     = "+" | "-"        digits = ("0".."9")+
+/// number   = ["-"] digits ( "/" digits | ["." digits] [exponent] )
+/// exponent = ("e" | "E") ["+" | "-"] digits     |value| ≤ MAX_DECIMAL_EXPONENT
+/// digits   = ("0".."9")+
 /// ```
-/// The sign applies to the whole number; a fraction's denominator must be non-zero and has
-/// no sign of its own. Leading zeros are allowed. Rejected, among others: `""`, `" 1"`,
-/// `"1."`, `".5"`, `"inf"`, `"NaN"`, `"0x10"`, `"1/0"`, `"1/-2"`, `"1.5/2"`, `"1e"`.
+/// The only sign is a leading `-` on the whole number (as in the checker, a leading `+` is
+/// rejected); a fraction's denominator must be non-zero and has no sign of its own. Leading
+/// zeros are allowed. Rejected, among others: `""`, `" 1"`, `"+1"`, `"1."`, `".5"`,
+/// `"inf"`, `"NaN"`, `"0x10"`, `"1/0"`, `"1/-2"`, `"1.5/2"`, `"1e"`, `"1e1001"`.
 pub fn parse_rational(s: &str) -> Result<BigRational, ParseRationalError> {
     let bytes = s.as_bytes();
     let err = |position: usize, kind: ParseRationalErrorKind| ParseRationalError {
@@ -160,18 +174,11 @@ pub fn parse_rational(s: &str) -> Result<BigRational, ParseRationalError> {
     if s.is_empty() {
         return Err(err(0, ParseRationalErrorKind::Empty));
     }
-    let mut pos = 0;
-    let negative = match bytes[0] {
-        b'-' => {
-            pos = 1;
-            true
-        }
-        b'+' => {
-            pos = 1;
-            false
-        }
-        _ => false,
-    };
+    if s.len() > MAX_NUMBER_LEN {
+        return Err(err(MAX_NUMBER_LEN, ParseRationalErrorKind::TooLong));
+    }
+    let negative = bytes[0] == b'-';
+    let mut pos = usize::from(negative);
     let int_start = pos;
     let int_end = expect_digits(int_start)?;
     pos = int_end;
@@ -259,7 +266,8 @@ pub fn parse_rational(s: &str) -> Result<BigRational, ParseRationalError> {
 /// - otherwise `"p/q"` in lowest terms, the sign on p: `"-1/3"`.
 ///
 /// Every rational has exactly one such string, and `parse_rational(&format_rational(q))`
-/// returns `q`.
+/// returns `q` whenever the string has at most [`MAX_NUMBER_LEN`] bytes (the length limit
+/// of the checker; longer numbers cannot be written into a certificate).
 pub fn format_rational(q: &BigRational) -> String {
     // BigRational is kept in lowest terms with a positive denominator.
     let (p, d) = (q.numer(), q.denom());
@@ -442,6 +450,7 @@ pub fn symmetric_from_f64(a: &[Vec<f64>]) -> Result<Vec<Vec<BigRational>>, Matri
     symmetric_from_upper(a, rational_from_f64)
 }
 
+#[allow(clippy::needless_range_loop)] // (i, j) indexes the input and both output triangles
 fn symmetric_from_upper(
     a: &[Vec<f64>],
     convert: impl Fn(f64) -> Option<BigRational>,
@@ -708,6 +717,7 @@ fn square_dim<T>(a: &[Vec<T>]) -> Result<usize, MatrixError> {
 }
 
 /// Checks that `a` is square and exactly symmetric; returns n.
+#[allow(clippy::needless_range_loop)] // compares a[i][j] with a[j][i]
 fn symmetric_dim<T: PartialEq>(
     a: &[Vec<T>],
     show: impl Fn(&T) -> String,
@@ -779,6 +789,7 @@ fn permuted_upper<T: PartialEq + Zero, U>(
 /// non-zero where A' had a structural zero), for tests of the ordering.
 struct Elimination {
     pivots: Vec<BigRational>,
+    #[cfg_attr(not(test), allow(dead_code))]
     fill: usize,
 }
 
@@ -1199,6 +1210,7 @@ pub fn scale(c: &BigRational, a: &[Vec<BigRational>]) -> Vec<Vec<BigRational>> {
 // ---------------------------------------------------------------------------------------------
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // matrix tests read best with (i, j) loops
 mod tests {
     use super::*;
     use proptest::prelude::*;
@@ -1808,7 +1820,6 @@ mod tests {
         let table: &[(&str, BigRational)] = &[
             ("0", int(0)),
             ("-0", int(0)),
-            ("+7", int(7)),
             ("007", int(7)),
             ("-3", int(-3)),
             ("0.125", ratio(1, 8)),
@@ -1821,7 +1832,6 @@ mod tests {
             ("1e-0005", ratio(1, 100_000)),
             ("3/4", ratio(3, 4)),
             ("-6/8", ratio(-3, 4)),
-            ("+6/3", int(2)),
             ("0/5", int(0)),
             ("00012/0004", int(3)),
         ];
@@ -1829,12 +1839,12 @@ mod tests {
             assert_eq!(&parse_rational(s).unwrap(), v, "{s}");
         }
         assert_eq!(
-            parse_rational("1e10000").unwrap(),
-            BigRational::from_integer(BigInt::from(10u32).pow(10_000))
+            parse_rational("1e1000").unwrap(),
+            BigRational::from_integer(BigInt::from(10u32).pow(1000))
         );
         assert_eq!(
-            parse_rational("-1e-10000").unwrap(),
-            BigRational::new(BigInt::from(-1), BigInt::from(10u32).pow(10_000))
+            parse_rational("-1E-1000").unwrap(),
+            BigRational::new(BigInt::from(-1), BigInt::from(10u32).pow(1000))
         );
         let big = "123456789012345678901234567890123456789";
         assert_eq!(parse_rational(big).unwrap().to_string(), big);
@@ -1869,15 +1879,17 @@ mod tests {
             ("1/2/3", 3, K::UnexpectedCharacter('/')),
             ("1/2e3", 3, K::UnexpectedCharacter('e')),
             ("1.5/2", 3, K::UnexpectedCharacter('/')),
-            ("+", 1, end.clone()),
+            ("+", 0, d('+')),
+            ("+7", 0, d('+')),
+            ("+6/3", 0, d('+')),
             ("-", 1, end.clone()),
             ("--1", 1, d('-')),
-            ("+-1", 1, d('-')),
+            ("-+1", 1, d('+')),
             ("1e", 2, end.clone()),
             ("1e+", 3, end.clone()),
             ("1e1.5", 3, K::UnexpectedCharacter('.')),
-            ("1e10001", 2, K::ExponentOutOfRange),
-            ("1e-10001", 3, K::ExponentOutOfRange),
+            ("1e1001", 2, K::ExponentOutOfRange),
+            ("1e-1001", 3, K::ExponentOutOfRange),
             ("1e99999999999999999999999", 2, K::ExponentOutOfRange),
             ("1_000", 1, K::UnexpectedCharacter('_')),
             ("1,5", 1, K::UnexpectedCharacter(',')),
@@ -1895,6 +1907,13 @@ mod tests {
             "invalid number \"1.\": expected a digit at byte 2, found the end of the string \
              (expected an integer \"-3\", a decimal \"-1.5e-3\" or a fraction \"p/q\" with q > 0)"
         );
+        let long = "1".repeat(MAX_NUMBER_LEN);
+        assert!(parse_rational(&long).is_ok());
+        let e = parse_rational(&format!("{long}1")).unwrap_err();
+        assert_eq!(e.kind, K::TooLong);
+        assert!(e
+            .to_string()
+            .contains("2001 bytes, longer than the limit of 2000"));
         assert!(parse_rational("1/0")
             .unwrap_err()
             .to_string()
@@ -2089,6 +2108,16 @@ mod tests {
             let tb = t.elapsed();
             assert_eq!(l, b);
             println!("dense 50×50, 20-bit dyadic: ldlt_pivots {tl:?}, bareiss_pivots {tb:?}");
+        }
+        // How long the pivots get as strings (the checker accepts at most MAX_NUMBER_LEN).
+        for n in [25, 50, 100, 150] {
+            let a = dense_dyadic(n, 7);
+            let order: Vec<usize> = (0..n).collect();
+            let t = std::time::Instant::now();
+            let p = ldlt_pivots(&a, &order).unwrap();
+            let tl = t.elapsed();
+            let longest = p.iter().map(|d| format_rational(d).len()).max().unwrap();
+            println!("n = {n}: ldlt_pivots {tl:?}, longest pivot string {longest} bytes");
         }
     }
 }

@@ -1012,3 +1012,304 @@ pub fn is_affine_in(pool: &Pool, id: Id, is_input: &dyn Fn(u32) -> bool) -> bool
     }
     deg(pool, id, is_input, &mut HashMap::new()) <= 1
 }
+
+#[cfg(test)]
+mod tests {
+    //! Property tests of the expression engine against independent oracles: forward-mode
+    //! hyper-dual numbers (num-dual, on the *undifferentiated* tape), central finite
+    //! differences, a direct recursive f64 evaluation without simplification, and exact
+    //! rational evaluation.
+    use super::*;
+    use num_dual::{DualNum, HyperDual64};
+    use proptest::prelude::*;
+
+    impl Scalar for HyperDual64 {
+        fn from_const(q: &BigRational) -> Self {
+            HyperDual64::from(q.to_f64().unwrap())
+        }
+        fn pi() -> Self {
+            HyperDual64::from(std::f64::consts::PI)
+        }
+        fn add(self, b: Self) -> Self {
+            self + b
+        }
+        fn sub(self, b: Self) -> Self {
+            self - b
+        }
+        fn mul(self, b: Self) -> Self {
+            self * b
+        }
+        fn div(self, b: Self) -> Self {
+            self / b
+        }
+        fn neg(self) -> Self {
+            -self
+        }
+        fn powi(self, n: i32) -> Self {
+            DualNum::powi(&self, n)
+        }
+        fn sin(self) -> Self {
+            DualNum::sin(&self)
+        }
+        fn cos(self) -> Self {
+            DualNum::cos(&self)
+        }
+        fn tanh(self) -> Self {
+            DualNum::tanh(&self)
+        }
+        fn exp(self) -> Self {
+            DualNum::exp(&self)
+        }
+        fn sqrt(self) -> Self {
+            DualNum::sqrt(&self)
+        }
+    }
+
+    /// A random expression tree over variables 0..3, built so that it is defined
+    /// everywhere (denominators and square roots are kept positive).
+    #[derive(Clone, Debug)]
+    enum T {
+        C(i64, i64),
+        V(u32),
+        Pi,
+        Add(Box<T>, Box<T>),
+        Sub(Box<T>, Box<T>),
+        Mul(Box<T>, Box<T>),
+        DivPos(Box<T>, Box<T>),
+        Neg(Box<T>),
+        Pow(Box<T>, i32),
+        Sin(Box<T>),
+        Cos(Box<T>),
+        Tanh(Box<T>),
+        ExpSmall(Box<T>),
+        SqrtPos(Box<T>),
+    }
+
+    fn tree() -> impl Strategy<Value = T> {
+        let leaf = prop_oneof![
+            (-5i64..6, 1i64..5).prop_map(|(a, b)| T::C(a, b)),
+            (0u32..3).prop_map(T::V),
+            Just(T::Pi),
+        ];
+        leaf.prop_recursive(5, 40, 2, |inner| {
+            prop_oneof![
+                (inner.clone(), inner.clone()).prop_map(|(a, b)| T::Add(Box::new(a), Box::new(b))),
+                (inner.clone(), inner.clone()).prop_map(|(a, b)| T::Sub(Box::new(a), Box::new(b))),
+                (inner.clone(), inner.clone()).prop_map(|(a, b)| T::Mul(Box::new(a), Box::new(b))),
+                (inner.clone(), inner.clone())
+                    .prop_map(|(a, b)| T::DivPos(Box::new(a), Box::new(b))),
+                inner.clone().prop_map(|a| T::Neg(Box::new(a))),
+                (inner.clone(), 0i32..4).prop_map(|(a, n)| T::Pow(Box::new(a), n)),
+                inner.clone().prop_map(|a| T::Sin(Box::new(a))),
+                inner.clone().prop_map(|a| T::Cos(Box::new(a))),
+                inner.clone().prop_map(|a| T::Tanh(Box::new(a))),
+                inner.clone().prop_map(|a| T::ExpSmall(Box::new(a))),
+                inner.prop_map(|a| T::SqrtPos(Box::new(a))),
+            ]
+        })
+    }
+
+    fn build(p: &mut Pool, t: &T) -> Id {
+        match t {
+            T::C(a, b) => p.constant(BigRational::new((*a).into(), (*b).into())),
+            T::V(k) => p.var(*k),
+            T::Pi => p.pi(),
+            T::Add(a, b) => {
+                let (a, b) = (build(p, a), build(p, b));
+                p.add(a, b)
+            }
+            T::Sub(a, b) => {
+                let (a, b) = (build(p, a), build(p, b));
+                p.sub(a, b)
+            }
+            T::Mul(a, b) => {
+                let (a, b) = (build(p, a), build(p, b));
+                p.mul(a, b)
+            }
+            T::DivPos(a, b) => {
+                let (a, b) = (build(p, a), build(p, b));
+                let b2 = p.powi(b, 2);
+                let one = p.one();
+                let d = p.add(b2, one);
+                p.div(a, d)
+            }
+            T::Neg(a) => {
+                let a = build(p, a);
+                p.neg(a)
+            }
+            T::Pow(a, n) => {
+                let a = build(p, a);
+                p.powi(a, *n)
+            }
+            T::Sin(a) => {
+                let a = build(p, a);
+                p.sin(a)
+            }
+            T::Cos(a) => {
+                let a = build(p, a);
+                p.cos(a)
+            }
+            T::Tanh(a) => {
+                let a = build(p, a);
+                p.tanh(a)
+            }
+            T::ExpSmall(a) => {
+                let a = build(p, a);
+                let t = p.tanh(a);
+                p.exp(t)
+            }
+            T::SqrtPos(a) => {
+                let a = build(p, a);
+                let a2 = p.powi(a, 2);
+                let one = p.one();
+                let s = p.add(a2, one);
+                p.sqrt(s)
+            }
+        }
+    }
+
+    /// Direct f64 evaluation of the tree, no pool and no simplification.
+    fn direct(t: &T, x: &[f64]) -> f64 {
+        match t {
+            T::C(a, b) => *a as f64 / *b as f64,
+            T::V(k) => x[*k as usize],
+            T::Pi => std::f64::consts::PI,
+            T::Add(a, b) => direct(a, x) + direct(b, x),
+            T::Sub(a, b) => direct(a, x) - direct(b, x),
+            T::Mul(a, b) => direct(a, x) * direct(b, x),
+            T::DivPos(a, b) => direct(a, x) / (direct(b, x).powi(2) + 1.0),
+            T::Neg(a) => -direct(a, x),
+            T::Pow(a, n) => direct(a, x).powi(*n),
+            T::Sin(a) => direct(a, x).sin(),
+            T::Cos(a) => direct(a, x).cos(),
+            T::Tanh(a) => direct(a, x).tanh(),
+            T::ExpSmall(a) => direct(a, x).tanh().exp(),
+            T::SqrtPos(a) => (direct(a, x).powi(2) + 1.0).sqrt(),
+        }
+    }
+
+    fn close(a: f64, b: f64, rel: f64) -> bool {
+        (a - b).abs() <= rel * (1.0 + a.abs().max(b.abs()))
+    }
+
+    fn point() -> impl Strategy<Value = Vec<f64>> {
+        proptest::collection::vec(prop_oneof![Just(0.0), -1.5f64..1.5], 3)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        #[test]
+        fn simplified_value_matches_direct_evaluation(t in tree(), x in point()) {
+            let mut p = Pool::new();
+            let id = build(&mut p, &t);
+            let v = p.eval_f64(id, &x);
+            let d = direct(&t, &x);
+            prop_assume!(d.is_finite() && d.abs() < 1e6);
+            prop_assert!(close(v, d, 1e-9), "pool {v} direct {d}");
+        }
+
+        #[test]
+        fn gradient_and_hessian_match_hyperdual_oracle(t in tree(), x in point()) {
+            let mut p = Pool::new();
+            let id = build(&mut p, &t);
+            let g = p.gradient(id, 3);
+            let h = p.hessian(id, 3);
+            let mut outs = g.clone();
+            for row in &h {
+                outs.extend(row);
+            }
+            let sym = Tape::new(&p, &outs).eval_f64(&x);
+            let tape = Tape::new(&p, &[id]);
+            for j in 0..3 {
+                for k in 0..3 {
+                    let xs: Vec<HyperDual64> = (0..3)
+                        .map(|m| HyperDual64::new(x[m], if m == j { 1.0 } else { 0.0 }, if m == k { 1.0 } else { 0.0 }, 0.0))
+                        .collect();
+                    let r = tape.eval_generic(&xs)[0];
+                    prop_assume!(r.re.is_finite() && r.re.abs() < 1e6);
+                    prop_assert!(close(sym[j], r.eps1, 1e-8), "d/dx{j}: symbolic {} dual {}", sym[j], r.eps1);
+                    prop_assert!(close(sym[3 + 3 * j + k], r.eps1eps2, 1e-7), "H[{j}][{k}]: symbolic {} dual {}", sym[3 + 3 * j + k], r.eps1eps2);
+                }
+            }
+        }
+
+        #[test]
+        fn gradient_matches_finite_differences(t in tree(), x in point()) {
+            let mut p = Pool::new();
+            let id = build(&mut p, &t);
+            let g = p.gradient(id, 3);
+            let gv = Tape::new(&p, &g).eval_f64(&x);
+            for j in 0..3 {
+                let h = 1e-6;
+                let (mut a, mut b) = (x.clone(), x.clone());
+                a[j] += h;
+                b[j] -= h;
+                let fd = (direct(&t, &a) - direct(&t, &b)) / (2.0 * h);
+                prop_assume!(fd.is_finite() && fd.abs() < 1e4);
+                prop_assert!((gv[j] - fd).abs() <= 1e-4 * (1.0 + fd.abs()), "d/dx{j}: {} vs fd {}", gv[j], fd);
+            }
+        }
+
+        #[test]
+        fn interval_evaluation_encloses_point_values(t in tree(), x in point(), w in 0.0f64..0.5) {
+            let mut p = Pool::new();
+            let id = build(&mut p, &t);
+            let tape = Tape::new(&p, &[id]);
+            let bx: Vec<Interval> = x.iter().map(|&v| Interval::new(v - w, v + w)).collect();
+            let iv = tape.eval_interval(&bx)[0];
+            for s in [-1.0, -0.3, 0.0, 0.7, 1.0] {
+                let y: Vec<f64> = x.iter().map(|&v| v + s * w).collect();
+                let d = direct(&t, &y);
+                prop_assume!(d.is_finite() && d.abs() < 1e6);
+                // The f64 reference itself carries rounding error: allow a relative 1e-9.
+                let slack = 1e-9 * (1.0 + d.abs());
+                prop_assert!(iv.lo() <= d + slack && d - slack <= iv.hi(), "{d} not in [{}, {}]", iv.lo(), iv.hi());
+            }
+        }
+
+        #[test]
+        fn exact_origin_value_agrees_with_f64(t in tree()) {
+            let mut p = Pool::new();
+            let id = build(&mut p, &t);
+            if let Ok(q) = p.exact_at_origin(id) {
+                let d = direct(&t, &[0.0; 3]);
+                prop_assume!(d.is_finite());
+                prop_assert!(close(q.to_f64().unwrap(), d, 1e-12), "exact {q} vs f64 {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn deviation_is_exactly_zero_at_the_origin_and_differentiates_as_its_shift() {
+        // φ(w) = F(w* + w) − F(w*) with F = cos, w* = 1 (irrational values at the origin).
+        let mut p = Pool::new();
+        let w = p.var(0);
+        let one = p.one();
+        let sh = p.add(one, w);
+        let f_sh = p.cos(sh);
+        let f_b = p.cos(one);
+        let phi = p.dev(f_sh, f_b);
+        assert_eq!(p.exact_at_origin(phi).unwrap(), BigRational::zero());
+        assert!(p.exact_at_origin(f_b).is_err());
+        let d = p.deriv(phi, 0);
+        assert!((p.eval_f64(d, &[0.0]) + 1f64.sin()).abs() < 1e-15);
+        assert!((p.eval_f64(phi, &[0.5]) - (1.5f64.cos() - 1f64.cos())).abs() < 1e-15);
+    }
+
+    #[test]
+    fn affinity_test() {
+        let mut p = Pool::new();
+        let (x, u) = (p.var(0), p.var(1));
+        let sx = p.sin(x);
+        let a = p.mul(sx, u);
+        let b = p.add(a, x);
+        assert!(is_affine_in(&p, b, &|k| k == 1));
+        let su = p.sin(u);
+        assert!(!is_affine_in(&p, su, &|k| k == 1));
+        let uu = p.mul(u, u);
+        assert!(!is_affine_in(&p, uu, &|k| k == 1));
+        let d = p.div(x, u);
+        assert!(!is_affine_in(&p, d, &|k| k == 1));
+    }
+}

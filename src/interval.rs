@@ -28,13 +28,13 @@
 //!
 //! An infinite endpoint stands for arbitrarily large finite values, so a zero endpoint times an
 //! infinite endpoint contributes exactly `0` (never NaN), and `∞/∞` contributes `0`, which is
-//! never an extreme of a quotient (see [`Interval::div`]).
+//! never an extreme of a quotient (see the `Div` implementation).
 
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
 use std::f64::consts::PI as PI_RN;
-use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
 use num_rational::BigRational;
 use num_traits::ToPrimitive;
@@ -121,8 +121,8 @@ fn mul_ru(x: f64, y: f64) -> f64 {
 }
 
 /// Lower bound of the exact `x / y` for `y ≠ 0`: exactly `0` when `x = 0`; `∞/∞` (NaN) is
-/// replaced by `0`, a value the caller may always add to its candidates (see
-/// [`Interval::div`]).
+/// replaced by `0`, a value the caller may always add to its candidates (see the `Div`
+/// implementation).
 #[inline]
 fn div_rd(x: f64, y: f64) -> f64 {
     let q = x / y;
@@ -574,49 +574,11 @@ impl Interval {
         }
     }
 
-    /// Negation, exact.
-    // −[a, b] = [−b, −a]
+    /// The product when an endpoint is 0: each corner is bounded on its own, a corner
+    /// with a zero factor exactly 0 (also `0 · ±∞`), so that `[0, b] × [0, d]` keeps the
+    /// exact lower bound 0. Min and max of per-corner bounds bound min and max.
     #[inline]
-    #[must_use]
-    pub fn neg(self) -> Interval {
-        Interval {
-            lo: -self.hi,
-            hi: -self.lo,
-        }
-    }
-
-    /// Sum, outward rounded.
-    // [a, b] + [c, d] = [a + c, b + d], lower sum rounded down, upper rounded up. No NaN:
-    // a, c < +∞ so a + c is never ∞ − ∞; likewise b + d.
-    #[inline]
-    #[must_use]
-    pub fn add(self, rhs: Interval) -> Interval {
-        Interval {
-            lo: add_rd(self.lo, rhs.lo),
-            hi: add_ru(self.hi, rhs.hi),
-        }
-    }
-
-    /// Difference, outward rounded.
-    // [a, b] − [c, d] = [a − d, b − c], rounded outward. No NaN: a < +∞ and d > −∞, so
-    // a − d is never ∞ − ∞ (nor −∞ − (−∞)); likewise b − c.
-    #[inline]
-    #[must_use]
-    pub fn sub(self, rhs: Interval) -> Interval {
-        Interval {
-            lo: sub_rd(self.lo, rhs.hi),
-            hi: sub_ru(self.hi, rhs.lo),
-        }
-    }
-
-    /// Product, outward rounded (four products; `0 · ±∞ = 0`).
-    // [a, b] × [c, d] = [min(ac, ad, bc, bd), max(ac, ad, bc, bd)]: x·y is bilinear, so its
-    // extremes over the box are at corners (for an infinite endpoint: the limit, with
-    // 0·(±∞) = 0 because the zero endpoint itself is a point of the interval). Each corner is
-    // rounded down for the min and up for the max; min and max of bounds bound min and max.
-    #[inline]
-    #[must_use]
-    pub fn mul(self, rhs: Interval) -> Interval {
+    fn mul_zero_endpoint(self, rhs: Interval) -> Interval {
         let (a, b, c, d) = (self.lo, self.hi, rhs.lo, rhs.hi);
         Interval {
             lo: min2(
@@ -626,31 +588,6 @@ impl Interval {
             hi: max2(
                 max2(mul_ru(a, c), mul_ru(a, d)),
                 max2(mul_ru(b, c), mul_ru(b, d)),
-            ),
-        }
-    }
-
-    /// Quotient, outward rounded; a divisor containing 0 gives [`Interval::ENTIRE`].
-    // 0 ∉ [c, d]: x/y is monotone in x (y has one sign) and in y (for each sign of x), so its
-    // extremes are at the four corners [min(a/c, a/d, b/c, b/d), max(…)], rounded outward.
-    // A corner ∞/∞ (NaN) is never needed: with c > 0, the sup is b/c (= ∞ when b = ∞, c < ∞)
-    // and the inf is a/c (= −∞ when a = −∞) or a/d for finite a; similarly for d < 0. Putting
-    // 0 in its place only adds a candidate, which can only widen the result.
-    #[inline]
-    #[must_use]
-    pub fn div(self, rhs: Interval) -> Interval {
-        let (a, b, c, d) = (self.lo, self.hi, rhs.lo, rhs.hi);
-        if c <= 0.0 && d >= 0.0 {
-            return Self::ENTIRE;
-        }
-        Interval {
-            lo: min2(
-                min2(div_rd(a, c), div_rd(a, d)),
-                min2(div_rd(b, c), div_rd(b, d)),
-            ),
-            hi: max2(
-                max2(div_ru(a, c), div_ru(a, d)),
-                max2(div_ru(b, c), div_ru(b, d)),
             ),
         }
     }
@@ -720,7 +657,7 @@ impl Interval {
     #[inline]
     fn powi_pos(self, n: u32) -> Interval {
         let (a, b) = (self.lo, self.hi);
-        if n % 2 == 0 {
+        if n.is_multiple_of(2) {
             // mig is finite (it is |a| or |b| of a finite endpoint, or 0)
             Interval {
                 lo: pow_rd_nonneg(self.mig(), n),
@@ -848,70 +785,129 @@ impl Interval {
 // Operators
 // ---------------------------------------------------------------------------------------------
 
+/// Negation, exact.
 impl Neg for Interval {
     type Output = Interval;
+    // −[a, b] = [−b, −a]
     #[inline]
     fn neg(self) -> Interval {
-        Interval::neg(self)
+        Interval {
+            lo: -self.hi,
+            hi: -self.lo,
+        }
     }
 }
 
-macro_rules! binary_operators {
-    ($($trait:ident, $method:ident, $assign_trait:ident, $assign_method:ident;)*) => {$(
-        impl $trait for Interval {
-            type Output = Interval;
-            #[inline]
-            fn $method(self, rhs: Interval) -> Interval {
-                Interval::$method(self, rhs)
-            }
+/// Sum, outward rounded.
+impl Add for Interval {
+    type Output = Interval;
+    // [a, b] + [c, d] = [a + c, b + d], lower sum rounded down, upper rounded up. No NaN:
+    // a, c < +∞ so a + c is never ∞ − ∞; likewise b + d.
+    #[inline]
+    fn add(self, rhs: Interval) -> Interval {
+        Interval {
+            lo: add_rd(self.lo, rhs.lo),
+            hi: add_ru(self.hi, rhs.hi),
         }
+    }
+}
 
+/// Difference, outward rounded.
+impl Sub for Interval {
+    type Output = Interval;
+    // [a, b] − [c, d] = [a − d, b − c], rounded outward. No NaN: a < +∞ and d > −∞, so
+    // a − d is never ∞ − ∞ (nor −∞ − (−∞)); likewise b − c.
+    #[inline]
+    fn sub(self, rhs: Interval) -> Interval {
+        Interval {
+            lo: sub_rd(self.lo, rhs.hi),
+            hi: sub_ru(self.hi, rhs.lo),
+        }
+    }
+}
+
+/// Product, outward rounded (four products; `0 · ±∞ = 0`).
+impl Mul for Interval {
+    type Output = Interval;
+    // [a, b] × [c, d] = [min(ac, ad, bc, bd), max(ac, ad, bc, bd)]: x·y is bilinear, so its
+    // extremes over the box are at corners (for an infinite endpoint: the limit, with
+    // 0·(±∞) = 0 because the zero endpoint itself is a point of the interval).
+    // Without a zero endpoint no corner is 0·∞, so no product is NaN, and as RN is monotone,
+    // min RN(corner) = RN(min corner): one next_down of the min (one next_up of the max)
+    // bounds the exact extreme. With a zero endpoint, see mul_zero_endpoint.
+    #[inline]
+    fn mul(self, rhs: Interval) -> Interval {
+        let (a, b, c, d) = (self.lo, self.hi, rhs.lo, rhs.hi);
+        if a == 0.0 || b == 0.0 || c == 0.0 || d == 0.0 {
+            return self.mul_zero_endpoint(rhs);
+        }
+        let (p1, p2, p3, p4) = (a * c, a * d, b * c, b * d);
+        Interval {
+            lo: min2(min2(p1, p2), min2(p3, p4)).next_down(),
+            hi: max2(max2(p1, p2), max2(p3, p4)).next_up(),
+        }
+    }
+}
+
+/// Quotient, outward rounded; a divisor containing 0 gives [`Interval::ENTIRE`].
+impl Div for Interval {
+    type Output = Interval;
+    // 0 ∉ [c, d]: x/y is monotone in x (y has one sign) and in y (for each sign of x), so its
+    // extremes are at the four corners [min(a/c, a/d, b/c, b/d), max(…)], rounded outward.
+    // A corner ∞/∞ (NaN) is never needed: with c > 0, the sup is b/c (= ∞ when b = ∞, c < ∞)
+    // and the inf is a/c (= −∞ when a = −∞) or a/d for finite a; similarly for d < 0. Putting
+    // 0 in its place only adds a candidate, which can only widen the result.
+    #[inline]
+    fn div(self, rhs: Interval) -> Interval {
+        let (a, b, c, d) = (self.lo, self.hi, rhs.lo, rhs.hi);
+        if c <= 0.0 && d >= 0.0 {
+            return Interval::ENTIRE;
+        }
+        Interval {
+            lo: min2(
+                min2(div_rd(a, c), div_rd(a, d)),
+                min2(div_rd(b, c), div_rd(b, d)),
+            ),
+            hi: max2(
+                max2(div_ru(a, c), div_ru(a, d)),
+                max2(div_ru(b, c), div_ru(b, d)),
+            ),
+        }
+    }
+}
+
+macro_rules! scalar_and_assign_operators {
+    ($($trait:ident, $method:ident, $assign_trait:ident, $assign_method:ident;)*) => {$(
         /// The `f64` is the exact point `[x, x]`; panics if it is not finite.
         impl $trait<f64> for Interval {
             type Output = Interval;
             #[inline]
             fn $method(self, rhs: f64) -> Interval {
-                Interval::$method(self, Interval::point(rhs))
+                $trait::$method(self, Interval::point(rhs))
             }
         }
 
         impl $assign_trait for Interval {
             #[inline]
             fn $assign_method(&mut self, rhs: Interval) {
-                *self = Interval::$method(*self, rhs);
+                *self = $trait::$method(*self, rhs);
             }
         }
     )*};
 }
 
-binary_operators! {
+scalar_and_assign_operators! {
     Add, add, AddAssign, add_assign;
     Sub, sub, SubAssign, sub_assign;
     Mul, mul, MulAssign, mul_assign;
-}
-
-impl Div for Interval {
-    type Output = Interval;
-    #[inline]
-    fn div(self, rhs: Interval) -> Interval {
-        Interval::div(self, rhs)
-    }
-}
-
-/// The `f64` is the exact point `[x, x]`; panics if it is not finite.
-impl Div<f64> for Interval {
-    type Output = Interval;
-    #[inline]
-    fn div(self, rhs: f64) -> Interval {
-        Interval::div(self, Interval::point(rhs))
-    }
+    Div, div, DivAssign, div_assign;
 }
 
 impl std::iter::Sum for Interval {
     /// Outward-rounded sum (starting from the first term, so a single term is returned
     /// unchanged); `ZERO` for an empty iterator.
     fn sum<I: Iterator<Item = Interval>>(iter: I) -> Interval {
-        iter.reduce(Interval::add).unwrap_or(Interval::ZERO)
+        iter.reduce(|a, b| a + b).unwrap_or(Interval::ZERO)
     }
 }
 
@@ -1636,7 +1632,7 @@ mod tests {
         Some(match below.cmp(&above) {
             Ordering::Less => iv.lo,
             Ordering::Greater => iv.hi,
-            Ordering::Equal if iv.lo.to_bits() % 2 == 0 => iv.lo,
+            Ordering::Equal if iv.lo.to_bits().is_multiple_of(2) => iv.lo,
             Ordering::Equal => iv.hi,
         })
     }
@@ -1994,12 +1990,39 @@ mod tests {
         let s = Interval::new(4.0, 5.0).sin();
         assert_eq!(s.lo(), -1.0);
         assert!(s.hi() < -0.75);
-        // (−π, π) just inside 2π wide: both extrema
-        let s = Interval::new(-3.14, 3.14).sin();
+        // [−3.1, 3.1], just under 2π wide: both extrema
+        let s = Interval::new(-3.1, 3.1).sin();
         assert_eq!(s, unit);
         // [1, 1.5]: increasing part, no extremum
         let s = Interval::new(1.0, 1.5).sin();
         assert!(s.hi() < 1.0 && s.lo() > 0.84);
+    }
+
+    /// Up to the 10⁶ cut-off, a small interval around every extremum point (sampled k) reports
+    /// ±1, and an interval of the same size half a period away does not.
+    #[test]
+    fn sin_cos_extrema_far_out() {
+        for k in (-159_000i32..=159_000).step_by(997) {
+            for (is_sin, offset, max) in [
+                (true, FRAC_PI_2, true),
+                (true, -FRAC_PI_2, false),
+                (false, 0.0, true),
+                (false, PI, false),
+            ] {
+                let c = offset + f64::from(k) * 2.0 * PI;
+                let f = |x: Interval| if is_sin { x.sin() } else { x.cos() };
+                let y = f(iv(c - 1e-6, c + 1e-6));
+                assert_valid(y, "far out");
+                if max {
+                    assert_eq!(y.hi(), 1.0, "k = {k}, sin = {is_sin}: missed max");
+                } else {
+                    assert_eq!(y.lo(), -1.0, "k = {k}, sin = {is_sin}: missed min");
+                }
+                // a quarter period away the function is near 0: no extremum reported
+                let z = f(iv(c + FRAC_PI_2 - 1e-6, c + FRAC_PI_2 + 1e-6));
+                assert!(z.lo() > -1e-3 && z.hi() < 1e-3, "k = {k}: {z:?}");
+            }
+        }
     }
 
     #[test]
@@ -2166,7 +2189,6 @@ mod tests {
                 }
                 if a >= 0.0 {
                     assert!(sr.lo() >= 0.0);
-                    assert!(le_q(sr.lo(), &qa) || sr.lo() <= 1.0, "sqrt {ctx}");
                     let lo2 = q(sr.lo()) * q(sr.lo());
                     assert!(lo2 <= qa, "sqrt lo {ctx}");
                     assert!(
@@ -2201,6 +2223,12 @@ mod tests {
     fn check_binary(x: Interval, y: Interval, tx: u32, ty: u32) {
         let ctx = format!("{x:?}, {y:?}");
         let (s, d, p, r) = (x + y, x - y, x * y, x / y);
+        // the per-corner product used with a zero endpoint, exercised on every input
+        let pz = x.mul_zero_endpoint(y);
+        if ![x.lo, x.hi, y.lo, y.hi].contains(&0.0) {
+            // next_down is monotone: the min-then-round fast path equals per-corner rounding
+            assert_eq!(p, pz, "mul fast path {ctx}");
+        }
         let xs = [q(x.lo), q(x.hi), lerp(x, tx)];
         let ys = [q(y.lo), q(y.hi), lerp(y, ty)];
         for a in &xs {
@@ -2208,6 +2236,7 @@ mod tests {
                 assert_encloses(s, &(a + b), &format!("add {ctx}"));
                 assert_encloses(d, &(a - b), &format!("sub {ctx}"));
                 assert_encloses(p, &(a * b), &format!("mul {ctx}"));
+                assert_encloses(pz, &(a * b), &format!("mul_zero_endpoint {ctx}"));
                 if !b.is_zero() {
                     assert_encloses(r, &(a / b), &format!("div {ctx}"));
                 }
@@ -2218,6 +2247,7 @@ mod tests {
         assert_tight(d, &(a - e), &(b - c), &format!("sub {ctx}"));
         let (lo, hi) = min_max(&[a * c, a * e, b * c, b * e]);
         assert_tight(p, &lo, &hi, &format!("mul {ctx}"));
+        assert_tight(pz, &lo, &hi, &format!("mul_zero_endpoint {ctx}"));
         if y.contains_zero() {
             assert_eq!(r, Interval::ENTIRE, "div {ctx}");
         } else {

@@ -144,7 +144,13 @@ fn main() -> ExitCode {
             output.as_deref(),
         ),
         Cmd::Info { problem } => cli::info(&problem),
-        Cmd::Certify { problem, storage, mode, seed, output } => cli::certify(&problem, &storage, &mode, seed, output.as_deref()),
+        Cmd::Certify {
+            problem,
+            storage,
+            mode,
+            seed,
+            output,
+        } => cli::certify(&problem, &storage, &mode, seed, output.as_deref()),
         Cmd::Linearize { problem } => cli::linearize(&problem),
         Cmd::Simulate {
             problem,

@@ -24,6 +24,8 @@ pub enum Method {
     Centered,
     /// Second-order Taylor at the origin with an interval Hessian.
     Taylor2,
+    /// taylor2 with the Hessian enclosed over hull(leaf ∪ {0}), on any leaf.
+    HullTaylor2,
 }
 
 /// One preorder entry of a proof tree.
@@ -57,6 +59,7 @@ impl Tree {
                 Entry::Leaf(Method::Natural) => "N".into(),
                 Entry::Leaf(Method::Centered) => "C".into(),
                 Entry::Leaf(Method::Taylor2) => "T".into(),
+                Entry::Leaf(Method::HullTaylor2) => "H".into(),
             })
             .collect()
     }
@@ -76,7 +79,7 @@ impl Tree {
             match e {
                 Entry::Leaf(Method::Natural) => c.0 += 1,
                 Entry::Leaf(Method::Centered) => c.1 += 1,
-                Entry::Leaf(Method::Taylor2) => c.2 += 1,
+                Entry::Leaf(Method::Taylor2) | Entry::Leaf(Method::HullTaylor2) => c.2 += 1,
                 Entry::Split { .. } => {}
             }
         }
@@ -327,6 +330,16 @@ impl Search<'_, '_> {
         if let Some(c) = self.centered(bx, &x) {
             if accept(c.lo(), c.hi(), strict, self.opts.slack) {
                 self.leaf(Method::Centered);
+                return;
+            }
+        }
+        if self.c.q.taylor2 && !contains_origin {
+            let hull: Vec<Interval> = x
+                .iter()
+                .map(|i| Interval::new(i.lo().min(0.0), i.hi().max(0.0)))
+                .collect();
+            if self.taylor2(&hull) {
+                self.leaf(Method::HullTaylor2);
                 return;
             }
         }

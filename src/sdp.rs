@@ -66,7 +66,9 @@
 //! an entry of X is a structural zero iff it has no variable and a zero constant. This
 //! module never stores a zero coefficient (exact cancellations are dropped from every
 //! expression), so a banded LMI reaches clarabel as a banded pattern and is decomposed into
-//! small cliques (design §10: a banded 60×60 SDP took 4.5 ms with it, 12 s without).
+//! small cliques. Measured here (2 cores, `OPENBLAS_NUM_THREADS=1`, test profile): the
+//! 40×40 banded Lyapunov LMI of the test `banded_40x40_chordal` solves in 6–12 ms with it
+//! and ~3.5 s without (design §10: a banded 60×60 SDP, 4.5 ms against 12 s).
 //!
 //! # Determinism
 //!

@@ -31,13 +31,24 @@ fn merge(a: &[Iv], b: &[Iv], f: impl Fn(Iv, Iv) -> Iv) -> Vec<Iv> {
         return Vec::new();
     }
     let n = a.len().max(b.len());
-    (0..n).map(|j| f(a.get(j).copied().unwrap_or(Iv::ZERO), b.get(j).copied().unwrap_or(Iv::ZERO))).collect()
+    (0..n)
+        .map(|j| {
+            f(
+                a.get(j).copied().unwrap_or(Iv::ZERO),
+                b.get(j).copied().unwrap_or(Iv::ZERO),
+            )
+        })
+        .collect()
 }
 
 impl Ad {
     /// A constant (zero derivatives).
     pub fn cst(v: Iv) -> Ad {
-        Ad { v, g: Vec::new(), h: Vec::new() }
+        Ad {
+            v,
+            g: Vec::new(),
+            h: Vec::new(),
+        }
     }
     /// The j-th of n independent variables, with value range v, for derivatives up to `order`.
     pub fn var(v: Iv, j: usize, n: usize, order: u8) -> Ad {
@@ -48,7 +59,11 @@ impl Ad {
         if let Some(x) = g.get_mut(j) {
             *x = Iv::ONE;
         }
-        let h = if order >= 2 { vec![Iv::ZERO; n * (n + 1) / 2] } else { Vec::new() };
+        let h = if order >= 2 {
+            vec![Iv::ZERO; n * (n + 1) / 2]
+        } else {
+            Vec::new()
+        };
         Ad { v, g, h }
     }
     /// True if the derivatives are zero.
@@ -65,11 +80,19 @@ impl Ad {
     }
     /// c·self for an interval constant c.
     pub fn scale(&self, c: Iv) -> Ad {
-        Ad { v: self.v * c, g: self.g.iter().map(|&x| x * c).collect(), h: self.h.iter().map(|&x| x * c).collect() }
+        Ad {
+            v: self.v * c,
+            g: self.g.iter().map(|&x| x * c).collect(),
+            h: self.h.iter().map(|&x| x * c).collect(),
+        }
     }
     /// self + c for an interval constant c.
     pub fn add_cst(&self, c: Iv) -> Ad {
-        Ad { v: self.v + c, g: self.g.clone(), h: self.h.clone() }
+        Ad {
+            v: self.v + c,
+            g: self.g.clone(),
+            h: self.h.clone(),
+        }
     }
     /// (f∘u): value f0, f' = f1, f'' = f2 at u's range (f1, f2 needed only if u varies):
     /// ∇ = f1 ∇u, H = f1 Hu + f2 ∇u ∇uᵀ.
@@ -94,15 +117,27 @@ impl Ad {
     }
     /// −u.
     pub fn neg(&self) -> Ad {
-        Ad { v: -self.v, g: self.g.iter().map(|&x| -x).collect(), h: self.h.iter().map(|&x| -x).collect() }
+        Ad {
+            v: -self.v,
+            g: self.g.iter().map(|&x| -x).collect(),
+            h: self.h.iter().map(|&x| -x).collect(),
+        }
     }
     /// u + w.
     pub fn add(&self, o: &Ad) -> Ad {
-        Ad { v: self.v + o.v, g: merge(&self.g, &o.g, |a, b| a + b), h: merge(&self.h, &o.h, |a, b| a + b) }
+        Ad {
+            v: self.v + o.v,
+            g: merge(&self.g, &o.g, |a, b| a + b),
+            h: merge(&self.h, &o.h, |a, b| a + b),
+        }
     }
     /// u − w.
     pub fn sub(&self, o: &Ad) -> Ad {
-        Ad { v: self.v - o.v, g: merge(&self.g, &o.g, |a, b| a - b), h: merge(&self.h, &o.h, |a, b| a - b) }
+        Ad {
+            v: self.v - o.v,
+            g: merge(&self.g, &o.g, |a, b| a - b),
+            h: merge(&self.h, &o.h, |a, b| a - b),
+        }
     }
     /// u·w: ∇ = u∇w + w∇u, H = uHw + wHu + ∇u∇wᵀ + ∇w∇uᵀ.
     pub fn mul(&self, o: &Ad) -> Ad {
@@ -113,7 +148,9 @@ impl Ad {
             return self.scale(o.v);
         }
         let n = self.g.len().max(o.g.len());
-        let g = (0..n).map(|j| self.v * o.grad(j) + o.v * self.grad(j)).collect();
+        let g = (0..n)
+            .map(|j| self.v * o.grad(j) + o.v * self.grad(j))
+            .collect();
         let mut h = Vec::new();
         if !(self.h.is_empty() && o.h.is_empty()) {
             h.reserve(n * (n + 1) / 2);
@@ -124,11 +161,19 @@ impl Ad {
                 }
             }
         }
-        Ad { v: self.v * o.v, g, h }
+        Ad {
+            v: self.v * o.v,
+            g,
+            h,
+        }
     }
     /// u/w = u·(1/w), with the value enclosed directly as u/w.
     pub fn div(&self, o: &Ad) -> Ad {
-        let mut r = if o.is_const() { self.scale(o.v.recip()) } else { self.mul(&o.recip()) };
+        let mut r = if o.is_const() {
+            self.scale(o.v.recip())
+        } else {
+            self.mul(&o.recip())
+        };
         r.v = self.v / o.v;
         r
     }
@@ -178,8 +223,99 @@ impl Ad {
             _ => {
                 let v = self.v;
                 let nf = n as f64;
-                self.chain(v.powi(n), || Iv::point(nf) * v.powi(n - 1), || Iv::point(nf * (nf - 1.0)) * v.powi(n - 2))
+                self.chain(
+                    v.powi(n),
+                    || Iv::point(nf) * v.powi(n - 1),
+                    || Iv::point(nf * (nf - 1.0)) * v.powi(n - 2),
+                )
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::expr::{eval_ad, parse, Env, Sym, Var};
+    use crate::num::{f64_to_q, Q};
+    use proptest::prelude::*;
+
+    fn res(n: &str) -> Option<Sym> {
+        match n {
+            "x" => Some(Sym::Var(Var::State(0))),
+            "y" => Some(Sym::Var(Var::State(1))),
+            _ => None,
+        }
+    }
+    fn has(i: Iv, v: &Q) -> bool {
+        match (f64_to_q(i.lo), f64_to_q(i.hi)) {
+            (Some(l), Some(h)) => &l <= v && v <= &h,
+            _ => false,
+        }
+    }
+    fn eval(src: &str, b: [Iv; 2]) -> Ad {
+        let e = parse(src, &res).unwrap();
+        let st = [Ad::var(b[0], 0, 2, 2), Ad::var(b[1], 1, 2, 2)];
+        eval_ad(
+            &e,
+            &Env {
+                params: &[],
+                state: &st,
+                input: &[],
+                secondary: &[],
+                arg: &[],
+            },
+        )
+    }
+
+    proptest! {
+        /// A polynomial Σ c_ij x^i y^j: value, gradient and Hessian enclosures over a box
+        /// contain the exact rational derivatives at sampled points.
+        #[test]
+        fn polynomial_derivatives_exact(c in prop::collection::vec(-4i64..5, 16), x0 in -64i64..64, y0 in -64i64..64, w in 0i64..32) {
+            let mut src = String::from("0");
+            for i in 0..4 { for j in 0..4 { src += &format!(" + {}*x^{i}*y^{j}", c[i * 4 + j]).replace("+ -", "- "); } }
+            let b = [Iv::new(x0 as f64 / 32.0, (x0 + w) as f64 / 32.0), Iv::new(y0 as f64 / 32.0, (y0 + w) as f64 / 32.0)];
+            let a = eval(&src, b);
+            for t in [0, w / 2, w] {
+                let (x, y) = (Q::new((x0 + t).into(), 32.into()), Q::new((y0 + w - t).into(), 32.into()));
+                let pw = |v: &Q, k: i64| if k < 0 { Q::from_integer(0.into()) } else { num_traits::pow(v.clone(), k as usize) };
+                let (mut v, mut gx, mut gy, mut hxx, mut hxy, mut hyy) = (Q::from_integer(0.into()), Q::from_integer(0.into()), Q::from_integer(0.into()), Q::from_integer(0.into()), Q::from_integer(0.into()), Q::from_integer(0.into()));
+                for i in 0..4i64 { for j in 0..4i64 {
+                    let k = Q::from_integer(c[(i * 4 + j) as usize].into());
+                    let (fi, fj) = (Q::from_integer(i.into()), Q::from_integer(j.into()));
+                    v += &k * pw(&x, i) * pw(&y, j);
+                    gx += &k * &fi * pw(&x, i - 1) * pw(&y, j);
+                    gy += &k * &fj * pw(&x, i) * pw(&y, j - 1);
+                    hxx += &k * &fi * (&fi - Q::from_integer(1.into())) * pw(&x, i - 2) * pw(&y, j);
+                    hxy += &k * &fi * &fj * pw(&x, i - 1) * pw(&y, j - 1);
+                    hyy += &k * &fj * (&fj - Q::from_integer(1.into())) * pw(&x, i) * pw(&y, j - 2);
+                }}
+                prop_assert!(has(a.v, &v) && has(a.grad(0), &gx) && has(a.grad(1), &gy));
+                prop_assert!(has(a.hess(0, 0), &hxx) && has(a.hess(1, 0), &hxy) && has(a.hess(0, 1), &hxy) && has(a.hess(1, 1), &hyy));
+            }
+        }
+
+        /// Transcendental compositions against central finite differences at a point.
+        #[test]
+        fn derivatives_match_finite_differences(x in -2.0f64..2.0, y in -2.0f64..2.0) {
+            let src = "tanh(x*y) + sin(x)*exp(y/3) - cos(x - y)^2 + sqrt(2 + x^2) / (3 + y^2)";
+            let f = |x: f64, y: f64| eval(src, [Iv::point(x), Iv::point(y)]);
+            let a = f(x, y);
+            let h = 1e-4;
+            let (fx, fy) = ((f(x + h, y).v.lo - f(x - h, y).v.lo) / (2.0 * h), (f(x, y + h).v.lo - f(x, y - h).v.lo) / (2.0 * h));
+            let gxx = (f(x + h, y).grad(0).lo - f(x - h, y).grad(0).lo) / (2.0 * h);
+            let gxy = (f(x, y + h).grad(0).lo - f(x, y - h).grad(0).lo) / (2.0 * h);
+            prop_assert!((a.grad(0).mid() - fx).abs() < 1e-6 && (a.grad(1).mid() - fy).abs() < 1e-6);
+            prop_assert!((a.hess(0, 0).mid() - gxx).abs() < 1e-6 && (a.hess(1, 0).mid() - gxy).abs() < 1e-6);
+            prop_assert!(a.v.hi - a.v.lo < 1e-13 && a.hess(1, 1).hi - a.hess(1, 1).lo < 1e-12);
+        }
+    }
+
+    #[test]
+    fn undefined_propagates() {
+        let a = eval("sqrt(x)", [Iv::new(0.0, 1.0), Iv::ZERO]);
+        assert!(!a.v.is_nan() && a.grad(0).is_nan());
+        assert!(eval("1/x", [Iv::new(-1.0, 1.0), Iv::ZERO]).v.is_nan());
     }
 }

@@ -65,7 +65,14 @@ fn add_rd(a: f64, b: f64) -> f64 {
 fn add_ru(a: f64, b: f64) -> f64 {
     -add_rd(-a, -b)
 }
-/// a · b rounded down: [a·b] = exact if a factor is 0, else next_down(fl(a·b)).
+/// True for ±2^k, k normal: multiplying a number by it is exact unless the result
+/// overflows or is subnormal.
+fn pow2ish(x: f64) -> bool {
+    x.is_normal() && x.to_bits() & ((1u64 << 52) - 1) == 0
+}
+
+/// a · b rounded down: exact if a factor is 0, or a factor is ±2^k and the product is
+/// normal; else next_down(fl(a·b)).
 fn mul_rd(a: f64, b: f64) -> f64 {
     if a == 0.0 || b == 0.0 {
         return 0.0;
@@ -73,6 +80,8 @@ fn mul_rd(a: f64, b: f64) -> f64 {
     let p = a * b;
     if p == f64::INFINITY {
         f64::MAX
+    } else if p.is_normal() && (pow2ish(a) || pow2ish(b)) {
+        p
     } else {
         p.next_down()
     }
@@ -81,7 +90,7 @@ fn mul_rd(a: f64, b: f64) -> f64 {
 fn mul_ru(a: f64, b: f64) -> f64 {
     -mul_rd(-a, b)
 }
-/// a / b rounded down (b ≠ 0).
+/// a / b rounded down (b ≠ 0): exact if a = 0, or b = ±2^k and the quotient is normal.
 fn div_rd(a: f64, b: f64) -> f64 {
     if a == 0.0 {
         return 0.0;
@@ -89,6 +98,8 @@ fn div_rd(a: f64, b: f64) -> f64 {
     let q = a / b;
     if q == f64::INFINITY {
         f64::MAX
+    } else if q.is_normal() && pow2ish(b) {
+        q
     } else {
         q.next_down()
     }
@@ -100,7 +111,10 @@ fn div_ru(a: f64, b: f64) -> f64 {
 
 impl Iv {
     /// The undefined interval.
-    pub const NAN: Iv = Iv { lo: f64::NAN, hi: f64::NAN };
+    pub const NAN: Iv = Iv {
+        lo: f64::NAN,
+        hi: f64::NAN,
+    };
     /// [0, 0].
     pub const ZERO: Iv = Iv { lo: 0.0, hi: 0.0 };
     /// [1, 1].
@@ -143,7 +157,13 @@ impl Iv {
     /// A point inside the interval (its rounded midpoint, clamped).
     pub fn mid(self) -> f64 {
         if !(self.lo.is_finite() && self.hi.is_finite()) {
-            return if self.lo.is_finite() { self.lo } else if self.hi.is_finite() { self.hi } else { 0.0 };
+            return if self.lo.is_finite() {
+                self.lo
+            } else if self.hi.is_finite() {
+                self.hi
+            } else {
+                0.0
+            };
         }
         (0.5 * self.lo + 0.5 * self.hi).clamp(self.lo, self.hi)
     }
@@ -193,7 +213,7 @@ impl Iv {
             0 => Iv::ONE,
             1 => self,
             2 => self.sqr(),
-            _ if n % 2 == 0 => {
+            _ if n.is_multiple_of(2) => {
                 // Even: xⁿ = |x|ⁿ, increasing in |x|.
                 let (a, b) = if self.lo >= 0.0 {
                     (self.lo, self.hi)
@@ -206,8 +226,16 @@ impl Iv {
             }
             _ => {
                 // Odd: xⁿ increasing; (−a)ⁿ = −aⁿ.
-                let lo = if self.lo >= 0.0 { pow_rd(self.lo, n) } else { -pow_ru(-self.lo, n) };
-                let hi = if self.hi >= 0.0 { pow_ru(self.hi, n) } else { -pow_rd(-self.hi, n) };
+                let lo = if self.lo >= 0.0 {
+                    pow_rd(self.lo, n)
+                } else {
+                    -pow_ru(-self.lo, n)
+                };
+                let hi = if self.hi >= 0.0 {
+                    pow_ru(self.hi, n)
+                } else {
+                    -pow_rd(-self.hi, n)
+                };
                 Iv::new(lo, hi)
             }
         }
@@ -253,7 +281,7 @@ impl Iv {
         let hits = |shift: Iv| {
             let ta = (Iv::point(self.lo) - shift) / k.two_pi;
             let tb = (Iv::point(self.hi) - shift) / k.two_pi;
-            !(ta.lo.ceil() > tb.hi)
+            ta.lo.ceil() <= tb.hi || ta.lo.is_nan() || tb.hi.is_nan()
         };
         let half = k.half_pi;
         let range = |a: Iv, b: Iv, has_max: bool, has_min: bool| {
@@ -319,7 +347,10 @@ impl Neg for Iv {
     type Output = Iv;
     /// −[a, b] = [−b, −a] (exact).
     fn neg(self) -> Iv {
-        Iv { lo: -self.hi, hi: -self.lo }
+        Iv {
+            lo: -self.hi,
+            hi: -self.lo,
+        }
     }
 }
 impl Mul for Iv {
@@ -354,7 +385,10 @@ impl Mul for Iv {
         } else if b.hi <= 0.0 {
             (mul_rd(a.hi, b.lo), mul_ru(a.lo, b.lo))
         } else {
-            (fmin(mul_rd(a.lo, b.hi), mul_rd(a.hi, b.lo)), fmax(mul_ru(a.lo, b.lo), mul_ru(a.hi, b.hi)))
+            (
+                fmin(mul_rd(a.lo, b.hi), mul_rd(a.hi, b.lo)),
+                fmax(mul_ru(a.lo, b.lo), mul_ru(a.hi, b.hi)),
+            )
         };
         Iv::new(lo, hi)
     }
@@ -461,22 +495,50 @@ pub fn consts() -> &'static Consts {
 }
 
 const TINY: f64 = 5.421010862427522e-20; // 2^-64
+const NFACT: usize = 48;
+
+/// Enclosures of 1/k! for k < NFACT, from exact rationals (each within one ulp).
+fn inv_fact() -> &'static [Iv; NFACT] {
+    static F: OnceLock<[Iv; NFACT]> = OnceLock::new();
+    F.get_or_init(|| {
+        let mut out = [Iv::ONE; NFACT];
+        let mut f = Q::from_integer(1.into());
+        for (k, o) in out.iter_mut().enumerate().skip(1) {
+            f *= Q::from_integer(k.into());
+            *o = Iv::from_q(&f.recip());
+        }
+        out
+    })
+}
+
+/// The smallest n ≥ 1 (n + 1 < NFACT) with m^(n+1)/(n+1)! ≤ tol; only a choice of
+/// truncation, the remainder itself is bounded rigorously by the caller.
+fn terms_for(m: f64, tol: f64, step: usize) -> usize {
+    let c = inv_fact();
+    let mut n = step;
+    while n + step < NFACT - 1 && pow_ru(m, (n + 1) as u64) * c[n + 1].hi > tol {
+        n += step;
+    }
+    n
+}
+
+/// Horner: Σ_k coef(k)·y^k for k ≤ n.
+fn horner(y: Iv, n: usize, coef: impl Fn(usize) -> Iv) -> Iv {
+    let mut p = coef(n);
+    for k in (0..n).rev() {
+        p = p * y + coef(k);
+    }
+    p
+}
 
 /// e^r for |r| ≤ 1/2 from Σ_{k≤N} r^k/k! plus the Lagrange remainder
-/// |R| = e^ξ |r|^{N+1}/(N+1)! ≤ 2·|r^N/N!|·|r|/(N+1) (e^{1/2} < 2).
+/// |R| = e^ξ |r|^{N+1}/(N+1)! ≤ 2·|r|^{N+1}/(N+1)! (e^{1/2} < 2).
 fn exp_small(r: f64) -> Iv {
-    let ri = Iv::point(r);
-    let (mut sum, mut term, mut n) = (Iv::ONE, Iv::ONE, 1.0);
-    loop {
-        term = term * ri / Iv::point(n);
-        sum = sum + term;
-        if term.mag() <= TINY || n >= 40.0 {
-            break;
-        }
-        n += 1.0;
-    }
-    let rem = mul_ru(2.0, mul_ru(term.mag(), div_ru(r.abs(), n + 1.0)));
-    sum + Iv::new(-rem, rem)
+    let c = inv_fact();
+    let m = r.abs();
+    let n = terms_for(m, TINY, 1);
+    let rem = mul_ru(2.0, mul_ru(pow_ru(m, (n + 1) as u64), c[n + 1].hi));
+    horner(Iv::point(r), n, |k| c[k]) + Iv::new(-rem, rem)
 }
 
 /// e^x for a point x: halve x exactly until |r| ≤ 1/2, e^x = (e^r)^(2^k) by k squarings.
@@ -504,25 +566,20 @@ fn exp_point(x: f64) -> Iv {
     e.clamp(0.0, f64::INFINITY)
 }
 
-/// tanh x for 0 < x ≤ 1/2 as sinh/cosh, both from their positive Taylor series. After the
-/// term of index k the tail of either series is below that term (successive ratios < 1/48).
+/// tanh x for 0 < x ≤ 1/2 as sinh/cosh from their Taylor polynomials in y = x² up to
+/// degree 2K+1 / 2K. Both tails are positive and below the exp tail
+/// Σ_{n>2K+1} x^n/n! ≤ e^x x^{2K+2}/(2K+2)! ≤ 2 x^{2K+2}/(2K+2)!.
 fn tanh_small(x: f64) -> Iv {
-    let xi = Iv::point(x);
-    let x2 = xi.sqr();
-    let (mut s, mut ts, mut c, mut tc, mut k) = (xi, xi, Iv::ONE, Iv::ONE, 1.0f64);
-    loop {
-        tc = tc * x2 / Iv::point((2.0 * k - 1.0) * (2.0 * k));
-        c = c + tc;
-        ts = ts * x2 / Iv::point((2.0 * k) * (2.0 * k + 1.0));
-        s = s + ts;
-        if (ts.hi <= s.lo * TINY && tc.hi <= TINY) || k >= 30.0 {
-            break;
-        }
-        k += 1.0;
-    }
-    let s = s + Iv::new(0.0, ts.hi);
-    let c = c + Iv::new(0.0, tc.hi);
-    (s / c).clamp(0.0, 1.0)
+    let c = inv_fact();
+    let kk = terms_for(x, x * TINY, 2) / 2;
+    let y = Iv::point(x).sqr();
+    let tail = mul_ru(
+        2.0,
+        mul_ru(pow_ru(x, (2 * kk + 2) as u64), c[2 * kk + 2].hi),
+    );
+    let s = Iv::point(x) * horner(y, kk, |k| c[2 * k + 1]) + Iv::new(0.0, tail);
+    let ch = horner(y, kk, |k| c[2 * k]) + Iv::new(0.0, tail);
+    (s / ch).clamp(0.0, 1.0)
 }
 
 /// tanh x for a point x: odd; sinh/cosh series for |x| ≤ 1/2; else 1 − 2/(e^{2x} + 1).
@@ -540,28 +597,30 @@ fn tanh_point(x: f64) -> Iv {
         return tanh_small(x);
     }
     let e = exp_point(2.0 * x); // 2x exact (no overflow: x ≤ f64::MAX/2 or e = [MAX, ∞])
-    let e = if x > 354.0 { Iv::new(f64::MAX, f64::INFINITY) } else { e };
+    let e = if x > 354.0 {
+        Iv::new(f64::MAX, f64::INFINITY)
+    } else {
+        e
+    };
     (Iv::ONE - Iv::point(2.0) / (e + Iv::ONE)).clamp(0.0, 1.0)
 }
 
-/// (sin r, cos r) for an interval r with |r| < 1 by Taylor series; the Lagrange remainder
-/// after the last computed term t (degree j) is ≤ |r|^{j+2}/(j+2)! ≤ mag(t) (|r| < 1).
+/// (sin r, cos r) for an interval r with |r| < 1 by Taylor polynomials in y = r² of
+/// degree 2K+1 (sin) and 2K (cos). Lagrange (|sin⁽ⁿ⁾|, |cos⁽ⁿ⁾| ≤ 1): the remainders are
+/// ≤ |r|^{2K+3}/(2K+3)! and ≤ |r|^{2K+2}/(2K+2)!, both ≤ |r|^{2K+2}/(2K+2)! as |r| < 1.
 fn sin_cos_small(r: Iv) -> (Iv, Iv) {
-    let r2 = r.sqr();
+    let c = inv_fact();
     let m = r.mag();
-    let (mut s, mut ts, mut c, mut tc, mut k) = (r, r, Iv::ONE, Iv::ONE, 1.0f64);
-    loop {
-        tc = -(tc * r2 / Iv::point((2.0 * k - 1.0) * (2.0 * k)));
-        c = c + tc;
-        ts = -(ts * r2 / Iv::point((2.0 * k) * (2.0 * k + 1.0)));
-        s = s + ts;
-        if (ts.mag() <= m * TINY && tc.mag() <= TINY) || k >= 30.0 {
-            break;
-        }
-        k += 1.0;
+    if m.is_nan() || m >= 1.0 {
+        return (Iv::UNIT, Iv::UNIT);
     }
-    let (es, ec) = (ts.mag(), tc.mag());
-    (s + Iv::new(-es, es), c + Iv::new(-ec, ec))
+    let kk = terms_for(m, m * TINY, 2) / 2;
+    let y = r.sqr();
+    let sign = |k: usize, v: Iv| if k.is_multiple_of(2) { v } else { -v };
+    let e = mul_ru(pow_ru(m, (2 * kk + 2) as u64), c[2 * kk + 2].hi);
+    let s = r * horner(y, kk, |k| sign(k, c[2 * k + 1])) + Iv::new(-e, e);
+    let co = horner(y, kk, |k| sign(k, c[2 * k])) + Iv::new(-e, e);
+    (s, co)
 }
 
 /// (sin x, cos x) for a point x: x = k·π/2 + r with π/2 = c1 + c2 + c3 (Cody–Waite, the
@@ -584,4 +643,230 @@ fn sincos_point(x: f64) -> (Iv, Iv) {
         _ => (-c, s),
     };
     (s.clamp(-1.0, 1.0), c.clamp(-1.0, 1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::num::f64_to_q;
+    use proptest::prelude::*;
+
+    fn rq(x: f64) -> Q {
+        f64_to_q(x).unwrap()
+    }
+    fn contains(i: Iv, v: &Q) -> bool {
+        !i.is_nan()
+            && (i.lo == f64::NEG_INFINITY || rq(i.lo) <= *v)
+            && (i.hi == f64::INFINITY || *v <= rq(i.hi))
+    }
+    fn contains_range(i: Iv, lo: &Q, hi: &Q) -> bool {
+        !i.is_nan() && rq(i.lo) <= *lo && *hi <= rq(i.hi)
+    }
+
+    /// f64s over many magnitudes, with the edge cases.
+    fn num() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            Just(0.0),
+            Just(1.0),
+            Just(-1.0),
+            Just(5e-324),
+            Just(f64::MIN_POSITIVE),
+            (-1.0e3f64..1.0e3),
+            (-1.0f64..1.0),
+            (any::<bool>(), 1.0f64..2.0, -1000i32..1000).prop_map(|(s, m, e)| if s {
+                -m * 2f64.powi(e)
+            } else {
+                m * 2f64.powi(e)
+            }),
+        ]
+    }
+    fn iv() -> impl Strategy<Value = Iv> {
+        (num(), num()).prop_map(|(a, b)| Iv::new(a.min(b), a.max(b)))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+        #[test]
+        fn basic_ops_enclose(a in iv(), b in iv()) {
+            let pts = |i: Iv| [rq(i.lo), rq(i.hi), (rq(i.lo) + rq(i.hi)) / Q::from_integer(2.into())];
+            for x in pts(a) {
+                for y in pts(b) {
+                    prop_assert!(contains(a + b, &(&x + &y)));
+                    prop_assert!(contains(a - b, &(&x - &y)));
+                    prop_assert!(contains(a * b, &(&x * &y)));
+                    if b.contains_zero() {
+                        prop_assert!((a / b).is_nan());
+                    } else {
+                        prop_assert!(contains(a / b, &(&x / &y)));
+                    }
+                    prop_assert!(contains(a.sqr(), &(&x * &x)));
+                    prop_assert!(contains(a.powi(3), &(&x * &x * &x)));
+                }
+            }
+        }
+
+        #[test]
+        fn sqrt_encloses(x in num()) {
+            let x = x.abs();
+            let s = Iv::point(x).sqrt();
+            let v = rq(x);
+            prop_assert!(rq(s.lo) * rq(s.lo) <= v && v <= rq(s.hi) * rq(s.hi));
+            prop_assert!(s.hi <= s.lo.next_up().next_up());
+        }
+
+        #[test]
+        fn transcendental_points(i in -30_000i64..30_000, frac in prop_oneof![Just(0.0), 0.0f64..1.0]) {
+            let x = i as f64 / 1024.0 + frac * 1e-3;
+            let xq = rq(x);
+            let (elo, ehi) = exp_ref(&xq);
+            let e = Iv::point(x).exp();
+            prop_assert!(contains_range(e, &elo, &ehi), "exp({x}) = {e:?}");
+            prop_assert!(e.hi - e.lo <= 1e-13 * e.hi);
+            let (tlo, thi) = tanh_ref(&xq);
+            let t = Iv::point(x).tanh();
+            prop_assert!(contains_range(t, &tlo, &thi), "tanh({x}) = {t:?}");
+            prop_assert!(t.hi - t.lo <= 1e-14 * t.lo.abs().max(t.hi.abs()) + 1e-300);
+            if x.abs() <= 20.0 {
+                let (slo, shi, clo, chi) = sincos_ref(&xq);
+                let (s, c) = Iv::point(x).sin_cos();
+                prop_assert!(contains_range(s, &slo, &shi), "sin({x}) = {s:?}");
+                prop_assert!(contains_range(c, &clo, &chi), "cos({x}) = {c:?}");
+                prop_assert!(s.hi - s.lo <= 1e-14 + 1e-14 * s.hi.abs() && c.hi - c.lo <= 1e-14 + 1e-14 * c.hi.abs());
+            }
+        }
+
+        #[test]
+        fn transcendental_intervals(a in -8_000i64..8_000, w in 0i64..8_000) {
+            let (lo, hi) = (a as f64 / 1024.0, (a + w) as f64 / 1024.0);
+            let v = Iv::new(lo, hi);
+            let (e, t, (s, c)) = (v.exp(), v.tanh(), v.sin_cos());
+            for k in 0..=4 {
+                let x = lo + (hi - lo) * k as f64 / 4.0;
+                let xq = rq(x);
+                let (l, h) = exp_ref(&xq);
+                prop_assert!(contains_range(e, &l, &h));
+                let (l, h) = tanh_ref(&xq);
+                prop_assert!(contains_range(t, &l, &h));
+                let (sl, sh, cl, ch) = sincos_ref(&xq);
+                prop_assert!(contains_range(s, &sl, &sh) && contains_range(c, &cl, &ch), "{v:?} {s:?} {c:?} at {x}");
+            }
+        }
+    }
+
+    use num_bigint::BigInt;
+    use num_traits::Signed;
+
+    /// Fixed point with 256 fractional bits: value = n / 2^256.
+    const FB: usize = 256;
+    fn fx(x: &Q) -> BigInt {
+        // Exact for the f64 inputs used here (denominators ≤ 2^1074 would not be, but the
+        // test inputs have |x| ≥ 2^-60 or are 0).
+        let v = x * Q::from_integer(BigInt::from(1) << FB);
+        assert!(v.is_integer(), "fixed point not exact");
+        v.to_integer()
+    }
+    fn unfx(n: &BigInt) -> Q {
+        Q::new(n.clone(), BigInt::from(1) << FB)
+    }
+    fn div_floor(a: &BigInt, b: &BigInt) -> BigInt {
+        num_integer::Integer::div_floor(a, b)
+    }
+    fn div_ceil(a: &BigInt, b: &BigInt) -> BigInt {
+        -num_integer::Integer::div_floor(&-a, b)
+    }
+    /// Bounds [lo_k, hi_k] of |x|^k/k! for k = 0..=n, in fixed point, rounded outward.
+    fn power_terms(ax: &BigInt, n: usize) -> Vec<(BigInt, BigInt)> {
+        let one = BigInt::from(1) << FB;
+        let mut out = vec![(one.clone(), one)];
+        for k in 1..=n {
+            let (l, h) = &out[k - 1];
+            let d = BigInt::from(k) << FB;
+            out.push((div_floor(&(l * ax), &d), div_ceil(&(h * ax), &d)));
+        }
+        out
+    }
+
+    /// e^x: the Taylor series with the Lagrange remainder |x|^{N+1}/(N+1)!·3^⌈x⌉ (x ≥ 0),
+    /// and 1/e^{−x} for x < 0, in 256-bit fixed point rounded outward.
+    fn exp_ref(x: &Q) -> (Q, Q) {
+        if x.is_negative() {
+            let (l, h) = exp_ref(&-x);
+            return (h.recip(), l.recip());
+        }
+        let xi = fx(x);
+        let m: usize = x.ceil().to_integer().to_string().parse().unwrap();
+        let n = 60 + 4 * m;
+        let t = power_terms(&xi, n + 1);
+        let lo: BigInt = t[..=n].iter().map(|p| &p.0).sum();
+        let hi: BigInt = t[..=n].iter().map(|p| &p.1).sum::<BigInt>()
+            + &t[n + 1].1 * num_traits::pow(BigInt::from(3), m);
+        (unfx(&lo), unfx(&hi))
+    }
+    fn tanh_ref(x: &Q) -> (Q, Q) {
+        let two = Q::from_integer(2.into());
+        let one = Q::from_integer(1.into());
+        let (l, h) = exp_ref(&(x * &two));
+        (&one - &two / (l + &one), &one - &two / (h + &one))
+    }
+    /// sin and cos by their Taylor series with the Lagrange remainder |x|^{N+1}/(N+1)!.
+    fn sincos_ref(x: &Q) -> (Q, Q, Q, Q) {
+        let n = 90;
+        let t = power_terms(&fx(&x.abs()), n + 1);
+        let neg = x.is_negative();
+        let (mut slo, mut shi, mut clo, mut chi) = (
+            BigInt::from(0),
+            BigInt::from(0),
+            BigInt::from(0),
+            BigInt::from(0),
+        );
+        for (k, (l, h)) in t[..=n].iter().enumerate() {
+            // sign of x^k/k! in sin/cos: cos: (+, -) on k ≡ 0, 2; sin: (+, -) on k ≡ 1, 3, times sign(x)^k.
+            let plus = matches!(k % 4, 0 | 1) ^ (neg && k % 2 == 1);
+            let (a, b) = if k % 2 == 0 {
+                (&mut clo, &mut chi)
+            } else {
+                (&mut slo, &mut shi)
+            };
+            if plus {
+                *a += l;
+                *b += h;
+            } else {
+                *a -= h;
+                *b -= l;
+            }
+        }
+        let r = &t[n + 1].1;
+        (
+            unfx(&(slo - r)),
+            unfx(&(shi + r)),
+            unfx(&(clo - r)),
+            unfx(&(chi + r)),
+        )
+    }
+
+    #[test]
+    fn pi_and_constants() {
+        let (lo, hi) = pi_bounds();
+        assert!(&hi - &lo < Q::new(1.into(), num_traits::pow(num_bigint::BigInt::from(10), 60)));
+        let k = consts();
+        assert_eq!(
+            k.pi,
+            Iv::new(std::f64::consts::PI, std::f64::consts::PI.next_up())
+        );
+        assert!(contains_range(
+            k.half_pi + Iv::ZERO,
+            &(&lo / Q::from_integer(2.into())),
+            &(&hi / Q::from_integer(2.into()))
+        ));
+        assert_eq!(Iv::ZERO.exp(), Iv::ONE);
+        assert_eq!(Iv::ZERO.sin_cos(), (Iv::ZERO, Iv::ONE));
+        assert_eq!(Iv::ZERO.tanh(), Iv::ZERO);
+        assert!(Iv::new(-1.0, 1.0).sqrt().is_nan());
+        assert!(Iv::new(-1.0, 1.0).recip().is_nan());
+        assert_eq!(Iv::new(1.0, 2.0).sin_cos().0.hi, 1.0);
+        assert_eq!(Iv::new(3.0, 3.5).sin_cos().1.lo, -1.0);
+        assert_eq!(Iv::point(800.0).exp().hi, f64::INFINITY);
+        assert_eq!(Iv::point(1000.0).tanh(), Iv::new(1.0f64.next_down(), 1.0));
+        assert!(Iv::new(-1e10, 1e10).sin_cos().0 == Iv::UNIT);
+    }
 }

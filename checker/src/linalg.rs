@@ -19,7 +19,10 @@ pub fn check_shape(m: &Mat, rows: usize, cols: usize, what: &str) -> Result<(), 
         return Err(format!("{what}: expected {rows} rows, got {}", m.len()));
     }
     match m.iter().position(|r| r.len() != cols) {
-        Some(i) => Err(format!("{what}: expected {cols} columns, row {i} has {}", m[i].len())),
+        Some(i) => Err(format!(
+            "{what}: expected {cols} columns, row {i} has {}",
+            m[i].len()
+        )),
         None => Ok(()),
     }
 }
@@ -27,10 +30,14 @@ pub fn check_shape(m: &Mat, rows: usize, cols: usize, what: &str) -> Result<(), 
 /// Checks that `m` is n × n and exactly symmetric.
 pub fn check_symmetric(m: &Mat, n: usize, what: &str) -> Result<(), String> {
     check_shape(m, n, n, what)?;
+    #[allow(clippy::needless_range_loop)]
     for i in 0..n {
         for j in 0..i {
             if m[i][j] != m[j][i] {
-                return Err(format!("{what}: not symmetric: entry [{i}][{j}] = {} but [{j}][{i}] = {}", m[i][j], m[j][i]));
+                return Err(format!(
+                    "{what}: not symmetric: entry [{i}][{j}] = {} but [{j}][{i}] = {}",
+                    m[i][j], m[j][i]
+                ));
             }
         }
     }
@@ -52,7 +59,13 @@ pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
         }
     }
     // Lower triangle of the integer matrix L·A'.
-    let mut b: Vec<Vec<BigInt>> = (0..n).map(|i| (0..=i).map(|j| at(i, j).numer() * (&l / at(i, j).denom())).collect()).collect();
+    let mut b: Vec<Vec<BigInt>> = (0..n)
+        .map(|i| {
+            (0..=i)
+                .map(|j| at(i, j).numer() * (&l / at(i, j).denom()))
+                .collect()
+        })
+        .collect();
     let mut prev = BigInt::one();
     let mut piv = Vec::with_capacity(n);
     for k in 0..n {
@@ -85,8 +98,91 @@ pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
 /// failing pivot index and value.
 pub fn positive_definite(a: &Mat) -> Result<(), (usize, Q)> {
     let order: Vec<usize> = (0..a.len()).collect();
-    match ldlt_pivots(a, &order).into_iter().enumerate().find(|(_, d)| !d.is_positive()) {
+    match ldlt_pivots(a, &order)
+        .into_iter()
+        .enumerate()
+        .find(|(_, d)| !d.is_positive())
+    {
         Some(kd) => Err(kd),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// det by rational Gaussian elimination with row swaps — an independent oracle.
+    fn det(m: &[Vec<Q>]) -> Q {
+        let mut a = m.to_vec();
+        let n = a.len();
+        let mut d = Q::one();
+        for k in 0..n {
+            let Some(p) = (k..n).find(|&i| !a[i][k].is_zero()) else {
+                return Q::zero();
+            };
+            if p != k {
+                a.swap(p, k);
+                d = -d;
+            }
+            d *= &a[k][k];
+            let pivot_row = a[k].clone();
+            for row in a.iter_mut().skip(k + 1) {
+                let f = &row[k] / &pivot_row[k];
+                for (x, y) in row.iter_mut().zip(&pivot_row).skip(k) {
+                    *x -= &f * y;
+                }
+            }
+        }
+        d
+    }
+
+    proptest! {
+        #[test]
+        fn pivots_are_ratios_of_leading_minors(n in 1usize..6, vals in prop::collection::vec(-6i64..7, 36), boost in 0i64..12, den in 1i64..4, rot in 0usize..6) {
+            let mut a = vec![vec![Q::zero(); n]; n];
+            for i in 0..n {
+                for j in 0..=i {
+                    let v = Q::new(vals[i * 6 + j].into(), den.into()) + if i == j { Q::from_integer(boost.into()) } else { Q::zero() };
+                    a[i][j] = v.clone();
+                    a[j][i] = v;
+                }
+            }
+            let order: Vec<usize> = (0..n).map(|k| (k + rot) % n).collect();
+            let ap: Vec<Vec<Q>> = order.iter().map(|&i| order.iter().map(|&j| a[i][j].clone()).collect()).collect();
+            let piv = ldlt_pivots(&a, &order);
+            let mut prev = Q::one();
+            for (k, d) in piv.iter().enumerate() {
+                let lead: Vec<Vec<Q>> = ap[..=k].iter().map(|r| r[..=k].to_vec()).collect();
+                let m = det(&lead);
+                prop_assert_eq!(d.clone(), &m / &prev);
+                if !d.is_positive() {
+                    prop_assert_eq!(k, piv.len() - 1);
+                    break;
+                }
+                prev = m;
+            }
+            prop_assert!(piv.len() == n || !piv[piv.len() - 1].is_positive());
+        }
+    }
+
+    #[test]
+    fn shapes() {
+        let q = |v: i64| Q::from_integer(v.into());
+        let m = vec![vec![q(1), q(2)], vec![q(3), q(1)]];
+        assert_eq!(
+            check_symmetric(&m, 2, "M").unwrap_err(),
+            "M: not symmetric: entry [1][0] = 3 but [0][1] = 2"
+        );
+        assert!(check_shape(&m, 2, 3, "M").is_err());
+        assert_eq!(
+            positive_definite(&vec![vec![q(2), q(1)], vec![q(1), q(2)]]),
+            Ok(())
+        );
+        assert_eq!(
+            positive_definite(&vec![vec![q(1), q(2)], vec![q(2), q(1)]]),
+            Err((1, q(-3)))
+        );
     }
 }

@@ -1,0 +1,108 @@
+//! The case-study problem files: committed = generated, parse, and the derived set points
+//! match ../shared/microgrid-data.md and data/ieee123 (issue 2).
+
+use netlyap::cases;
+use netlyap::network::{coupling_jacobian, set_point_inputs};
+use netlyap::problem::Problem;
+
+use crate::common::{netlyap, repo, root};
+
+fn load(case: &str) -> Problem {
+    Problem::from_file(&repo(&format!("certificates/{case}/problem.toml"))).expect("committed problem parses")
+}
+
+#[test]
+fn committed_problem_files_are_what_the_generators_write() {
+    for case in cases::BUILTIN {
+        let committed = std::fs::read_to_string(repo(&format!("certificates/{case}/problem.toml"))).unwrap();
+        let generated = cases::builtin(case).unwrap();
+        assert_eq!(committed, generated, "certificates/{case}/problem.toml is stale: run `netlyap case {case} -o ...`");
+    }
+}
+
+#[test]
+fn case_iii_is_produced_by_the_matpower_importer() {
+    let args: Vec<&str> = cases::IEEE123_COMMAND.split_whitespace().skip(1).collect();
+    let (code, out, err) = netlyap(&args, &root());
+    assert_eq!(code, 0, "{err}");
+    let committed = std::fs::read_to_string(repo("certificates/ieee123/problem.toml")).unwrap();
+    assert_eq!(out, committed);
+}
+
+fn assert_close(got: &[f64], want: &[f64], tol: f64, what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}");
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!((g - w).abs() <= tol, "{what}[{k}]: derived {g}, expected {w}");
+    }
+}
+
+#[test]
+fn case_i_derived_set_points() {
+    // microgrid-data.md, case I: derived P(δ*, E) = (0.17069, 1.45712, −0.00370).
+    let p = load("mg3");
+    assert_close(&set_point_inputs(&p), &[0.17069, 1.45712, -0.00370], 1e-4, "P*");
+}
+
+#[test]
+fn case_ii_derived_set_points_reproduce_the_printed_q() {
+    // The reconstructed line data reproduce the printed Q* (residual below 1e-7).
+    let p = load("mg4");
+    assert_close(&set_point_inputs(&p), &[0.013, -0.013, 0.017, -0.009], 1e-4, "Q*");
+}
+
+#[test]
+fn case_iii_derived_set_points_match_the_kron_reduction_data() {
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(repo("data/ieee123/ieee123_5mg.json")).unwrap()).unwrap();
+    let col = |k: &str| -> Vec<f64> { json[k].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+    let (pj, qj) = (col("P"), col("Q"));
+    let p = load("ieee123");
+    let sp = set_point_inputs(&p);
+    // Inputs are stacked (p1, q1, p2, q2, ...).
+    let ps: Vec<f64> = sp.iter().step_by(2).copied().collect();
+    let qs: Vec<f64> = sp.iter().skip(1).step_by(2).copied().collect();
+    assert_close(&ps, &pj, 1e-4, "P*");
+    assert_close(&qs, &qj, 1e-4, "Q*");
+    // Tighter: the problem's exact decimals reproduce the JSON's doubles to 1e-9.
+    assert_close(&ps, &pj, 1e-9, "P* (1e-9)");
+    assert_close(&qs, &qj, 1e-9, "Q* (1e-9)");
+}
+
+#[test]
+fn case_iii_reduced_admittance_matches_the_reference_json() {
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(repo("data/ieee123/ieee123_5mg.json")).unwrap()).unwrap();
+    let case = netlyap::matpower::parse_case(cases::IEEE123_CASE, "case_ieee123.m").unwrap();
+    let net = netlyap::matpower::reduce_case(&case, &netlyap::matpower::ieee123_default_pcc(), false).unwrap();
+    let mut ymax: f64 = 0.0;
+    for i in 0..5 {
+        for k in 0..5 {
+            ymax = ymax.max(net.g[(i, k)].hypot(net.b[(i, k)]));
+        }
+    }
+    for (name, m) in [("G", &net.g), ("B", &net.b)] {
+        for i in 0..5 {
+            for k in 0..5 {
+                let want = json[name][i][k].as_f64().unwrap();
+                let rel = (m[(i, k)] - want).abs() / ymax;
+                assert!(rel <= 1e-9, "{name}[{i}][{k}]: {} vs {want} (rel {rel:e})", m[(i, k)]);
+            }
+        }
+    }
+}
+
+#[test]
+fn problem_files_state_the_coupling_structure() {
+    let p = load("mg3");
+    assert_eq!(p.nodes.len(), 3);
+    assert_eq!(p.neighbours(0), vec![1, 2]);
+    let m = coupling_jacobian(&p);
+    assert_eq!((m.nrows(), m.ncols()), (3, 3));
+    let p = load("mg4");
+    assert_eq!(p.neighbours(0), vec![1]);
+    assert_eq!(p.neighbours(1), vec![0, 2]);
+    let p = load("ieee123");
+    assert_eq!(p.n_states(), 10);
+    assert_eq!(p.neighbours(2), vec![0, 1, 3]);
+    assert_eq!(p.neighbours(4), vec![3]);
+}

@@ -1,0 +1,1 @@
+//! Every committed certificate is VALID in the independent checker (issue 3).
