@@ -207,6 +207,10 @@ pub fn exact_pieces(problem: &Problem, i: usize) -> Vec<(Vec<usize>, BigRational
             None => groups.push((others, vec![t])),
         }
     }
+    if std::env::var("NETLYAP_PIECES").as_deref() == Ok("one") {
+        let all: Vec<usize> = groups.into_iter().flat_map(|g| g.1).collect();
+        return vec![(all, q(1))];
+    }
     groups
         .into_iter()
         .enumerate()
@@ -1206,7 +1210,10 @@ fn debug_query(q: &Query, v: &Verdict) {
     eprintln!("    names {:?} box {:?}", q.names, synth::box_f64(&q.bx));
     eprintln!("    hess(0) eig {:?}", e.eigenvalues.as_slice());
     eprintln!("    hess(0) {}", hm);
-    let half: Vec<f64> = synth::box_f64(&q.bx).iter().map(|[l, h]| (h - l) / 2.0).collect();
+    let half: Vec<f64> = synth::box_f64(&q.bx)
+        .iter()
+        .map(|[l, h]| (h - l) / 2.0)
+        .collect();
     if let Verdict::Inconclusive { unproved, .. } = v {
         for (b, g) in unproved.iter().take(8) {
             let c: Vec<String> = b
@@ -1214,7 +1221,12 @@ fn debug_query(q: &Query, v: &Verdict) {
                 .zip(&half)
                 .map(|([l, h], w)| format!("{:+.3}±{:.4}", (l + h) / 2.0 / w, (h - l) / 2.0 / w))
                 .collect();
-            eprintln!("    leaf {} G in [{:.3e}, {:.3e}]", c.join(" "), g.lo(), g.hi());
+            eprintln!(
+                "    leaf {} G in [{:.3e}, {:.3e}]",
+                c.join(" "),
+                g.lo(),
+                g.hi()
+            );
         }
     }
 }

@@ -112,13 +112,18 @@ pub fn import_matpower(
     let params: Vec<cases::DroopParams> = match droop {
         Some(p) => {
             let f = p.display().to_string();
-            let t = std::fs::read_to_string(p).map_err(|e| CliError::input(format!("{f}: cannot read: {e}")))?;
+            let t = std::fs::read_to_string(p)
+                .map_err(|e| CliError::input(format!("{f}: cannot read: {e}")))?;
             let d: cases::DroopFile = toml::from_str(&t).map_err(|e| {
                 let (line, col) = e.span().map_or((0, 0), |s| line_col(&t, s.start));
                 CliError::input(format!("{f}:{line}:{col}: {}", e.message().trim()))
             })?;
             if d.mg.len() != ids.len() {
-                return Err(CliError::input(format!("{f}: {} [[mg]] tables for {} PCC buses", d.mg.len(), ids.len())));
+                return Err(CliError::input(format!(
+                    "{f}: {} [[mg]] tables for {} PCC buses",
+                    d.mg.len(),
+                    ids.len()
+                )));
             }
             d.mg
         }
@@ -135,7 +140,8 @@ pub fn import_matpower(
             .collect(),
     };
     for b in [boxes.0, boxes.1] {
-        crate::exact::parse_rational(b).map_err(|e| CliError::input(format!("box half-width `{b}`: {e}")))?;
+        crate::exact::parse_rational(b)
+            .map_err(|e| CliError::input(format!("box half-width `{b}`: {e}")))?;
     }
     let mut cmd = format!("netlyap import matpower {file} --pcc {}", pcc.join(" "));
     if load_shunts {
@@ -146,12 +152,19 @@ pub fn import_matpower(
     }
     cmd.push_str(&format!(" --name {name}"));
     if boxes != ("1", "0.5") {
-        cmd.push_str(&format!(" --angle-box {} --voltage-box {}", boxes.0, boxes.1));
+        cmd.push_str(&format!(
+            " --angle-box {} --voltage-box {}",
+            boxes.0, boxes.1
+        ));
     }
-    let text = cases::import_text(&case, &ids, load_shunts, &params, name, boxes, &cmd).map_err(CliError::input)?;
+    let text = cases::import_text(&case, &ids, load_shunts, &params, name, boxes, &cmd)
+        .map_err(CliError::input)?;
     // Validate what we wrote before emitting it.
-    Problem::from_str(&text, "<generated>")
-        .map_err(|e| CliError::failed(format!("internal error: the generated problem is invalid: {e}")))?;
+    Problem::from_str(&text, "<generated>").map_err(|e| {
+        CliError::failed(format!(
+            "internal error: the generated problem is invalid: {e}"
+        ))
+    })?;
     emit(output, &text)
 }
 

@@ -570,6 +570,7 @@ impl Pool {
 
     /// The Hessian of `id` with respect to variables `0..n` (symmetric; entry (j,k) for
     /// j > k is the same node as (k,j)).
+    #[allow(clippy::needless_range_loop)]
     pub fn hessian(&mut self, id: Id, n: u32) -> Vec<Vec<Id>> {
         let g = self.gradient(id, n);
         let nu = n as usize;

@@ -8,15 +8,20 @@ use netlyap::problem::Problem;
 use crate::common::{netlyap, repo, root};
 
 fn load(case: &str) -> Problem {
-    Problem::from_file(&repo(&format!("certificates/{case}/problem.toml"))).expect("committed problem parses")
+    Problem::from_file(&repo(&format!("certificates/{case}/problem.toml")))
+        .expect("committed problem parses")
 }
 
 #[test]
 fn committed_problem_files_are_what_the_generators_write() {
     for case in cases::BUILTIN {
-        let committed = std::fs::read_to_string(repo(&format!("certificates/{case}/problem.toml"))).unwrap();
+        let committed =
+            std::fs::read_to_string(repo(&format!("certificates/{case}/problem.toml"))).unwrap();
         let generated = cases::builtin(case).unwrap();
-        assert_eq!(committed, generated, "certificates/{case}/problem.toml is stale: run `netlyap case {case} -o ...`");
+        assert_eq!(
+            committed, generated,
+            "certificates/{case}/problem.toml is stale: run `netlyap case {case} -o ...`"
+        );
     }
 }
 
@@ -32,7 +37,10 @@ fn case_iii_is_produced_by_the_matpower_importer() {
 fn assert_close(got: &[f64], want: &[f64], tol: f64, what: &str) {
     assert_eq!(got.len(), want.len(), "{what}");
     for (k, (g, w)) in got.iter().zip(want).enumerate() {
-        assert!((g - w).abs() <= tol, "{what}[{k}]: derived {g}, expected {w}");
+        assert!(
+            (g - w).abs() <= tol,
+            "{what}[{k}]: derived {g}, expected {w}"
+        );
     }
 }
 
@@ -40,21 +48,40 @@ fn assert_close(got: &[f64], want: &[f64], tol: f64, what: &str) {
 fn case_i_derived_set_points() {
     // microgrid-data.md, case I: derived P(δ*, E) = (0.17069, 1.45712, −0.00370).
     let p = load("mg3");
-    assert_close(&set_point_inputs(&p), &[0.17069, 1.45712, -0.00370], 1e-4, "P*");
+    assert_close(
+        &set_point_inputs(&p),
+        &[0.17069, 1.45712, -0.00370],
+        1e-4,
+        "P*",
+    );
 }
 
 #[test]
 fn case_ii_derived_set_points_reproduce_the_printed_q() {
     // The reconstructed line data reproduce the printed Q* (residual below 1e-7).
     let p = load("mg4");
-    assert_close(&set_point_inputs(&p), &[0.013, -0.013, 0.017, -0.009], 1e-4, "Q*");
+    assert_close(
+        &set_point_inputs(&p),
+        &[0.013, -0.013, 0.017, -0.009],
+        1e-4,
+        "Q*",
+    );
 }
 
 #[test]
 fn case_iii_derived_set_points_match_the_kron_reduction_data() {
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(repo("data/ieee123/ieee123_5mg.json")).unwrap()).unwrap();
-    let col = |k: &str| -> Vec<f64> { json[k].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo("data/ieee123/ieee123_5mg.json")).unwrap(),
+    )
+    .unwrap();
+    let col = |k: &str| -> Vec<f64> {
+        json[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
     let (pj, qj) = (col("P"), col("Q"));
     let p = load("ieee123");
     let sp = set_point_inputs(&p);
@@ -70,10 +97,14 @@ fn case_iii_derived_set_points_match_the_kron_reduction_data() {
 
 #[test]
 fn case_iii_reduced_admittance_matches_the_reference_json() {
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(repo("data/ieee123/ieee123_5mg.json")).unwrap()).unwrap();
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo("data/ieee123/ieee123_5mg.json")).unwrap(),
+    )
+    .unwrap();
     let case = netlyap::matpower::parse_case(cases::IEEE123_CASE, "case_ieee123.m").unwrap();
-    let net = netlyap::matpower::reduce_case(&case, &netlyap::matpower::ieee123_default_pcc(), false).unwrap();
+    let net =
+        netlyap::matpower::reduce_case(&case, &netlyap::matpower::ieee123_default_pcc(), false)
+            .unwrap();
     let mut ymax: f64 = 0.0;
     for i in 0..5 {
         for k in 0..5 {
@@ -85,7 +116,11 @@ fn case_iii_reduced_admittance_matches_the_reference_json() {
             for k in 0..5 {
                 let want = json[name][i][k].as_f64().unwrap();
                 let rel = (m[(i, k)] - want).abs() / ymax;
-                assert!(rel <= 1e-9, "{name}[{i}][{k}]: {} vs {want} (rel {rel:e})", m[(i, k)]);
+                assert!(
+                    rel <= 1e-9,
+                    "{name}[{i}][{k}]: {} vs {want} (rel {rel:e})",
+                    m[(i, k)]
+                );
             }
         }
     }

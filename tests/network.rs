@@ -29,7 +29,11 @@ fn network_jacobian_matches_finite_differences() {
             net.eval(&xm, &mut fm);
             for r in 0..n {
                 let fd = (fp[r] - fm[r]) / (2.0 * h);
-                assert!((a[(r, c)] - fd).abs() <= 1e-6 * (1.0 + fd.abs()), "{case} A[{r}][{c}] = {} vs fd {fd}", a[(r, c)]);
+                assert!(
+                    (a[(r, c)] - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+                    "{case} A[{r}][{c}] = {} vs fd {fd}",
+                    a[(r, c)]
+                );
             }
         }
     }
@@ -44,7 +48,10 @@ fn coupling_jacobian_matches_finite_differences_and_the_linearised_network() {
         let lin = Network::new(&p, &None, &Coupling::Linear(m.clone())).unwrap();
         let tru = Network::new(&p, &None, &Coupling::True).unwrap();
         let (al, at) = (lin.jacobian_at_origin(), tru.jacobian_at_origin());
-        assert!((&al - &at).abs().max() <= 1e-12, "{case}: linearised {al} vs true {at}");
+        assert!(
+            (&al - &at).abs().max() <= 1e-12,
+            "{case}: linearised {al} vs true {at}"
+        );
         // M by finite differences of the coupling sums (the inputs) at the origin: with
         // the dynamics' dependence on the inputs, dF/dx = A0 + B M, so check B M directly.
         let n = tru.dim();
@@ -62,7 +69,10 @@ fn coupling_jacobian_matches_finite_differences_and_the_linearised_network() {
             for r in 0..n {
                 let fd = (fp[r] - fm[r]) / (2.0 * h) - a0[(r, c)];
                 let bm = at[(r, c)] - a0[(r, c)];
-                assert!((bm - fd).abs() <= 1e-6 * (1.0 + fd.abs()), "{case} (BM)[{r}][{c}] = {bm} vs fd {fd}");
+                assert!(
+                    (bm - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+                    "{case} (BM)[{r}][{c}] = {bm} vs fd {fd}"
+                );
             }
         }
     }
@@ -72,14 +82,20 @@ fn coupling_jacobian_matches_finite_differences_and_the_linearised_network() {
 fn case_i_stays_at_the_origin_and_converges_from_a_small_perturbation() {
     let p = load("mg3");
     let net = Network::new(&p, &None, &Coupling::True).unwrap();
-    let opts = SimOptions { t_end: 20.0, ..SimOptions::default() };
+    let opts = SimOptions {
+        t_end: 20.0,
+        ..SimOptions::default()
+    };
     let at_rest = simulate(|_, x, dx| net.eval(x, dx), &[0.0, 0.0, 0.0], &opts).unwrap();
     for x in &at_rest.x {
         assert!(x.iter().all(|v| v.abs() < 1e-12), "left the origin: {x:?}");
     }
     let kicked = simulate(|_, x, dx| net.eval(x, dx), &[0.1, -0.1, 0.05], &opts).unwrap();
     let end = kicked.x.last().unwrap();
-    assert!(end.iter().all(|v| v.abs() < 1e-6), "did not converge: {end:?}");
+    assert!(
+        end.iter().all(|v| v.abs() < 1e-6),
+        "did not converge: {end:?}"
+    );
     // It converges monotonically in norm after the transient (eigenvalues ≈ −1.13 ± 0.37i, −2.07).
     let norm = |x: &Vec<f64>| x.iter().map(|v| v * v).sum::<f64>().sqrt();
     assert!(norm(end) < 1e-4 * norm(&kicked.x[0]));
@@ -91,17 +107,45 @@ fn simulate_command_writes_csv() {
     let out = dir.path().join("sim.csv");
     let prob = repo("certificates/mg3/problem.toml");
     let (code, _, err) = netlyap(
-        &["simulate", prob.to_str().unwrap(), "--x0", "0.1,-0.1,0.05", "--t-end", "10", "-o", out.to_str().unwrap()],
+        &[
+            "simulate",
+            prob.to_str().unwrap(),
+            "--x0",
+            "0.1,-0.1,0.05",
+            "--t-end",
+            "10",
+            "-o",
+            out.to_str().unwrap(),
+        ],
         dir.path(),
     );
     assert_eq!(code, 0, "{err}");
     let csv = std::fs::read_to_string(&out).unwrap();
     let mut lines = csv.lines();
     assert_eq!(lines.next().unwrap(), "t,d1,d2,d3");
-    let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|s| s.parse().unwrap()).collect();
-    assert!((last[0] - 10.0).abs() < 1e-9 && last[1..].iter().all(|v| v.abs() < 1e-3), "{last:?}");
+    let last: Vec<f64> = csv
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|s| s.parse().unwrap())
+        .collect();
+    assert!(
+        (last[0] - 10.0).abs() < 1e-9 && last[1..].iter().all(|v| v.abs() < 1e-3),
+        "{last:?}"
+    );
     // Wrong length of --x0: exit 2 with a message naming the states.
-    let (code, _, err) = netlyap(&["simulate", prob.to_str().unwrap(), "--x0", "0.1", "--t-end", "1"], dir.path());
+    let (code, _, err) = netlyap(
+        &[
+            "simulate",
+            prob.to_str().unwrap(),
+            "--x0",
+            "0.1",
+            "--t-end",
+            "1",
+        ],
+        dir.path(),
+    );
     assert_eq!(code, 2);
     assert!(err.contains("d1, d2, d3"), "{err}");
 }

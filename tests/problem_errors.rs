@@ -40,18 +40,93 @@ args = [{ name = "u", output = "a.y1", at = "0" }, { name = "w", output = "b.y2"
 /// (description, edit of the good file, expected line, expected column, expected text).
 fn cases() -> Vec<(&'static str, String, usize, usize, &'static str)> {
     vec![
-        ("syntax error in an expression", GOOD.replace("(-x1 - p1) / J", "(-x1 - p1 / J"), 12, 20, "expected `)`"),
-        ("unknown variable", GOOD.replace("-x2 - p2", "-x2 - p3"), 23, 13, "unknown name `p3`"),
-        ("missing node (no [[node]] at all)", GOOD.split("[[node]]").next().unwrap().to_string(), 1, 1, "missing field `node`"),
-        ("coupling term naming a missing node", GOOD.replace("output = \"b.y2\"", "output = \"c.y2\""), 32, 75, "reads node `c`, which does not exist"),
-        ("coupling term feeding a missing node", GOOD.replace("feeds = \"a.p1\"", "feeds = \"z.p1\""), 30, 9, "feeds names node `z`, which does not exist"),
-        ("dynamics not zero at the origin", GOOD.replace("-x2 - p2", "-x2 - p2 + 0.25"), 23, 7, "the dynamics of x2 are 1/4 at the origin"),
-        ("dynamics not exactly known at the origin", GOOD.replace("-x2 - p2", "-x2 - p2 + cos(1) - cos(1)"), 23, 7, "cannot establish exactly"),
-        ("float parameter", GOOD.replace("J = \"1.2\"", "J = 1.2"), 4, 5, "TOML floats are not exact"),
-        ("origin not interior", GOOD.replace("x2 = [\"-1\", \"1\"]", "x2 = [\"0\", \"1\"]"), 27, 6, "lo < 0 < hi"),
-        ("TOML syntax error", GOOD.replace("name = \"t\"", "name = \"t"), 2, 10, "invalid basic string"),
-        ("unknown key", GOOD.replace("name = \"t\"", "name = \"t\"\ncolour = \"red\""), 3, 1, "unknown field `colour`"),
-        ("dynamics for a non-state", GOOD.replace("x1 = \"(-x1 - p1) / J\"", "x1 = \"(-x1 - p1) / J\"\nx9 = \"0\""), 13, 6, "`x9` is not a state"),
+        (
+            "syntax error in an expression",
+            GOOD.replace("(-x1 - p1) / J", "(-x1 - p1 / J"),
+            12,
+            20,
+            "expected `)`",
+        ),
+        (
+            "unknown variable",
+            GOOD.replace("-x2 - p2", "-x2 - p3"),
+            23,
+            13,
+            "unknown name `p3`",
+        ),
+        (
+            "missing node (no [[node]] at all)",
+            GOOD.split("[[node]]").next().unwrap().to_string(),
+            1,
+            1,
+            "missing field `node`",
+        ),
+        (
+            "coupling term naming a missing node",
+            GOOD.replace("output = \"b.y2\"", "output = \"c.y2\""),
+            32,
+            75,
+            "reads node `c`, which does not exist",
+        ),
+        (
+            "coupling term feeding a missing node",
+            GOOD.replace("feeds = \"a.p1\"", "feeds = \"z.p1\""),
+            30,
+            9,
+            "feeds names node `z`, which does not exist",
+        ),
+        (
+            "dynamics not zero at the origin",
+            GOOD.replace("-x2 - p2", "-x2 - p2 + 0.25"),
+            23,
+            7,
+            "the dynamics of x2 are 1/4 at the origin",
+        ),
+        (
+            "dynamics not exactly known at the origin",
+            GOOD.replace("-x2 - p2", "-x2 - p2 + cos(1) - cos(1)"),
+            23,
+            7,
+            "cannot establish exactly",
+        ),
+        (
+            "float parameter",
+            GOOD.replace("J = \"1.2\"", "J = 1.2"),
+            4,
+            5,
+            "TOML floats are not exact",
+        ),
+        (
+            "origin not interior",
+            GOOD.replace("x2 = [\"-1\", \"1\"]", "x2 = [\"0\", \"1\"]"),
+            27,
+            6,
+            "lo < 0 < hi",
+        ),
+        (
+            "TOML syntax error",
+            GOOD.replace("name = \"t\"", "name = \"t"),
+            2,
+            10,
+            "invalid basic string",
+        ),
+        (
+            "unknown key",
+            GOOD.replace("name = \"t\"", "name = \"t\"\ncolour = \"red\""),
+            3,
+            1,
+            "unknown field `colour`",
+        ),
+        (
+            "dynamics for a non-state",
+            GOOD.replace(
+                "x1 = \"(-x1 - p1) / J\"",
+                "x1 = \"(-x1 - p1) / J\"\nx9 = \"0\"",
+            ),
+            13,
+            6,
+            "`x9` is not a state",
+        ),
     ]
 }
 
@@ -73,8 +148,16 @@ fn bad_problem_files_give_one_line_errors_with_exit_code_2() {
         let lines: Vec<&str> = err.lines().collect();
         assert_eq!(lines.len(), 1, "{what}: one line, got {err:?}");
         let prefix = format!("netlyap: bad.toml:{line}:{col}: ");
-        assert!(lines[0].starts_with(&prefix), "{what}: expected prefix {prefix:?}, got {:?}", lines[0]);
-        assert!(lines[0].contains(msg), "{what}: expected {msg:?} in {:?}", lines[0]);
+        assert!(
+            lines[0].starts_with(&prefix),
+            "{what}: expected prefix {prefix:?}, got {:?}",
+            lines[0]
+        );
+        assert!(
+            lines[0].contains(msg),
+            "{what}: expected {msg:?} in {:?}",
+            lines[0]
+        );
     }
 }
 
@@ -83,5 +166,8 @@ fn unreadable_problem_file_is_exit_code_2() {
     let dir = tempfile::tempdir().unwrap();
     let (code, _, err) = netlyap(&["info", "does-not-exist.toml"], dir.path());
     assert_eq!(code, 2);
-    assert!(err.contains("does-not-exist.toml") && err.contains("cannot read"), "{err}");
+    assert!(
+        err.contains("does-not-exist.toml") && err.contains("cannot read"),
+        "{err}"
+    );
 }

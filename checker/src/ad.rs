@@ -31,24 +31,13 @@ fn merge(a: &[Iv], b: &[Iv], f: impl Fn(Iv, Iv) -> Iv) -> Vec<Iv> {
         return Vec::new();
     }
     let n = a.len().max(b.len());
-    (0..n)
-        .map(|j| {
-            f(
-                a.get(j).copied().unwrap_or(Iv::ZERO),
-                b.get(j).copied().unwrap_or(Iv::ZERO),
-            )
-        })
-        .collect()
+    (0..n).map(|j| f(a.get(j).copied().unwrap_or(Iv::ZERO), b.get(j).copied().unwrap_or(Iv::ZERO))).collect()
 }
 
 impl Ad {
     /// A constant (zero derivatives).
     pub fn cst(v: Iv) -> Ad {
-        Ad {
-            v,
-            g: Vec::new(),
-            h: Vec::new(),
-        }
+        Ad { v, g: Vec::new(), h: Vec::new() }
     }
     /// The j-th of n independent variables, with value range v, for derivatives up to `order`.
     pub fn var(v: Iv, j: usize, n: usize, order: u8) -> Ad {
@@ -59,11 +48,7 @@ impl Ad {
         if let Some(x) = g.get_mut(j) {
             *x = Iv::ONE;
         }
-        let h = if order >= 2 {
-            vec![Iv::ZERO; n * (n + 1) / 2]
-        } else {
-            Vec::new()
-        };
+        let h = if order >= 2 { vec![Iv::ZERO; n * (n + 1) / 2] } else { Vec::new() };
         Ad { v, g, h }
     }
     /// True if the derivatives are zero.
@@ -80,19 +65,11 @@ impl Ad {
     }
     /// c·self for an interval constant c.
     pub fn scale(&self, c: Iv) -> Ad {
-        Ad {
-            v: self.v * c,
-            g: self.g.iter().map(|&x| x * c).collect(),
-            h: self.h.iter().map(|&x| x * c).collect(),
-        }
+        Ad { v: self.v * c, g: self.g.iter().map(|&x| x * c).collect(), h: self.h.iter().map(|&x| x * c).collect() }
     }
     /// self + c for an interval constant c.
     pub fn add_cst(&self, c: Iv) -> Ad {
-        Ad {
-            v: self.v + c,
-            g: self.g.clone(),
-            h: self.h.clone(),
-        }
+        Ad { v: self.v + c, g: self.g.clone(), h: self.h.clone() }
     }
     /// (f∘u): value f0, f' = f1, f'' = f2 at u's range (f1, f2 needed only if u varies):
     /// ∇ = f1 ∇u, H = f1 Hu + f2 ∇u ∇uᵀ.
@@ -117,27 +94,15 @@ impl Ad {
     }
     /// −u.
     pub fn neg(&self) -> Ad {
-        Ad {
-            v: -self.v,
-            g: self.g.iter().map(|&x| -x).collect(),
-            h: self.h.iter().map(|&x| -x).collect(),
-        }
+        Ad { v: -self.v, g: self.g.iter().map(|&x| -x).collect(), h: self.h.iter().map(|&x| -x).collect() }
     }
     /// u + w.
     pub fn add(&self, o: &Ad) -> Ad {
-        Ad {
-            v: self.v + o.v,
-            g: merge(&self.g, &o.g, |a, b| a + b),
-            h: merge(&self.h, &o.h, |a, b| a + b),
-        }
+        Ad { v: self.v + o.v, g: merge(&self.g, &o.g, |a, b| a + b), h: merge(&self.h, &o.h, |a, b| a + b) }
     }
     /// u − w.
     pub fn sub(&self, o: &Ad) -> Ad {
-        Ad {
-            v: self.v - o.v,
-            g: merge(&self.g, &o.g, |a, b| a - b),
-            h: merge(&self.h, &o.h, |a, b| a - b),
-        }
+        Ad { v: self.v - o.v, g: merge(&self.g, &o.g, |a, b| a - b), h: merge(&self.h, &o.h, |a, b| a - b) }
     }
     /// u·w: ∇ = u∇w + w∇u, H = uHw + wHu + ∇u∇wᵀ + ∇w∇uᵀ.
     pub fn mul(&self, o: &Ad) -> Ad {
@@ -148,9 +113,7 @@ impl Ad {
             return self.scale(o.v);
         }
         let n = self.g.len().max(o.g.len());
-        let g = (0..n)
-            .map(|j| self.v * o.grad(j) + o.v * self.grad(j))
-            .collect();
+        let g = (0..n).map(|j| self.v * o.grad(j) + o.v * self.grad(j)).collect();
         let mut h = Vec::new();
         if !(self.h.is_empty() && o.h.is_empty()) {
             h.reserve(n * (n + 1) / 2);
@@ -161,19 +124,11 @@ impl Ad {
                 }
             }
         }
-        Ad {
-            v: self.v * o.v,
-            g,
-            h,
-        }
+        Ad { v: self.v * o.v, g, h }
     }
     /// u/w = u·(1/w), with the value enclosed directly as u/w.
     pub fn div(&self, o: &Ad) -> Ad {
-        let mut r = if o.is_const() {
-            self.scale(o.v.recip())
-        } else {
-            self.mul(&o.recip())
-        };
+        let mut r = if o.is_const() { self.scale(o.v.recip()) } else { self.mul(&o.recip()) };
         r.v = self.v / o.v;
         r
     }
@@ -223,11 +178,7 @@ impl Ad {
             _ => {
                 let v = self.v;
                 let nf = n as f64;
-                self.chain(
-                    v.powi(n),
-                    || Iv::point(nf) * v.powi(n - 1),
-                    || Iv::point(nf * (nf - 1.0)) * v.powi(n - 2),
-                )
+                self.chain(v.powi(n), || Iv::point(nf) * v.powi(n - 1), || Iv::point(nf * (nf - 1.0)) * v.powi(n - 2))
             }
         }
     }
@@ -256,16 +207,7 @@ mod tests {
     fn eval(src: &str, b: [Iv; 2]) -> Ad {
         let e = parse(src, &res).unwrap();
         let st = [Ad::var(b[0], 0, 2, 2), Ad::var(b[1], 1, 2, 2)];
-        eval_ad(
-            &e,
-            &Env {
-                params: &[],
-                state: &st,
-                input: &[],
-                secondary: &[],
-                arg: &[],
-            },
-        )
+        eval_ad(&e, &Env { params: &[], state: &st, input: &[], secondary: &[], arg: &[] })
     }
 
     proptest! {

@@ -29,6 +29,8 @@ pub enum Method {
     Centered,
     /// `T`
     Taylor2,
+    /// `H`: taylor2 with the Hessian enclosed over hull(leaf ∪ {0}), on any c2 leaf.
+    HullTaylor2,
 }
 
 /// One preorder tree entry.
@@ -159,34 +161,19 @@ fn num(s: &str, at: &str) -> Result<Q, String> {
     parse_q(s).map_err(|e| format!("{at}: {e}"))
 }
 fn mat(m: &WMat, at: &str) -> Result<Mat, String> {
-    m.iter()
-        .enumerate()
-        .map(|(i, r)| {
-            r.iter()
-                .enumerate()
-                .map(|(j, x)| num(x, &format!("{at}[{i}][{j}]")))
-                .collect()
-        })
-        .collect()
+    m.iter().enumerate().map(|(i, r)| r.iter().enumerate().map(|(j, x)| num(x, &format!("{at}[{i}][{j}]"))).collect()).collect()
 }
 fn qbox(b: &WBox, at: &str) -> Result<QBox, String> {
-    b.iter()
-        .enumerate()
-        .map(|(i, (l, h))| {
-            Ok((
-                num(l, &format!("{at}[{i}][0]"))?,
-                num(h, &format!("{at}[{i}][1]"))?,
-            ))
-        })
-        .collect()
+    b.iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
 }
 
-/// Parses one tree entry: `S j p`, `N`, `C` or `T`.
+/// Parses one tree entry: `S j p`, `N`, `C`, `T` or `H`.
 pub fn interp_token(t: &str) -> Result<Token, String> {
     match t {
         "N" => return Ok(Token::Leaf(Method::Natural)),
         "C" => return Ok(Token::Leaf(Method::Centered)),
         "T" => return Ok(Token::Leaf(Method::Taylor2)),
+        "H" => return Ok(Token::Leaf(Method::HullTaylor2)),
         _ => {}
     }
     let parts: Vec<&str> = t.split(' ').collect();
@@ -195,50 +182,30 @@ pub fn interp_token(t: &str) -> Result<Token, String> {
             let j = j.parse::<usize>().map_err(|e| e.to_string())?;
             Ok(Token::Split(j, parse_q(p)?))
         }
-        _ => Err(format!(
-            "bad tree entry {:?} (expected \"S j p\", \"N\", \"C\" or \"T\")",
-            t.chars().take(60).collect::<String>()
-        )),
+        _ => Err(format!("bad tree entry {:?} (expected \"S j p\", \"N\", \"C\" or \"T\")", t.chars().take(60).collect::<String>())),
     }
 }
 
 fn proof(b: &WBox, tree: &[String], at: &str) -> Result<Proof, String> {
-    let tree = tree
-        .iter()
-        .enumerate()
-        .map(|(i, t)| interp_token(t).map_err(|e| format!("{at}.tree[{i}]: {e}")))
-        .collect::<Result<_, _>>()?;
-    Ok(Proof {
-        bx: qbox(b, &format!("{at}.box"))?,
-        tree,
-    })
+    let tree =
+        tree.iter().enumerate().map(|(i, t)| interp_token(t).map_err(|e| format!("{at}.tree[{i}]: {e}"))).collect::<Result<_, _>>()?;
+    Ok(Proof { bx: qbox(b, &format!("{at}.box"))?, tree })
 }
 
 /// Wire → domain. Errors name the JSON field.
 pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
     if w.format_version != 1 {
-        return Err(format!(
-            "format_version: expected 1, got {}",
-            w.format_version
-        ));
+        return Err(format!("format_version: expected 1, got {}", w.format_version));
     }
     let h = &w.problem.sha256;
-    if h.len() != 64
-        || !h
-            .bytes()
-            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
-    {
+    if h.len() != 64 || !h.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
         return Err("problem.sha256: expected 64 lowercase hex digits".into());
     }
     let mode = match w.mode.as_str() {
         "exact" => Mode::Exact,
         "linearized" => Mode::Linearized,
         "bounded" => Mode::Bounded,
-        m => {
-            return Err(format!(
-                "mode: unknown mode {m:?} (expected exact, linearized or bounded)"
-            ))
-        }
+        m => return Err(format!("mode: unknown mode {m:?} (expected exact, linearized or bounded)")),
     };
     let mut nodes = Vec::new();
     for (i, n) in w.nodes.iter().enumerate() {
@@ -247,15 +214,11 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
         let p = mat(&s.p, &format!("{at}.storage.P"))?;
         let storage = match (s.kind.as_str(), &s.w1, &s.w2) {
             ("quadratic", None, None) => Storage::Quadratic { p },
-            ("neural", Some(w1), Some(w2)) => Storage::Neural {
-                w1: mat(w1, &format!("{at}.storage.W1"))?,
-                w2: mat(w2, &format!("{at}.storage.W2"))?,
-                p,
-            },
+            ("neural", Some(w1), Some(w2)) => {
+                Storage::Neural { w1: mat(w1, &format!("{at}.storage.W1"))?, w2: mat(w2, &format!("{at}.storage.W2"))?, p }
+            }
             ("quadratic" | "neural", _, _) => {
-                return Err(format!(
-                    "{at}.storage: a quadratic storage has only P; a neural one has W1, W2 and P"
-                ))
+                return Err(format!("{at}.storage: a quadratic storage has only P; a neural one has W1, W2 and P"))
             }
             (k, _, _) => return Err(format!("{at}.storage.type: unknown type {k:?}")),
         };
@@ -273,10 +236,7 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
                 })
                 .collect::<Result<_, String>>()?;
         let proofs = |v: &[WProof], f: &str| {
-            v.iter()
-                .enumerate()
-                .map(|(k, p)| proof(&p.bx, &p.tree, &format!("{at}.{f}[{k}]")))
-                .collect::<Result<Vec<_>, _>>()
+            v.iter().enumerate().map(|(k, p)| proof(&p.bx, &p.tree, &format!("{at}.{f}[{k}]"))).collect::<Result<Vec<_>, _>>()
         };
         nodes.push(NodeCert {
             name: n.name.clone(),
@@ -284,11 +244,7 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
             alpha: num(&n.alpha, &format!("{at}.alpha"))?,
             gain: mat(&n.gain, &format!("{at}.gain"))?,
             supply: mat(&n.supply, &format!("{at}.supply"))?,
-            input_box: n
-                .input_box
-                .as_ref()
-                .map(|b| qbox(b, &format!("{at}.input_box")))
-                .transpose()?,
+            input_box: n.input_box.as_ref().map(|b| qbox(b, &format!("{at}.input_box"))).transpose()?,
             c2,
             c3: proofs(&n.c3, "c3")?,
             c4: proofs(&n.c4, "c4")?,
@@ -304,11 +260,7 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
                     let a = format!("bounded.terms[{k}]");
                     Ok(TermBound {
                         name: t.name.clone(),
-                        j: t.j
-                            .iter()
-                            .enumerate()
-                            .map(|(j, x)| num(x, &format!("{a}.J[{j}]")))
-                            .collect::<Result<_, _>>()?,
+                        j: t.j.iter().enumerate().map(|(j, x)| num(x, &format!("{a}.J[{j}]"))).collect::<Result<_, _>>()?,
                         gamma: num(&t.gamma, &format!("{a}.gamma"))?,
                         tau: num(&t.tau, &format!("{a}.tau"))?,
                         proof: proof(&t.bx, &t.tree, &a)?,
@@ -325,19 +277,9 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
         level: num(&w.level, "level")?,
         epsilon: num(&w.epsilon, "epsilon")?,
         nodes,
-        lin_m: w
-            .linearized
-            .as_ref()
-            .map(|l| mat(&l.m, "linearized.M"))
-            .transpose()?,
+        lin_m: w.linearized.as_ref().map(|l| mat(&l.m, "linearized.M")).transpose()?,
         bounded,
         order: w.lmi.order.clone(),
-        pivots: w
-            .lmi
-            .pivots
-            .iter()
-            .enumerate()
-            .map(|(k, x)| num(x, &format!("lmi.pivots[{k}]")))
-            .collect::<Result<_, _>>()?,
+        pivots: w.lmi.pivots.iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,
     })
 }

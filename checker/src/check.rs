@@ -19,10 +19,7 @@ fn zeros(r: usize, c: usize) -> Mat {
     vec![vec![Q::zero(); c]; r]
 }
 fn fmt_box(b: &[(Q, Q)]) -> String {
-    b.iter()
-        .map(|(l, h)| format!("[{l}, {h}]"))
-        .collect::<Vec<_>>()
-        .join(" x ")
+    b.iter().map(|(l, h)| format!("[{l}, {h}]")).collect::<Vec<_>>().join(" x ")
 }
 
 /// Derived network data shared by the checks.
@@ -52,39 +49,17 @@ impl<'a> Net<'a> {
             ny += n.states.len();
             nu += n.inputs.len();
         }
-        let xbox = p
-            .nodes
-            .iter()
-            .map(|n| {
-                n.domain
-                    .iter()
-                    .map(|(l, h)| (l * &c.scale, h * &c.scale))
-                    .collect()
-            })
-            .collect();
+        let xbox = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| (l * &c.scale, h * &c.scale)).collect()).collect();
         let mut feeds = vec![Vec::new(); p.nodes.len()];
         for (k, t) in p.terms.iter().enumerate() {
             feeds[t.node].push(k);
         }
-        Net {
-            p,
-            c,
-            yoff,
-            uoff,
-            ny,
-            nu,
-            xbox,
-            feeds,
-        }
+        Net { p, c, yoff, uoff, ny, nu, xbox, feeds }
     }
 
     /// Nodes other than i read by these terms, increasing.
     fn nbrs(&self, i: usize, terms: &[usize]) -> Vec<usize> {
-        let s: BTreeSet<usize> = terms
-            .iter()
-            .flat_map(|&t| self.p.terms[t].args.iter().map(|a| a.node))
-            .filter(|&k| k != i)
-            .collect();
+        let s: BTreeSet<usize> = terms.iter().flat_map(|&t| self.p.terms[t].args.iter().map(|a| a.node)).filter(|&k| k != i).collect();
         s.into_iter().collect()
     }
 
@@ -94,48 +69,36 @@ impl<'a> Net<'a> {
 
     fn prove(&self, q: &Query, proof: &Proof, w: &str, rules: Rules) -> Result<(), String> {
         let p = self.p;
-        replay(&proof.bx, &proof.tree, &mut |i, m, qb, fb| {
-            prove_leaf(q, p, i, m, qb, fb, rules)
-        })
-        .map_err(|e| format!("{w} {e}"))
+        replay(&proof.bx, &proof.tree, &mut |i, m, qb, fb| prove_leaf(q, p, i, m, qb, fb, rules)).map_err(|e| format!("{w} {e}"))
     }
 }
 
 fn check_box(got: &QBox, want: &QBox, w: &str) -> Result<(), String> {
     if got.len() != want.len() {
-        return Err(format!(
-            "{w} box: {} variables, expected {} (the query box)",
-            got.len(),
-            want.len()
-        ));
+        return Err(format!("{w} box: {} variables, expected {} (the query box)", got.len(), want.len()));
     }
     for (j, (g, e)) in got.iter().zip(want).enumerate() {
         if g != e {
-            return Err(format!("{w} box: variable {j} is [{}, {}], expected [{}, {}] (the query box must be covered exactly)", g.0, g.1, e.0, e.1));
+            return Err(format!(
+                "{w} box: variable {j} is [{}, {}], expected [{}, {}] (the query box must be covered exactly)",
+                g.0, g.1, e.0, e.1
+            ));
         }
     }
     Ok(())
 }
 
 fn ivm(m: &Mat) -> Vec<Vec<Iv>> {
-    m.iter()
-        .map(|r| r.iter().map(Iv::from_q).collect())
-        .collect()
+    m.iter().map(|r| r.iter().map(Iv::from_q).collect()).collect()
 }
 
 /// Checks the certificate against the problem whose bytes hash to `sha`.
 pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
     if c.sha256 != sha {
-        return Err(format!(
-            "problem: sha256 {} does not match the problem file (sha256 {sha})",
-            c.sha256
-        ));
+        return Err(format!("problem: sha256 {} does not match the problem file (sha256 {sha})", c.sha256));
     }
     if c.problem_name != p.name {
-        return Err(format!(
-            "problem: name {:?} does not match the problem's name {:?}",
-            c.problem_name, p.name
-        ));
+        return Err(format!("problem: name {:?} does not match the problem's name {:?}", c.problem_name, p.name));
     }
     if !(c.scale.is_positive() && c.scale <= Q::one()) {
         return Err(format!("scale: s = {} must satisfy 0 < s <= 1", c.scale));
@@ -147,35 +110,18 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
         return Err(format!("epsilon: {} must be > 0", c.epsilon));
     }
     match (c.mode, c.lin_m.is_some(), c.bounded.is_some()) {
-        (Mode::Exact, false, false)
-        | (Mode::Linearized, true, false)
-        | (Mode::Bounded, false, true) => {}
-        _ => {
-            return Err(
-                "mode: `linearized` must be present iff mode is linearized, `bounded` iff bounded"
-                    .into(),
-            )
-        }
+        (Mode::Exact, false, false) | (Mode::Linearized, true, false) | (Mode::Bounded, false, true) => {}
+        _ => return Err("mode: `linearized` must be present iff mode is linearized, `bounded` iff bounded".into()),
     }
     if c.nodes.len() != p.nodes.len() {
-        return Err(format!(
-            "nodes: {} entries, the problem has {} nodes",
-            c.nodes.len(),
-            p.nodes.len()
-        ));
+        return Err(format!("nodes: {} entries, the problem has {} nodes", c.nodes.len(), p.nodes.len()));
     }
     for (nc, nd) in c.nodes.iter().zip(&p.nodes) {
         if nc.name != nd.name {
-            return Err(format!(
-                "nodes: entry {:?} where node {:?} was expected (problem order)",
-                nc.name, nd.name
-            ));
+            return Err(format!("nodes: entry {:?} where node {:?} was expected (problem order)", nc.name, nd.name));
         }
         if !nd.output_is_state {
-            return Err(format!(
-                "node {}: certification requires y = x (output j must be exactly state j)",
-                nd.name
-            ));
+            return Err(format!("node {}: certification requires y = x (output j must be exactly state j)", nd.name));
         }
     }
     let net = Net::new(p, c);
@@ -184,11 +130,7 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
     }
     if let Some(b) = &c.bounded {
         if b.len() != p.terms.len() {
-            return Err(format!(
-                "bounded.terms: {} entries, the problem has {} coupling terms",
-                b.len(),
-                p.terms.len()
-            ));
+            return Err(format!("bounded.terms: {} entries, the problem has {} coupling terms", b.len(), p.terms.len()));
         }
     }
     for i in 0..p.nodes.len() {
@@ -226,9 +168,7 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
         row[j] -= &nc.alpha;
     }
     if let Err((k, v)) = positive_definite(&shifted) {
-        return Err(format!(
-            "{w} alpha: P - alpha*I is not positive definite (C1): LDLT pivot {k} = {v} <= 0"
-        ));
+        return Err(format!("{w} alpha: P - alpha*I is not positive definite (C1): LDLT pivot {k} = {v} <= 0"));
     }
     check_shape(&nc.gain, nd.secondary.len(), d, &format!("{w} gain"))?;
     let feeds = &net.feeds[i];
@@ -240,19 +180,11 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
     check_symmetric(&nc.supply, nu + d, &format!("{w} supply"))?;
     let ubox: QBox = match (c.mode, &nc.input_box) {
         (Mode::Exact, None) => nb.iter().flat_map(|&k| net.xbox[k].clone()).collect(),
-        (Mode::Exact, Some(_)) => {
-            return Err(format!(
-                "{w} input_box: must be absent in exact mode (U_i is the neighbours' boxes)"
-            ))
-        }
+        (Mode::Exact, Some(_)) => return Err(format!("{w} input_box: must be absent in exact mode (U_i is the neighbours' boxes)")),
         (_, None) => return Err(format!("{w} input_box: required in this mode")),
         (_, Some(b)) => {
             if b.len() != nd.inputs.len() {
-                return Err(format!(
-                    "{w} input_box: {} entries, the node has {} inputs",
-                    b.len(),
-                    nd.inputs.len()
-                ));
+                return Err(format!("{w} input_box: {} entries, the node has {} inputs", b.len(), nd.inputs.len()));
             }
             if let Some(j) = b.iter().position(|(l, h)| l > h) {
                 return Err(format!("{w} input_box[{j}]: lo > hi"));
@@ -264,40 +196,20 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
     check_c2(net, i, &w, &st, &ubox)?;
     // (C3) level containment, strict, on the 2d faces of X_i.
     if nc.c3.len() != 2 * d {
-        return Err(format!(
-            "{w} c3: {} entries, expected 2*{d} (one per face)",
-            nc.c3.len()
-        ));
+        return Err(format!("{w} c3: {} entries, expected 2*{d} (one per face)", nc.c3.len()));
     }
-    let level = Query::Level {
-        st: &st,
-        c: Iv::from_q(&c.level),
-    };
+    let level = Query::Level { st: &st, c: Iv::from_q(&c.level) };
     for (k, pr) in nc.c3.iter().enumerate() {
         let mut face = net.xbox[i].clone();
-        let b = if k % 2 == 0 {
-            face[k / 2].0.clone()
-        } else {
-            face[k / 2].1.clone()
-        };
+        let b = if k % 2 == 0 { face[k / 2].0.clone() } else { face[k / 2].1.clone() };
         face[k / 2] = (b.clone(), b);
         let wk = format!("{w} c3[{k}]");
         check_box(&pr.bx, &face, &wk)?;
-        net.prove(
-            &level,
-            pr,
-            &wk,
-            Rules {
-                strict: true,
-                taylor: false,
-            },
-        )?;
+        net.prove(&level, pr, &wk, Rules { strict: true, taylor: false })?;
     }
     // (C4) input range.
     match c.mode {
-        Mode::Exact | Mode::Linearized if !nc.c4.is_empty() => {
-            Err(format!("{w} c4: must be empty in this mode"))
-        }
+        Mode::Exact | Mode::Linearized if !nc.c4.is_empty() => Err(format!("{w} c4: must be empty in this mode")),
         Mode::Exact => Ok(()),
         Mode::Linearized => check_c4_linear(net, i, &w, &ubox),
         Mode::Bounded => check_c4_bounded(net, i, &w, &ubox),
@@ -323,15 +235,10 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
                 return Err(format!("{w} c2[{k}] terms: unknown coupling term {name:?}"));
             };
             if p.terms[t].node != i {
-                return Err(format!(
-                    "{w} c2[{k}] terms: {name} does not feed node {}",
-                    nd.name
-                ));
+                return Err(format!("{w} c2[{k}] terms: {name} does not feed node {}", nd.name));
             }
             if !all.insert(t) {
-                return Err(format!(
-                    "{w} c2[{k}] terms: {name} appears twice (pieces must be disjoint)"
-                ));
+                return Err(format!("{w} c2[{k}] terms: {name} appears twice (pieces must be disjoint)"));
             }
             ts.push(t);
         }
@@ -342,10 +249,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         used.push(ts);
     }
     if let Some(&t) = feeds.iter().find(|t| !all.contains(t)) {
-        return Err(format!(
-            "{w} c2: coupling term {} feeds the node but is in no piece",
-            p.terms[t].name
-        ));
+        return Err(format!("{w} c2: coupling term {} feeds the node but is in no piece", p.terms[t].name));
     }
     if !sum.is_one() {
         return Err(format!("{w} c2: the drifts sum to {sum}, not exactly 1"));
@@ -357,34 +261,20 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         }
         let pc = &nc.c2[0];
         if pc.q != nc.supply {
-            return Err(format!(
-                "{w} c2[0] Q: must equal the supply matrix R_i in this mode"
-            ));
+            return Err(format!("{w} c2[0] Q: must equal the supply matrix R_i in this mode"));
         }
         let want: QBox = ubox.iter().chain(&net.xbox[i]).cloned().collect();
         let wk = format!("{w} c2[0]");
         check_box(&pc.proof.bx, &want, &wk)?;
-        let qy = Query::Dissip {
-            node: i,
-            st,
-            gain,
-            quad: QuadForm::new(&pc.q),
-            inputs: Inputs::Free,
-            drift: Drift::Full,
-        };
-        return net.prove(
-            &qy,
-            &pc.proof,
-            &wk,
-            Rules {
-                strict: false,
-                taylor: true,
-            },
-        );
+        let qy = Query::Dissip { node: i, st, gain, quad: QuadForm::new(&pc.q), inputs: Inputs::Free, drift: Drift::Full };
+        return net.prove(&qy, &pc.proof, &wk, Rules { strict: false, taylor: true });
     }
     if nc.c2.len() > 1 {
         if let Some(j) = nd.dynamics.iter().position(|e| !affine_in_inputs(e)) {
-            return Err(format!("{w} c2: with more than one piece f_i must be affine in the inputs, and the dynamics of {} is not (syntactic rule)", nd.states[j]));
+            return Err(format!(
+                "{w} c2: with more than one piece f_i must be affine in the inputs, and the dynamics of {} is not (syntactic rule)",
+                nd.states[j]
+            ));
         }
     }
     // Exact mode: R_i = Σ_p E_pᵀ Q_p E_p, then each piece's query.
@@ -402,11 +292,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         let mut zpos = vec![usize::MAX; p.nodes.len()];
         for &kk in &np {
             zpos[kk] = emap.len();
-            let off: usize = nb
-                .iter()
-                .take_while(|&&m| m != kk)
-                .map(|&m| net.dim(m))
-                .sum();
+            let off: usize = nb.iter().take_while(|&&m| m != kk).map(|&m| net.dim(m)).sum();
             emap.extend(off..off + net.dim(kk));
         }
         zpos[i] = emap.len();
@@ -416,27 +302,13 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
                 rsum[emap[a]][emap[b]] += v;
             }
         }
-        let want: QBox = np
-            .iter()
-            .flat_map(|&kk| net.xbox[kk].clone())
-            .chain(net.xbox[i].clone())
-            .collect();
+        let want: QBox = np.iter().flat_map(|&kk| net.xbox[kk].clone()).chain(net.xbox[i].clone()).collect();
         check_box(&pc.proof.bx, &want, &wk)?;
         let per: Vec<Vec<TermEval>> = (0..nd.inputs.len())
             .map(|inp| {
                 ts.iter()
                     .filter(|&&t| p.terms[t].input == inp)
-                    .map(|&t| {
-                        TermEval::new(
-                            p,
-                            t,
-                            p.terms[t]
-                                .args
-                                .iter()
-                                .map(|a| zpos[a.node] + a.output)
-                                .collect(),
-                        )
-                    })
+                    .map(|&t| TermEval::new(p, t, p.terms[t].args.iter().map(|a| zpos[a.node] + a.output).collect()))
                     .collect()
             })
             .collect();
@@ -447,33 +319,13 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         } else {
             Drift::Mixed(Iv::from_q(&(Q::one() - &pc.drift)))
         };
-        pieces.push((
-            Query::Dissip {
-                node: i,
-                st,
-                gain: gain.clone(),
-                quad: QuadForm::new(&pc.q),
-                inputs: Inputs::Terms(per),
-                drift,
-            },
-            wk,
-        ));
+        pieces.push((Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift }, wk));
     }
     if rsum != nc.supply {
-        return Err(format!(
-            "{w} supply: R_i is not exactly the sum of the pieces' E_p^T Q_p E_p"
-        ));
+        return Err(format!("{w} supply: R_i is not exactly the sum of the pieces' E_p^T Q_p E_p"));
     }
     for ((qy, wk), pc) in pieces.iter().zip(&nc.c2) {
-        net.prove(
-            qy,
-            &pc.proof,
-            wk,
-            Rules {
-                strict: false,
-                taylor: true,
-            },
-        )?;
+        net.prove(qy, &pc.proof, wk, Rules { strict: false, taylor: true })?;
     }
     Ok(())
 }
@@ -498,7 +350,10 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
             }
         }
         if lo < u.0 || hi > u.1 {
-            return Err(format!("{w} c4: input {}: M y ranges over [{lo}, {hi}], not inside input_box [{}, {}] (C4)", net.p.nodes[i].inputs[j], u.0, u.1));
+            return Err(format!(
+                "{w} c4: input {}: M y ranges over [{lo}, {hi}], not inside input_box [{}, {}] (C4)",
+                net.p.nodes[i].inputs[j], u.0, u.1
+            ));
         }
     }
     Ok(())
@@ -508,24 +363,12 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
 fn check_c4_bounded(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), String> {
     let (p, nc) = (net.p, &net.c.nodes[i]);
     if nc.c4.len() != 2 * ubox.len() {
-        return Err(format!(
-            "{w} c4: {} entries, expected 2 per input ({})",
-            nc.c4.len(),
-            2 * ubox.len()
-        ));
+        return Err(format!("{w} c4: {} entries, expected 2 per input ({})", nc.c4.len(), 2 * ubox.len()));
     }
     for (j, u) in ubox.iter().enumerate() {
-        let ts: Vec<usize> = net.feeds[i]
-            .iter()
-            .copied()
-            .filter(|&t| p.terms[t].input == j)
-            .collect();
-        let outs: Vec<(usize, usize)> = ts
-            .iter()
-            .flat_map(|&t| p.terms[t].args.iter().map(|a| (a.node, a.output)))
-            .collect::<BTreeSet<_>>()
-            .into_iter()
-            .collect();
+        let ts: Vec<usize> = net.feeds[i].iter().copied().filter(|&t| p.terms[t].input == j).collect();
+        let outs: Vec<(usize, usize)> =
+            ts.iter().flat_map(|&t| p.terms[t].args.iter().map(|a| (a.node, a.output))).collect::<BTreeSet<_>>().into_iter().collect();
         let want: QBox = outs.iter().map(|&(k, o)| net.xbox[k][o].clone()).collect();
         for (s, upper) in [(0, true), (1, false)] {
             let k = 2 * j + s;
@@ -538,32 +381,12 @@ fn check_c4_bounded(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Str
                     TermEval::new(
                         p,
                         t,
-                        p.terms[t]
-                            .args
-                            .iter()
-                            .map(|a| {
-                                outs.iter()
-                                    .position(|&o| o == (a.node, a.output))
-                                    .unwrap_or(usize::MAX)
-                            })
-                            .collect(),
+                        p.terms[t].args.iter().map(|a| outs.iter().position(|&o| o == (a.node, a.output)).unwrap_or(usize::MAX)).collect(),
                     )
                 })
                 .collect();
             let bound = Iv::from_q(if upper { &u.1 } else { &u.0 });
-            net.prove(
-                &Query::InputBound {
-                    terms,
-                    bound,
-                    upper,
-                },
-                pr,
-                &wk,
-                Rules {
-                    strict: false,
-                    taylor: false,
-                },
-            )?;
+            net.prove(&Query::InputBound { terms, bound, upper }, pr, &wk, Rules { strict: false, taylor: false })?;
         }
     }
     Ok(())
@@ -577,22 +400,8 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
     let mut jac = vec![vec![Iv::ZERO; net.ny]; net.nu];
     for t in &p.terms {
         let n = t.args.len();
-        let args: Vec<Ad> = t
-            .args
-            .iter()
-            .enumerate()
-            .map(|(j, a)| Ad::var(a.at, j, n, 1))
-            .collect();
-        let f = eval_ad(
-            &t.f,
-            &Env {
-                params: &p.params,
-                state: &[],
-                input: &[],
-                secondary: &[],
-                arg: &args,
-            },
-        );
+        let args: Vec<Ad> = t.args.iter().enumerate().map(|(j, a)| Ad::var(a.at, j, n, 1)).collect();
+        let f = eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &args });
         for (j, a) in t.args.iter().enumerate() {
             let e = &mut jac[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output];
             *e = *e + f.grad(j);
@@ -620,26 +429,15 @@ fn check_sector(net: &Net) -> Result<(), String> {
     for (k, (tb, t)) in b.iter().zip(&p.terms).enumerate() {
         let w = format!("bounded.terms[{k}]");
         if tb.name != t.name {
-            return Err(format!(
-                "{w}: name {:?}, expected {:?} (problem order)",
-                tb.name, t.name
-            ));
+            return Err(format!("{w}: name {:?}, expected {:?} (problem order)", tb.name, t.name));
         }
         if tb.j.len() != t.args.len() {
-            return Err(format!(
-                "{w} J: {} entries, the term has {} arguments",
-                tb.j.len(),
-                t.args.len()
-            ));
+            return Err(format!("{w} J: {} entries, the term has {} arguments", tb.j.len(), t.args.len()));
         }
         if tb.gamma.is_negative() || tb.tau.is_negative() {
             return Err(format!("{w}: gamma and tau must be >= 0"));
         }
-        let want: QBox = t
-            .args
-            .iter()
-            .map(|a| net.xbox[a.node][a.output].clone())
-            .collect();
+        let want: QBox = t.args.iter().map(|a| net.xbox[a.node][a.output].clone()).collect();
         let w = format!("{w} ({})", t.name);
         check_box(&tb.proof.bx, &want, &w)?;
         let qy = Query::Sector {
@@ -647,15 +445,7 @@ fn check_sector(net: &Net) -> Result<(), String> {
             j: tb.j.iter().map(Iv::from_q).collect(),
             gamma2: Iv::from_q(&(&tb.gamma * &tb.gamma)),
         };
-        net.prove(
-            &qy,
-            &tb.proof,
-            &w,
-            Rules {
-                strict: false,
-                taylor: false,
-            },
-        )?;
+        net.prove(&qy, &tb.proof, &w, Rules { strict: false, taylor: false })?;
     }
     Ok(())
 }
@@ -718,9 +508,7 @@ pub fn lmi_matrix(net: &Net) -> Mat {
                 }
                 rows
             }
-            (_, Some(m), _) | (_, None, Some(m)) => {
-                m[net.uoff[i]..net.uoff[i] + nd.inputs.len()].to_vec()
-            }
+            (_, Some(m), _) | (_, None, Some(m)) => m[net.uoff[i]..net.uoff[i] + nd.inputs.len()].to_vec(),
             _ => Vec::new(),
         };
         mrows.push(rows);
@@ -806,10 +594,7 @@ fn check_lmi(net: &Net) -> Result<(), String> {
     let mut seen = vec![false; n];
     let mut order = Vec::with_capacity(n);
     if c.order.len() != n {
-        return Err(format!(
-            "lmi order: {} entries, the LMI matrix has dimension {n}",
-            c.order.len()
-        ));
+        return Err(format!("lmi order: {} entries, the LMI matrix has dimension {n}", c.order.len()));
     }
     for (k, &o) in c.order.iter().enumerate() {
         match usize::try_from(o).ok().filter(|&o| o < n) {
@@ -817,24 +602,15 @@ fn check_lmi(net: &Net) -> Result<(), String> {
                 seen[o] = true;
                 order.push(o);
             }
-            _ => {
-                return Err(format!(
-                    "lmi order[{k}]: {o} makes the order not a permutation of 0..{n}"
-                ))
-            }
+            _ => return Err(format!("lmi order[{k}]: {o} makes the order not a permutation of 0..{n}")),
         }
     }
     if c.pivots.len() != n {
-        return Err(format!(
-            "lmi pivots: {} entries, expected {n}",
-            c.pivots.len()
-        ));
+        return Err(format!("lmi pivots: {} entries, expected {n}", c.pivots.len()));
     }
     for (k, (d, rec)) in ldlt_pivots(&a, &order).iter().zip(&c.pivots).enumerate() {
         if !d.is_positive() {
-            return Err(format!(
-                "lmi: pivot {k} is {d}, not > 0: the network LMI does not hold in this order"
-            ));
+            return Err(format!("lmi: pivot {k} is {d}, not > 0: the network LMI does not hold in this order"));
         }
         if d != rec {
             return Err(format!("lmi pivots[{k}]: recorded {rec}, recomputed {d}"));
@@ -852,30 +628,18 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
         Mode::Bounded => "mode: bounded -- about the true nonlinear network (coupling c(y) = M y + e(y), e bounded by certified sector bounds)\n",
         Mode::Linearized => "mode: linearized -- ONLY about the network with linearised coupling u = M y (M from the certificate), NOT the true nonlinear network\n",
     };
-    let xs = p
-        .nodes
-        .iter()
-        .map(|n| format!("X_{}", n.name))
-        .collect::<Vec<_>>()
-        .join(" x ");
-    let vs = p
-        .nodes
-        .iter()
-        .map(|n| format!("V_{0}(x_{0})", n.name))
-        .collect::<Vec<_>>()
-        .join(" + ");
+    let xs = p.nodes.iter().map(|n| format!("X_{}", n.name)).collect::<Vec<_>>().join(" x ");
+    let vs = p.nodes.iter().map(|n| format!("V_{0}(x_{0})", n.name)).collect::<Vec<_>>().join(" + ");
     s += &format!("claim: the origin of that network is asymptotically stable, and the set\n  Omega_c = {{ x in {xs} : {vs} <= c }}\n  lies in its region of attraction, where V_i are the storage functions in the certificate,\n");
-    s += &format!(
-        "  c = {}, network margin epsilon = {}, scale s = {} of the problem's domains, and\n",
-        c.level, c.epsilon, c.scale
-    );
+    s += &format!("  c = {}, network margin epsilon = {}, scale s = {} of the problem's domains, and\n", c.level, c.epsilon, c.scale);
+    let gains = c.nodes.iter().any(|n| n.gain.iter().flatten().any(|k| !k.is_zero()));
+    s += if gains {
+        "  with the secondary inputs closed by the certificate's gains, v_i = K_i y_i (the network certified includes that controller),\n"
+    } else {
+        "  with every secondary input v_i = K_i y_i = 0 (all gains in the certificate are zero),\n"
+    };
     for (nd, b) in p.nodes.iter().zip(&net.xbox) {
-        s += &format!(
-            "  X_{} = {} for ({})\n",
-            nd.name,
-            fmt_box(b),
-            nd.states.join(", ")
-        );
+        s += &format!("  X_{} = {} for ({})\n", nd.name, fmt_box(b), nd.states.join(", "));
     }
     s
 }

@@ -99,13 +99,7 @@ type R = Result<(Expr, usize), ParseError>;
 
 /// Parses `src` with the grammar of the problem format; `resolve` gives the names in scope.
 pub fn parse(src: &str, resolve: &dyn Fn(&str) -> Option<Sym>) -> Result<Expr, ParseError> {
-    let mut p = Parser {
-        s: src.as_bytes(),
-        src,
-        i: 0,
-        nest: 0,
-        resolve,
-    };
+    let mut p = Parser { s: src.as_bytes(), src, i: 0, nest: 0, resolve };
     let (e, _) = p.expr()?;
     p.ws();
     if p.i < p.s.len() {
@@ -116,10 +110,7 @@ pub fn parse(src: &str, resolve: &dyn Fn(&str) -> Option<Sym>) -> Result<Expr, P
 
 impl Parser<'_> {
     fn err(&self, msg: impl Into<String>) -> ParseError {
-        ParseError {
-            pos: self.i,
-            msg: msg.into(),
-        }
+        ParseError { pos: self.i, msg: msg.into() }
     }
     fn ch(&self) -> char {
         self.src[self.i..].chars().next().unwrap_or(' ')
@@ -189,9 +180,7 @@ impl Parser<'_> {
         self.i += 1;
         let n = self.exponent()?;
         if self.peek() == Some(b'^') {
-            return Err(
-                self.err("`^` cannot be chained (write a^(b*c) as an integer power of one atom)")
-            );
+            return Err(self.err("`^` cannot be chained (write a^(b*c) as an integer power of one atom)"));
         }
         Ok((Expr::Pow(Box::new(a), n), d + 1))
     }
@@ -215,12 +204,7 @@ impl Parser<'_> {
         let txt = &self.src[start..self.i];
         let n = match txt.parse::<i64>() {
             Ok(n) if n <= MAX_POW => n,
-            _ => {
-                return Err(ParseError {
-                    pos: start,
-                    msg: format!("exponent beyond ±{MAX_POW}"),
-                })
-            }
+            _ => return Err(ParseError { pos: start, msg: format!("exponent beyond ±{MAX_POW}") }),
         };
         if paren {
             if self.peek() != Some(b')') {
@@ -248,9 +232,7 @@ impl Parser<'_> {
             return Ok(e);
         }
         if c.is_ascii_digit() {
-            while self.i < self.s.len()
-                && (self.s[self.i].is_ascii_alphanumeric() || self.s[self.i] == b'.')
-            {
+            while self.i < self.s.len() && (self.s[self.i].is_ascii_alphanumeric() || self.s[self.i] == b'.') {
                 let prev_e = matches!(self.s[self.i], b'e' | b'E');
                 self.i += 1;
                 if prev_e && matches!(self.s.get(self.i), Some(b'+' | b'-')) {
@@ -263,16 +245,11 @@ impl Parser<'_> {
                     let iv = Iv::from_q(&q);
                     Ok((Expr::Num(Box::new((q, iv))), 1))
                 }
-                Err(m) => Err(ParseError {
-                    pos: start,
-                    msg: format!("bad number `{txt}`: {m}"),
-                }),
+                Err(m) => Err(ParseError { pos: start, msg: format!("bad number `{txt}`: {m}") }),
             };
         }
         if c.is_ascii_alphabetic() || c == b'_' {
-            while self.i < self.s.len()
-                && (self.s[self.i].is_ascii_alphanumeric() || self.s[self.i] == b'_')
-            {
+            while self.i < self.s.len() && (self.s[self.i].is_ascii_alphanumeric() || self.s[self.i] == b'_') {
                 self.i += 1;
             }
             let name = &self.src[start..self.i];
@@ -302,12 +279,7 @@ impl Parser<'_> {
             return match (self.resolve)(name) {
                 Some(Sym::Param(k)) => Ok((Expr::Param(k), 1)),
                 Some(Sym::Var(v)) => Ok((Expr::Var(v), 1)),
-                None => Err(ParseError {
-                    pos: start,
-                    msg: format!(
-                        "unknown name `{name}` (not a parameter or a variable in scope here)"
-                    ),
-                }),
+                None => Err(ParseError { pos: start, msg: format!("unknown name `{name}` (not a parameter or a variable in scope here)") }),
             };
         }
         Err(self.err(format!("unexpected `{}`", self.ch())))
@@ -362,11 +334,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
             let add = matches!(e, Expr::Add(..));
             match (&x, &y) {
                 (X(p), X(q)) => X(if add { p + q } else { p - q }),
-                _ => R(if add {
-                    x.iv() + y.iv()
-                } else {
-                    x.iv() - y.iv()
-                }),
+                _ => R(if add { x.iv() + y.iv() } else { x.iv() - y.iv() }),
             }
         }
         Expr::Mul(a, b) => {
@@ -388,9 +356,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
             };
             match (&x, &y) {
                 (X(p), X(q)) => X(p / q),
-                _ if !nonzero(&y) => {
-                    return Err("cannot establish that a divisor is non-zero".into())
-                }
+                _ if !nonzero(&y) => return Err("cannot establish that a divisor is non-zero".into()),
                 _ if x.is_zero() => X(Q::zero()),
                 _ => R(x.iv() / y.iv()),
             }
@@ -412,9 +378,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
             match (f, &x) {
                 (Func::Sin | Func::Tanh, _) if x.is_zero() => X(Q::zero()),
                 (Func::Cos | Func::Exp, _) if x.is_zero() => X(Q::one()),
-                (Func::Sqrt, X(q)) if q.is_negative() => {
-                    return Err("square root of a negative number".into())
-                }
+                (Func::Sqrt, X(q)) if q.is_negative() => return Err("square root of a negative number".into()),
                 (Func::Sqrt, X(q)) => match exact_sqrt(q) {
                     Some(r) => X(r),
                     None => R(x.iv().sqrt()),
@@ -484,9 +448,7 @@ pub fn has_input(e: &Expr) -> bool {
         Expr::Var(Var::Input(_)) => true,
         Expr::Num(_) | Expr::Pi | Expr::Param(_) | Expr::Var(_) => false,
         Expr::Neg(a) | Expr::Pow(a, _) | Expr::Func(_, a) => has_input(a),
-        Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) => {
-            has_input(a) || has_input(b)
-        }
+        Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) => has_input(a) || has_input(b),
     }
 }
 
@@ -498,9 +460,7 @@ pub fn affine_in_inputs(e: &Expr) -> bool {
         Expr::Num(_) | Expr::Pi | Expr::Param(_) | Expr::Var(_) => true,
         Expr::Neg(a) => affine_in_inputs(a),
         Expr::Add(a, b) | Expr::Sub(a, b) => affine_in_inputs(a) && affine_in_inputs(b),
-        Expr::Mul(a, b) => {
-            affine_in_inputs(a) && affine_in_inputs(b) && !(has_input(a) && has_input(b))
-        }
+        Expr::Mul(a, b) => affine_in_inputs(a) && affine_in_inputs(b) && !(has_input(a) && has_input(b)),
         Expr::Div(a, b) => affine_in_inputs(a) && !has_input(b),
         Expr::Pow(a, n) => !has_input(a) || (*n == 1 && affine_in_inputs(a)),
         Expr::Func(_, a) => !has_input(a),
@@ -522,17 +482,7 @@ mod tests {
 
     #[test]
     fn parse_errors_have_positions() {
-        let cases = [
-            ("x +", 3),
-            ("x + y", 4),
-            ("2^x", 2),
-            ("x^2^2", 3),
-            ("sin x", 4),
-            ("(x", 2),
-            ("1.e3", 0),
-            ("x $", 2),
-            ("x^1001", 2),
-        ];
+        let cases = [("x +", 3), ("x + y", 4), ("2^x", 2), ("x^2^2", 3), ("sin x", 4), ("(x", 2), ("1.e3", 0), ("x $", 2), ("x^1001", 2)];
         for (s, pos) in cases {
             let e = parse(s, &res).unwrap_err();
             assert_eq!(e.pos, pos, "{s}: {}", e.msg);
@@ -546,39 +496,18 @@ mod tests {
     #[test]
     fn precedence_and_exact() {
         let p = [XVal::Q(Q::new(1.into(), 2.into()))];
-        let ev = |s: &str, x: i64| {
-            eval_exact(&parse(s, &res).unwrap(), &p, &|_| {
-                XVal::Q(Q::from_integer(x.into()))
-            })
-            .unwrap()
-        };
+        let ev = |s: &str, x: i64| eval_exact(&parse(s, &res).unwrap(), &p, &|_| XVal::Q(Q::from_integer(x.into()))).unwrap();
         let q = |v: XVal| match v {
             XVal::Q(q) => q,
             XVal::R(_) => panic!("not exact"),
         };
         assert_eq!(q(ev("-x^2", 3)), Q::from_integer((-9).into()));
-        assert_eq!(
-            q(ev("2^-1 + x^(-2)*4 - 1e1/k", 2)),
-            Q::new((-37).into(), 2.into())
-        );
-        assert_eq!(
-            q(ev("sin(x) + cos(x) + sqrt(9/4) * tanh(0) + exp(x*0)", 0)),
-            Q::from_integer(2.into())
-        );
+        assert_eq!(q(ev("2^-1 + x^(-2)*4 - 1e1/k", 2)), Q::new((-37).into(), 2.into()));
+        assert_eq!(q(ev("sin(x) + cos(x) + sqrt(9/4) * tanh(0) + exp(x*0)", 0)), Q::from_integer(2.into()));
         assert_eq!(q(ev("x * sin(pi/7)", 0)), Q::zero());
         assert!(matches!(ev("sqrt(2)", 0), XVal::R(_)));
-        assert!(
-            eval_exact(&parse("1/(x - x)", &res).unwrap(), &p, &|_| XVal::Q(
-                Q::zero()
-            ))
-            .is_err()
-        );
-        assert!(
-            eval_exact(&parse("0/(pi - pi)", &res).unwrap(), &p, &|_| XVal::Q(
-                Q::zero()
-            ))
-            .is_err()
-        );
+        assert!(eval_exact(&parse("1/(x - x)", &res).unwrap(), &p, &|_| XVal::Q(Q::zero())).is_err());
+        assert!(eval_exact(&parse("0/(pi - pi)", &res).unwrap(), &p, &|_| XVal::Q(Q::zero())).is_err());
     }
 
     #[test]

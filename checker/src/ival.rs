@@ -111,10 +111,7 @@ fn div_ru(a: f64, b: f64) -> f64 {
 
 impl Iv {
     /// The undefined interval.
-    pub const NAN: Iv = Iv {
-        lo: f64::NAN,
-        hi: f64::NAN,
-    };
+    pub const NAN: Iv = Iv { lo: f64::NAN, hi: f64::NAN };
     /// [0, 0].
     pub const ZERO: Iv = Iv { lo: 0.0, hi: 0.0 };
     /// [1, 1].
@@ -226,16 +223,8 @@ impl Iv {
             }
             _ => {
                 // Odd: xⁿ increasing; (−a)ⁿ = −aⁿ.
-                let lo = if self.lo >= 0.0 {
-                    pow_rd(self.lo, n)
-                } else {
-                    -pow_ru(-self.lo, n)
-                };
-                let hi = if self.hi >= 0.0 {
-                    pow_ru(self.hi, n)
-                } else {
-                    -pow_rd(-self.hi, n)
-                };
+                let lo = if self.lo >= 0.0 { pow_rd(self.lo, n) } else { -pow_ru(-self.lo, n) };
+                let hi = if self.hi >= 0.0 { pow_ru(self.hi, n) } else { -pow_rd(-self.hi, n) };
                 Iv::new(lo, hi)
             }
         }
@@ -347,10 +336,7 @@ impl Neg for Iv {
     type Output = Iv;
     /// −[a, b] = [−b, −a] (exact).
     fn neg(self) -> Iv {
-        Iv {
-            lo: -self.hi,
-            hi: -self.lo,
-        }
+        Iv { lo: -self.hi, hi: -self.lo }
     }
 }
 impl Mul for Iv {
@@ -385,10 +371,7 @@ impl Mul for Iv {
         } else if b.hi <= 0.0 {
             (mul_rd(a.hi, b.lo), mul_ru(a.lo, b.lo))
         } else {
-            (
-                fmin(mul_rd(a.lo, b.hi), mul_rd(a.hi, b.lo)),
-                fmax(mul_ru(a.lo, b.lo), mul_ru(a.hi, b.hi)),
-            )
+            (fmin(mul_rd(a.lo, b.hi), mul_rd(a.hi, b.lo)), fmax(mul_ru(a.lo, b.lo), mul_ru(a.hi, b.hi)))
         };
         Iv::new(lo, hi)
     }
@@ -573,10 +556,7 @@ fn tanh_small(x: f64) -> Iv {
     let c = inv_fact();
     let kk = terms_for(x, x * TINY, 2) / 2;
     let y = Iv::point(x).sqr();
-    let tail = mul_ru(
-        2.0,
-        mul_ru(pow_ru(x, (2 * kk + 2) as u64), c[2 * kk + 2].hi),
-    );
+    let tail = mul_ru(2.0, mul_ru(pow_ru(x, (2 * kk + 2) as u64), c[2 * kk + 2].hi));
     let s = Iv::point(x) * horner(y, kk, |k| c[2 * k + 1]) + Iv::new(0.0, tail);
     let ch = horner(y, kk, |k| c[2 * k]) + Iv::new(0.0, tail);
     (s / ch).clamp(0.0, 1.0)
@@ -597,11 +577,7 @@ fn tanh_point(x: f64) -> Iv {
         return tanh_small(x);
     }
     let e = exp_point(2.0 * x); // 2x exact (no overflow: x ≤ f64::MAX/2 or e = [MAX, ∞])
-    let e = if x > 354.0 {
-        Iv::new(f64::MAX, f64::INFINITY)
-    } else {
-        e
-    };
+    let e = if x > 354.0 { Iv::new(f64::MAX, f64::INFINITY) } else { e };
     (Iv::ONE - Iv::point(2.0) / (e + Iv::ONE)).clamp(0.0, 1.0)
 }
 
@@ -655,9 +631,7 @@ mod tests {
         f64_to_q(x).unwrap()
     }
     fn contains(i: Iv, v: &Q) -> bool {
-        !i.is_nan()
-            && (i.lo == f64::NEG_INFINITY || rq(i.lo) <= *v)
-            && (i.hi == f64::INFINITY || *v <= rq(i.hi))
+        !i.is_nan() && (i.lo == f64::NEG_INFINITY || rq(i.lo) <= *v) && (i.hi == f64::INFINITY || *v <= rq(i.hi))
     }
     fn contains_range(i: Iv, lo: &Q, hi: &Q) -> bool {
         !i.is_nan() && rq(i.lo) <= *lo && *hi <= rq(i.hi)
@@ -673,11 +647,7 @@ mod tests {
             Just(f64::MIN_POSITIVE),
             (-1.0e3f64..1.0e3),
             (-1.0f64..1.0),
-            (any::<bool>(), 1.0f64..2.0, -1000i32..1000).prop_map(|(s, m, e)| if s {
-                -m * 2f64.powi(e)
-            } else {
-                m * 2f64.powi(e)
-            }),
+            (any::<bool>(), 1.0f64..2.0, -1000i32..1000).prop_map(|(s, m, e)| if s { -m * 2f64.powi(e) } else { m * 2f64.powi(e) }),
         ]
     }
     fn iv() -> impl Strategy<Value = Iv> {
@@ -798,8 +768,7 @@ mod tests {
         let n = 60 + 4 * m;
         let t = power_terms(&xi, n + 1);
         let lo: BigInt = t[..=n].iter().map(|p| &p.0).sum();
-        let hi: BigInt = t[..=n].iter().map(|p| &p.1).sum::<BigInt>()
-            + &t[n + 1].1 * num_traits::pow(BigInt::from(3), m);
+        let hi: BigInt = t[..=n].iter().map(|p| &p.1).sum::<BigInt>() + &t[n + 1].1 * num_traits::pow(BigInt::from(3), m);
         (unfx(&lo), unfx(&hi))
     }
     fn tanh_ref(x: &Q) -> (Q, Q) {
@@ -813,20 +782,11 @@ mod tests {
         let n = 90;
         let t = power_terms(&fx(&x.abs()), n + 1);
         let neg = x.is_negative();
-        let (mut slo, mut shi, mut clo, mut chi) = (
-            BigInt::from(0),
-            BigInt::from(0),
-            BigInt::from(0),
-            BigInt::from(0),
-        );
+        let (mut slo, mut shi, mut clo, mut chi) = (BigInt::from(0), BigInt::from(0), BigInt::from(0), BigInt::from(0));
         for (k, (l, h)) in t[..=n].iter().enumerate() {
             // sign of x^k/k! in sin/cos: cos: (+, -) on k ≡ 0, 2; sin: (+, -) on k ≡ 1, 3, times sign(x)^k.
             let plus = matches!(k % 4, 0 | 1) ^ (neg && k % 2 == 1);
-            let (a, b) = if k % 2 == 0 {
-                (&mut clo, &mut chi)
-            } else {
-                (&mut slo, &mut shi)
-            };
+            let (a, b) = if k % 2 == 0 { (&mut clo, &mut chi) } else { (&mut slo, &mut shi) };
             if plus {
                 *a += l;
                 *b += h;
@@ -836,12 +796,7 @@ mod tests {
             }
         }
         let r = &t[n + 1].1;
-        (
-            unfx(&(slo - r)),
-            unfx(&(shi + r)),
-            unfx(&(clo - r)),
-            unfx(&(chi + r)),
-        )
+        (unfx(&(slo - r)), unfx(&(shi + r)), unfx(&(clo - r)), unfx(&(chi + r)))
     }
 
     #[test]
@@ -849,15 +804,8 @@ mod tests {
         let (lo, hi) = pi_bounds();
         assert!(&hi - &lo < Q::new(1.into(), num_traits::pow(num_bigint::BigInt::from(10), 60)));
         let k = consts();
-        assert_eq!(
-            k.pi,
-            Iv::new(std::f64::consts::PI, std::f64::consts::PI.next_up())
-        );
-        assert!(contains_range(
-            k.half_pi + Iv::ZERO,
-            &(&lo / Q::from_integer(2.into())),
-            &(&hi / Q::from_integer(2.into()))
-        ));
+        assert_eq!(k.pi, Iv::new(std::f64::consts::PI, std::f64::consts::PI.next_up()));
+        assert!(contains_range(k.half_pi + Iv::ZERO, &(&lo / Q::from_integer(2.into())), &(&hi / Q::from_integer(2.into()))));
         assert_eq!(Iv::ZERO.exp(), Iv::ONE);
         assert_eq!(Iv::ZERO.sin_cos(), (Iv::ZERO, Iv::ONE));
         assert_eq!(Iv::ZERO.tanh(), Iv::ZERO);

@@ -74,28 +74,17 @@ impl Outcome {
 
 /// SHA-256 of bytes as 64 lowercase hex digits.
 pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Checks the certificate at `cert_path` against the problem at `problem_path`.
 pub fn run(problem_path: &Path, cert_path: &Path) -> Outcome {
-    let read = |p: &Path| {
-        std::fs::read(p)
-            .map_err(|e| Outcome::Malformed(format!("{}: cannot read: {e}", p.display())))
-    };
+    let read = |p: &Path| std::fs::read(p).map_err(|e| Outcome::Malformed(format!("{}: cannot read: {e}", p.display())));
     let (pb, cb) = match (read(problem_path), read(cert_path)) {
         (Ok(p), Ok(c)) => (p, c),
         (Err(e), _) | (_, Err(e)) => return e,
     };
-    check_bytes(
-        &problem_path.display().to_string(),
-        &pb,
-        &cert_path.display().to_string(),
-        &cb,
-    )
+    check_bytes(&problem_path.display().to_string(), &pb, &cert_path.display().to_string(), &cb)
 }
 
 /// Checks certificate bytes against problem bytes; the names are used in messages.
@@ -111,7 +100,9 @@ pub fn check_bytes(problem_name: &str, problem: &[u8], cert_name: &str, cert: &[
     let wire: wire::WCert = match serde_json::from_slice(cert) {
         Ok(w) => w,
         Err(e) if e.line() > 0 => {
-            return Outcome::Malformed(format!("{cert_name}:{}:{}: {e}", e.line(), e.column()))
+            let msg = e.to_string();
+            let msg = msg.strip_suffix(&format!(" at line {} column {}", e.line(), e.column())).unwrap_or(&msg);
+            return Outcome::Malformed(format!("{cert_name}:{}:{}: {msg}", e.line(), e.column()));
         }
         Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),
     };
@@ -120,9 +111,7 @@ pub fn check_bytes(problem_name: &str, problem: &[u8], cert_name: &str, cert: &[
         Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),
     };
     match check::check(&prob, &c, &sha) {
-        Ok(()) => Outcome::Valid {
-            claim: check::claim(&prob, &c, &sha),
-        },
+        Ok(()) => Outcome::Valid { claim: check::claim(&prob, &c, &sha) },
         Err(e) => Outcome::Invalid(e),
     }
 }

@@ -19,10 +19,7 @@ pub fn check_shape(m: &Mat, rows: usize, cols: usize, what: &str) -> Result<(), 
         return Err(format!("{what}: expected {rows} rows, got {}", m.len()));
     }
     match m.iter().position(|r| r.len() != cols) {
-        Some(i) => Err(format!(
-            "{what}: expected {cols} columns, row {i} has {}",
-            m[i].len()
-        )),
+        Some(i) => Err(format!("{what}: expected {cols} columns, row {i} has {}", m[i].len())),
         None => Ok(()),
     }
 }
@@ -34,10 +31,7 @@ pub fn check_symmetric(m: &Mat, n: usize, what: &str) -> Result<(), String> {
     for i in 0..n {
         for j in 0..i {
             if m[i][j] != m[j][i] {
-                return Err(format!(
-                    "{what}: not symmetric: entry [{i}][{j}] = {} but [{j}][{i}] = {}",
-                    m[i][j], m[j][i]
-                ));
+                return Err(format!("{what}: not symmetric: entry [{i}][{j}] = {} but [{j}][{i}] = {}", m[i][j], m[j][i]));
             }
         }
     }
@@ -59,13 +53,7 @@ pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
         }
     }
     // Lower triangle of the integer matrix L·A'.
-    let mut b: Vec<Vec<BigInt>> = (0..n)
-        .map(|i| {
-            (0..=i)
-                .map(|j| at(i, j).numer() * (&l / at(i, j).denom()))
-                .collect()
-        })
-        .collect();
+    let mut b: Vec<Vec<BigInt>> = (0..n).map(|i| (0..=i).map(|j| at(i, j).numer() * (&l / at(i, j).denom())).collect()).collect();
     let mut prev = BigInt::one();
     let mut piv = Vec::with_capacity(n);
     for k in 0..n {
@@ -98,11 +86,7 @@ pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
 /// failing pivot index and value.
 pub fn positive_definite(a: &Mat) -> Result<(), (usize, Q)> {
     let order: Vec<usize> = (0..a.len()).collect();
-    match ldlt_pivots(a, &order)
-        .into_iter()
-        .enumerate()
-        .find(|(_, d)| !d.is_positive())
-    {
+    match ldlt_pivots(a, &order).into_iter().enumerate().find(|(_, d)| !d.is_positive()) {
         Some(kd) => Err(kd),
         None => Ok(()),
     }
@@ -171,18 +155,9 @@ mod tests {
     fn shapes() {
         let q = |v: i64| Q::from_integer(v.into());
         let m = vec![vec![q(1), q(2)], vec![q(3), q(1)]];
-        assert_eq!(
-            check_symmetric(&m, 2, "M").unwrap_err(),
-            "M: not symmetric: entry [1][0] = 3 but [0][1] = 2"
-        );
+        assert_eq!(check_symmetric(&m, 2, "M").unwrap_err(), "M: not symmetric: entry [1][0] = 3 but [0][1] = 2");
         assert!(check_shape(&m, 2, 3, "M").is_err());
-        assert_eq!(
-            positive_definite(&vec![vec![q(2), q(1)], vec![q(1), q(2)]]),
-            Ok(())
-        );
-        assert_eq!(
-            positive_definite(&vec![vec![q(1), q(2)], vec![q(2), q(1)]]),
-            Err((1, q(-3)))
-        );
+        assert_eq!(positive_definite(&vec![vec![q(2), q(1)], vec![q(1), q(2)]]), Ok(()));
+        assert_eq!(positive_definite(&vec![vec![q(1), q(2)], vec![q(2), q(1)]]), Err((1, q(-3))));
     }
 }

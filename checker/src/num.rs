@@ -79,11 +79,7 @@ pub fn parse_decimal(s: &str) -> Result<Q, String> {
     }
     let e = e - frac.len() as i64;
     let ten = BigInt::from(10u32);
-    Ok(if e >= 0 {
-        Q::from_integer(m * num_traits::pow(ten, e as usize))
-    } else {
-        Q::new(m, num_traits::pow(ten, (-e) as usize))
-    })
+    Ok(if e >= 0 { Q::from_integer(m * num_traits::pow(ten, e as usize)) } else { Q::new(m, num_traits::pow(ten, (-e) as usize)) })
 }
 
 /// The exact rational value of a finite f64 (`None` for NaN and ±∞).
@@ -95,22 +91,14 @@ pub fn f64_to_q(x: f64) -> Option<Q> {
     let neg = bits >> 63 == 1;
     let ebits = ((bits >> 52) & 0x7ff) as i64;
     let frac = bits & ((1u64 << 52) - 1);
-    let (mut m, mut e) = if ebits == 0 {
-        (frac, -1074)
-    } else {
-        (frac | (1u64 << 52), ebits - 1075)
-    };
+    let (mut m, mut e) = if ebits == 0 { (frac, -1074) } else { (frac | (1u64 << 52), ebits - 1075) };
     if m == 0 {
         return Some(Q::zero());
     }
     let tz = m.trailing_zeros();
     m >>= tz;
     e += i64::from(tz);
-    let n = if neg {
-        -BigInt::from(m)
-    } else {
-        BigInt::from(m)
-    };
+    let n = if neg { -BigInt::from(m) } else { BigInt::from(m) };
     Some(if e >= 0 {
         Q::from_integer(n << (e as usize))
     } else {
@@ -132,11 +120,7 @@ fn approx(q: &Q) -> f64 {
     let n = q.numer().abs();
     let d = q.denom();
     let shift = 64 - (n.bits() as i64 - d.bits() as i64);
-    let quo = if shift >= 0 {
-        (n << (shift as usize)) / d
-    } else {
-        n / (d << ((-shift) as usize))
-    };
+    let quo = if shift >= 0 { (n << (shift as usize)) / d } else { n / (d << ((-shift) as usize)) };
     let mut x = quo.to_f64().unwrap_or(f64::MAX);
     let mut k = -shift;
     while k > 1000 && x.is_finite() {
@@ -202,24 +186,7 @@ mod tests {
         assert_eq!(q("-1.5e-3"), Q::new((-3).into(), 2000.into()));
         assert_eq!(q("6/4"), Q::new(3.into(), 2.into()));
         assert_eq!(q("1E+2"), Q::from_integer(100.into()));
-        for bad in [
-            "",
-            "-",
-            "1.",
-            ".5",
-            "+1",
-            "1/0",
-            "1/-2",
-            "NaN",
-            "inf",
-            "1e",
-            "1e1001",
-            "0x10",
-            "1 ",
-            "--1",
-            "1/2/3",
-            "1e9999999",
-        ] {
+        for bad in ["", "-", "1.", ".5", "+1", "1/0", "1/-2", "NaN", "inf", "1e", "1e1001", "0x10", "1 ", "--1", "1/2/3", "1e9999999"] {
             assert!(parse_q(bad).is_err(), "{bad}");
         }
         assert!(parse_q(&"1".repeat(3000)).is_err());
@@ -227,17 +194,7 @@ mod tests {
 
     #[test]
     fn conversions() {
-        for x in [
-            0.0,
-            1.0,
-            -2.5,
-            0.1,
-            1e-310,
-            f64::MAX,
-            f64::MIN_POSITIVE,
-            5e-324,
-            -1e300,
-        ] {
+        for x in [0.0, 1.0, -2.5, 0.1, 1e-310, f64::MAX, f64::MIN_POSITIVE, 5e-324, -1e300] {
             let r = f64_to_q(x).unwrap();
             assert_eq!(q_down(&r), x);
             assert_eq!(q_up(&r), x);

@@ -96,10 +96,7 @@ impl PErr {
 }
 
 fn err<T>(at: usize, msg: impl Into<String>) -> Result<T, PErr> {
-    Err(PErr {
-        at: Some(at),
-        msg: msg.into(),
-    })
+    Err(PErr { at: Some(at), msg: msg.into() })
 }
 
 type S<T> = Spanned<T>;
@@ -155,16 +152,12 @@ const RESERVED: [&str; 6] = ["pi", "sin", "cos", "tanh", "exp", "sqrt"];
 
 fn is_name(s: &str) -> bool {
     let mut b = s.bytes();
-    matches!(b.next(), Some(c) if c.is_ascii_alphabetic() || c == b'_')
-        && b.all(|c| c.is_ascii_alphanumeric() || c == b'_')
+    matches!(b.next(), Some(c) if c.is_ascii_alphabetic() || c == b'_') && b.all(|c| c.is_ascii_alphanumeric() || c == b'_')
 }
 
 /// Parses and validates a problem file.
 pub fn parse_problem(text: &str) -> Result<Problem, PErr> {
-    let raw: RawProblem = toml::from_str(text).map_err(|e| PErr {
-        at: e.span().map(|s| s.start),
-        msg: e.message().to_string(),
-    })?;
+    let raw: RawProblem = toml::from_str(text).map_err(|e| PErr { at: e.span().map(|s| s.start), msg: e.message().to_string() })?;
     Builder { text }.build(raw)
 }
 
@@ -175,21 +168,14 @@ struct Builder<'a> {
 impl Builder<'_> {
     /// Parses a TOML string value as an expression; errors point into the string.
     fn expr(&self, v: &S<String>, resolve: &dyn Fn(&str) -> Option<Sym>) -> Result<Expr, PErr> {
-        expr::parse(v.get_ref(), resolve).map_err(|e| PErr {
-            at: Some(self.pos_in(v, e.pos)),
-            msg: e.msg,
-        })
+        expr::parse(v.get_ref(), resolve).map_err(|e| PErr { at: Some(self.pos_in(v, e.pos)), msg: e.msg })
     }
 
     /// File offset of byte `i` of a string value (exact unless the TOML string has escapes).
     fn pos_in(&self, v: &S<String>, i: usize) -> usize {
         let sp = v.span();
         let raw = self.text.get(sp.clone()).unwrap_or("");
-        let open = if raw.starts_with("\"\"\"") || raw.starts_with("'''") {
-            3
-        } else {
-            1
-        };
+        let open = if raw.starts_with("\"\"\"") || raw.starts_with("'''") { 3 } else { 1 };
         let body = raw.get(open..).unwrap_or("");
         if raw.starts_with('"') && body.get(..v.get_ref().len()) != Some(v.get_ref().as_str()) {
             return sp.start; // escapes: point at the string
@@ -199,24 +185,11 @@ impl Builder<'_> {
 
     fn build(&self, raw: RawProblem) -> Result<Problem, PErr> {
         if raw.format.get_ref() != "netlyap-problem/1" {
-            return err(
-                raw.format.span().start,
-                format!(
-                    "format must be \"netlyap-problem/1\", not {:?}",
-                    raw.format.get_ref()
-                ),
-            );
+            return err(raw.format.span().start, format!("format must be \"netlyap-problem/1\", not {:?}", raw.format.get_ref()));
         }
         let nm = raw.name.get_ref();
-        if nm.is_empty()
-            || !nm
-                .bytes()
-                .all(|c| c.is_ascii_alphanumeric() || c == b'-' || c == b'_')
-        {
-            return err(
-                raw.name.span().start,
-                "name must be letters, digits, `-` and `_`",
-            );
+        if nm.is_empty() || !nm.bytes().all(|c| c.is_ascii_alphanumeric() || c == b'-' || c == b'_') {
+            return err(raw.name.span().start, "name must be letters, digits, `-` and `_`");
         }
         let (params, pnames) = self.parameters(&raw.parameters)?;
         let piv: Vec<Iv> = params.iter().map(XVal::iv).collect();
@@ -224,10 +197,7 @@ impl Builder<'_> {
 
         // Variable names: valid, not reserved, not parameters, unique across the problem.
         let mut seen: HashSet<String> = HashSet::new();
-        let check_var = |v: &S<String>,
-                         seen: &mut HashSet<String>,
-                         global: bool|
-         -> Result<(), PErr> {
+        let check_var = |v: &S<String>, seen: &mut HashSet<String>, global: bool| -> Result<(), PErr> {
             let n = v.get_ref();
             let at = v.span().start;
             if !is_name(n) {
@@ -247,28 +217,13 @@ impl Builder<'_> {
         let mut nodes = Vec::new();
         let mut node_names: HashMap<String, usize> = HashMap::new();
         for rn in &raw.node {
-            if node_names
-                .insert(rn.name.get_ref().clone(), nodes.len())
-                .is_some()
-            {
-                return err(
-                    rn.name.span().start,
-                    format!("node `{}` is declared twice", rn.name.get_ref()),
-                );
+            if node_names.insert(rn.name.get_ref().clone(), nodes.len()).is_some() {
+                return err(rn.name.span().start, format!("node `{}` is declared twice", rn.name.get_ref()));
             }
             if rn.states.is_empty() || rn.outputs.is_empty() {
-                return err(
-                    rn.name.span().start,
-                    "a node needs at least one state and one output",
-                );
+                return err(rn.name.span().start, "a node needs at least one state and one output");
             }
-            for v in rn
-                .states
-                .iter()
-                .chain(&rn.inputs)
-                .chain(&rn.secondary)
-                .chain(&rn.outputs)
-            {
+            for v in rn.states.iter().chain(&rn.inputs).chain(&rn.secondary).chain(&rn.outputs) {
                 check_var(v, &mut seen, true)?;
             }
             nodes.push(self.node(rn, &params, &pres)?);
@@ -277,10 +232,7 @@ impl Builder<'_> {
         let mut term_names = HashSet::new();
         for rc in &raw.coupling {
             if !term_names.insert(rc.name.get_ref().clone()) {
-                return err(
-                    rc.name.span().start,
-                    format!("coupling term `{}` is declared twice", rc.name.get_ref()),
-                );
+                return err(rc.name.span().start, format!("coupling term `{}` is declared twice", rc.name.get_ref()));
             }
             let (node, input) = self.reference(&rc.feeds, &raw.node, &node_names, true)?;
             let mut args = Vec::new();
@@ -288,27 +240,18 @@ impl Builder<'_> {
             let mut read: HashSet<(usize, usize)> = HashSet::new();
             let mut arg_nodes: HashSet<usize> = HashSet::new();
             if rc.args.get_ref().is_empty() {
-                return err(
-                    rc.args.span().start,
-                    "a coupling term needs at least one argument",
-                );
+                return err(rc.args.span().start, "a coupling term needs at least one argument");
             }
             for a in rc.args.get_ref() {
                 let mut none = HashSet::new();
                 check_var(&a.name, &mut none, false)?;
                 if anames.contains(a.name.get_ref()) {
-                    return err(
-                        a.name.span().start,
-                        format!("argument `{}` is declared twice", a.name.get_ref()),
-                    );
+                    return err(a.name.span().start, format!("argument `{}` is declared twice", a.name.get_ref()));
                 }
                 anames.push(a.name.get_ref().clone());
                 let (an, ao) = self.reference(&a.output, &raw.node, &node_names, false)?;
                 if !read.insert((an, ao)) {
-                    return err(
-                        a.output.span().start,
-                        "two arguments of one term may not name the same output",
-                    );
+                    return err(a.output.span().start, "two arguments of one term may not name the same output");
                 }
                 arg_nodes.insert(an);
                 let at_e = self.expr(&a.at, &pres)?;
@@ -317,50 +260,20 @@ impl Builder<'_> {
                     Ok(_) => return err(a.at.span().start, "the set point is undefined"),
                     Err(m) => return err(a.at.span().start, m),
                 };
-                args.push(Arg {
-                    node: an,
-                    output: ao,
-                    at,
-                });
+                args.push(Arg { node: an, output: ao, at });
             }
             if arg_nodes.len() > 2 {
-                return err(
-                    rc.args.span().start,
-                    "the outputs read by one term must belong to at most two nodes",
-                );
+                return err(rc.args.span().start, "the outputs read by one term must belong to at most two nodes");
             }
-            let ares = |n: &str| {
-                anames
-                    .iter()
-                    .position(|x| x == n)
-                    .map(|j| Sym::Var(Var::Arg(j)))
-                    .or_else(|| pres(n))
-            };
+            let ares = |n: &str| anames.iter().position(|x| x == n).map(|j| Sym::Var(Var::Arg(j))).or_else(|| pres(n));
             let f = self.expr(&rc.f, &ares)?;
-            terms.push(Term {
-                name: rc.name.get_ref().clone(),
-                node,
-                input,
-                f,
-                args,
-            });
+            terms.push(Term { name: rc.name.get_ref().clone(), node, input, f, args });
         }
-        Ok(Problem {
-            name: nm.clone(),
-            params: piv,
-            nodes,
-            terms,
-        })
+        Ok(Problem { name: nm.clone(), params: piv, nodes, terms })
     }
 
     /// Resolves `"node.input"` (want_input) or `"node.output"`.
-    fn reference(
-        &self,
-        r: &S<String>,
-        raw: &[RawNode],
-        names: &HashMap<String, usize>,
-        want_input: bool,
-    ) -> Result<(usize, usize), PErr> {
+    fn reference(&self, r: &S<String>, raw: &[RawNode], names: &HashMap<String, usize>, want_input: bool) -> Result<(usize, usize), PErr> {
         let at = r.span().start;
         let kind = if want_input { "input" } else { "output" };
         let Some((n, v)) = r.get_ref().rsplit_once('.') else {
@@ -369,11 +282,7 @@ impl Builder<'_> {
         let Some(&k) = names.get(n) else {
             return err(at, format!("no node named `{n}`"));
         };
-        let list = if want_input {
-            &raw[k].inputs
-        } else {
-            &raw[k].outputs
-        };
+        let list = if want_input { &raw[k].inputs } else { &raw[k].outputs };
         match list.iter().position(|x| x.get_ref() == v) {
             Some(j) => Ok((k, j)),
             None => err(at, format!("node `{n}` has no {kind} `{v}`")),
@@ -381,15 +290,8 @@ impl Builder<'_> {
     }
 
     /// Parameters: parsed, ordered topologically (cycles are errors), evaluated exactly.
-    fn parameters(
-        &self,
-        raw: &BTreeMap<String, S<toml::Value>>,
-    ) -> Result<(Vec<XVal>, HashMap<String, usize>), PErr> {
-        let names: HashMap<String, usize> = raw
-            .keys()
-            .enumerate()
-            .map(|(i, k)| (k.clone(), i))
-            .collect();
+    fn parameters(&self, raw: &BTreeMap<String, S<toml::Value>>) -> Result<(Vec<XVal>, HashMap<String, usize>), PErr> {
+        let names: HashMap<String, usize> = raw.keys().enumerate().map(|(i, k)| (k.clone(), i)).collect();
         let mut exprs = Vec::new();
         for (k, v) in raw {
             let at = v.span().start;
@@ -397,20 +299,12 @@ impl Builder<'_> {
                 return err(at, format!("`{k}` is not a valid parameter name"));
             }
             let e = match v.get_ref() {
-                toml::Value::Integer(i) => Expr::Num(Box::new((
-                    Q::from_integer((*i).into()),
-                    Iv::from_q(&Q::from_integer((*i).into())),
-                ))),
+                toml::Value::Integer(i) => Expr::Num(Box::new((Q::from_integer((*i).into()), Iv::from_q(&Q::from_integer((*i).into()))))),
                 toml::Value::String(s) => {
                     let sv = S::new(v.span(), s.clone());
                     self.expr(&sv, &|n: &str| names.get(n).map(|&j| Sym::Param(j)))?
                 }
-                toml::Value::Float(_) => {
-                    return err(
-                        at,
-                        "TOML floats are not exact: write the number as a string",
-                    )
-                }
+                toml::Value::Float(_) => return err(at, "TOML floats are not exact: write the number as a string"),
                 _ => return err(at, "a parameter is a string expression or an integer"),
             };
             exprs.push((at, e));
@@ -433,10 +327,7 @@ impl Builder<'_> {
         let mut done = 0;
         while let Some(i) = ready.pop() {
             done += 1;
-            let v = eval_exact(&exprs[i].1, &vals, &|_| XVal::R(Iv::NAN)).map_err(|m| PErr {
-                at: Some(exprs[i].0),
-                msg: m,
-            })?;
+            let v = eval_exact(&exprs[i].1, &vals, &|_| XVal::R(Iv::NAN)).map_err(|m| PErr { at: Some(exprs[i].0), msg: m })?;
             if v.iv().is_nan() {
                 return err(exprs[i].0, "the parameter's value is undefined");
             }
@@ -450,27 +341,14 @@ impl Builder<'_> {
         }
         if done < n {
             let i = (0..n).find(|&i| indeg[i] > 0).unwrap_or(0);
-            return err(
-                exprs.get(i).map_or(0, |e| e.0),
-                "parameters depend on each other in a cycle",
-            );
+            return err(exprs.get(i).map_or(0, |e| e.0), "parameters depend on each other in a cycle");
         }
         Ok((vals, names))
     }
 
-    fn node(
-        &self,
-        rn: &RawNode,
-        params: &[XVal],
-        pres: &dyn Fn(&str) -> Option<Sym>,
-    ) -> Result<Node, PErr> {
+    fn node(&self, rn: &RawNode, params: &[XVal], pres: &dyn Fn(&str) -> Option<Sym>) -> Result<Node, PErr> {
         let list = |v: &[S<String>]| v.iter().map(|s| s.get_ref().clone()).collect::<Vec<_>>();
-        let (states, inputs, secondary, outputs) = (
-            list(&rn.states),
-            list(&rn.inputs),
-            list(&rn.secondary),
-            list(&rn.outputs),
-        );
+        let (states, inputs, secondary, outputs) = (list(&rn.states), list(&rn.inputs), list(&rn.secondary), list(&rn.outputs));
         let find = |l: &[String], n: &str| l.iter().position(|x| x == n);
         let dres = |n: &str| {
             find(&states, n)
@@ -479,27 +357,17 @@ impl Builder<'_> {
                 .or_else(|| find(&secondary, n).map(|j| Sym::Var(Var::Secondary(j))))
                 .or_else(|| pres(n))
         };
-        let ores = |n: &str| {
-            find(&states, n)
-                .map(|j| Sym::Var(Var::State(j)))
-                .or_else(|| pres(n))
-        };
-        let entries = |t: &S<BTreeMap<String, S<String>>>,
-                       keys: &[String],
-                       what: &str|
-         -> Result<Vec<S<String>>, PErr> {
+        let ores = |n: &str| find(&states, n).map(|j| Sym::Var(Var::State(j))).or_else(|| pres(n));
+        let entries = |t: &S<BTreeMap<String, S<String>>>, keys: &[String], what: &str| -> Result<Vec<S<String>>, PErr> {
             if let Some(k) = t.get_ref().keys().find(|k| !keys.contains(k)) {
-                return err(
-                    t.span().start,
-                    format!("{what} has an entry `{k}` that is not one of {keys:?}"),
-                );
+                return err(t.span().start, format!("{what} has an entry `{k}` that is not one of {keys:?}"));
             }
             keys.iter()
                 .map(|k| {
-                    t.get_ref().get(k).cloned().ok_or_else(|| PErr {
-                        at: Some(t.span().start),
-                        msg: format!("{what} has no entry for `{k}`"),
-                    })
+                    t.get_ref()
+                        .get(k)
+                        .cloned()
+                        .ok_or_else(|| PErr { at: Some(t.span().start), msg: format!("{what} has no entry for `{k}`") })
                 })
                 .collect()
         };
@@ -515,9 +383,24 @@ impl Builder<'_> {
             // Validation 3: f_i(0, 0, 0) = 0 exactly.
             match eval_exact(&e, params, &zero) {
                 Ok(XVal::Q(q)) if q.is_zero() => {}
-                Ok(XVal::Q(q)) => return err(src.span().start, format!("node {}: the dynamics of state {s} is {q} at the origin, not 0", rn.name.get_ref())),
-                Ok(XVal::R(_)) => return err(src.span().start, format!("node {}: the dynamics of state {s} cannot be established to be exactly 0 at the origin", rn.name.get_ref())),
-                Err(m) => return err(src.span().start, format!("node {}: the dynamics of state {s} at the origin: {m}", rn.name.get_ref())),
+                Ok(XVal::Q(q)) => {
+                    return err(
+                        src.span().start,
+                        format!("node {}: the dynamics of state {s} is {q} at the origin, not 0", rn.name.get_ref()),
+                    )
+                }
+                Ok(XVal::R(_)) => {
+                    return err(
+                        src.span().start,
+                        format!(
+                            "node {}: the dynamics of state {s} cannot be established to be exactly 0 at the origin",
+                            rn.name.get_ref()
+                        ),
+                    )
+                }
+                Err(m) => {
+                    return err(src.span().start, format!("node {}: the dynamics of state {s} at the origin: {m}", rn.name.get_ref()))
+                }
             }
             dynamics.push(e);
         }
@@ -526,31 +409,15 @@ impl Builder<'_> {
             let e = self.expr(src, &ores)?;
             match eval_exact(&e, params, &zero) {
                 Ok(XVal::Q(q)) if q.is_zero() => {}
-                Ok(_) => {
-                    return err(
-                        src.span().start,
-                        format!(
-                            "node {}: output {o} is not exactly 0 at the origin",
-                            rn.name.get_ref()
-                        ),
-                    )
-                }
-                Err(m) => {
-                    return err(
-                        src.span().start,
-                        format!("node {}: output {o} at the origin: {m}", rn.name.get_ref()),
-                    )
-                }
+                Ok(_) => return err(src.span().start, format!("node {}: output {o} is not exactly 0 at the origin", rn.name.get_ref())),
+                Err(m) => return err(src.span().start, format!("node {}: output {o} at the origin: {m}", rn.name.get_ref())),
             }
             output_is_state &= matches!(e, Expr::Var(Var::State(k)) if k == j);
         }
         let mut domain = Vec::new();
         let dom = &rn.domain;
         if let Some(k) = dom.get_ref().keys().find(|k| !states.contains(k)) {
-            return err(
-                dom.span().start,
-                format!("domain has an entry `{k}` that is not a state"),
-            );
+            return err(dom.span().start, format!("domain has an entry `{k}` that is not a state"));
         }
         for s in &states {
             let Some(pair) = dom.get_ref().get(s) else {
@@ -559,38 +426,18 @@ impl Builder<'_> {
             let [lo, hi] = pair.get_ref().as_slice() else {
                 return err(pair.span().start, "a domain entry is [lo, hi]");
             };
-            let (l, h) = (
-                self.exact_number(lo, params, pres)?,
-                self.exact_number(hi, params, pres)?,
-            );
+            let (l, h) = (self.exact_number(lo, params, pres)?, self.exact_number(hi, params, pres)?);
             if !(l.is_negative() && h.is_positive()) {
-                return err(
-                    pair.span().start,
-                    format!("the domain of {s} must satisfy lo < 0 < hi"),
-                );
+                return err(pair.span().start, format!("the domain of {s} must satisfy lo < 0 < hi"));
             }
             domain.push((l, h));
         }
-        Ok(Node {
-            name: rn.name.get_ref().clone(),
-            states,
-            inputs,
-            secondary,
-            outputs,
-            dynamics,
-            output_is_state,
-            domain,
-        })
+        Ok(Node { name: rn.name.get_ref().clone(), states, inputs, secondary, outputs, dynamics, output_is_state, domain })
     }
 
     /// A domain bound: a TOML integer, or a string expression over numbers and parameters
     /// whose value is an exact rational.
-    fn exact_number(
-        &self,
-        v: &S<toml::Value>,
-        params: &[XVal],
-        pres: &dyn Fn(&str) -> Option<Sym>,
-    ) -> Result<Q, PErr> {
+    fn exact_number(&self, v: &S<toml::Value>, params: &[XVal], pres: &dyn Fn(&str) -> Option<Sym>) -> Result<Q, PErr> {
         let at = v.span().start;
         match v.get_ref() {
             toml::Value::Integer(i) => Ok(Q::from_integer((*i).into())),
@@ -602,10 +449,7 @@ impl Builder<'_> {
                     Err(m) => err(at, m),
                 }
             }
-            _ => err(
-                at,
-                "a domain bound is a string or an integer (TOML floats are not exact)",
-            ),
+            _ => err(at, "a domain bound is a string or an integer (TOML floats are not exact)"),
         }
     }
 }

@@ -12,9 +12,7 @@ use crate::problem::Problem;
 
 fn ivm(m: &Mat, k: i64) -> Vec<Vec<Iv>> {
     let k = Q::from_integer(k.into());
-    m.iter()
-        .map(|r| r.iter().map(|x| Iv::from_q(&(x * &k))).collect())
-        .collect()
+    m.iter().map(|r| r.iter().map(|x| Iv::from_q(&(x * &k))).collect()).collect()
 }
 
 /// Σ_j c_j x_j (zero coefficients skipped).
@@ -38,18 +36,7 @@ impl QuadForm {
         QuadForm(
             q.iter()
                 .enumerate()
-                .map(|(j, r)| {
-                    r.iter()
-                        .enumerate()
-                        .map(|(k, x)| {
-                            if k == j {
-                                Iv::from_q(x)
-                            } else {
-                                Iv::from_q(&(x * &two))
-                            }
-                        })
-                        .collect()
-                })
+                .map(|(j, r)| r.iter().enumerate().map(|(k, x)| if k == j { Iv::from_q(x) } else { Iv::from_q(&(x * &two)) }).collect())
                 .collect(),
         )
     }
@@ -89,11 +76,7 @@ impl StorageIv {
             Storage::Neural { w1, w2, .. } => Some((ivm(w1, 1), ivm(w1, 2), ivm(w2, 1))),
             Storage::Quadratic { .. } => None,
         };
-        StorageIv {
-            quad: QuadForm::new(p),
-            p2: ivm(p, 2),
-            net,
-        }
+        StorageIv { quad: QuadForm::new(p), p2: ivm(p, 2), net }
     }
     fn hidden(&self, w1: &[Vec<Iv>], w2: &[Vec<Iv>], x: &[Ad]) -> (Vec<Ad>, Vec<Ad>) {
         let t: Vec<Ad> = w1.iter().map(|r| lin(r, x).tanh()).collect();
@@ -120,18 +103,12 @@ impl StorageIv {
                 .iter()
                 .enumerate()
                 .map(|(j, tj)| {
-                    let col: Vec<Iv> = w2
-                        .iter()
-                        .map(|r| r.get(j).copied().unwrap_or(Iv::NAN))
-                        .collect();
+                    let col: Vec<Iv> = w2.iter().map(|r| r.get(j).copied().unwrap_or(Iv::NAN)).collect();
                     Ad::cst(Iv::ONE).sub(&tj.sqr()).mul(&lin(&col, &s))
                 })
                 .collect();
             for (l, gl) in g.iter_mut().enumerate() {
-                let col: Vec<Iv> = w1x2
-                    .iter()
-                    .map(|r| r.get(l).copied().unwrap_or(Iv::NAN))
-                    .collect();
+                let col: Vec<Iv> = w1x2.iter().map(|r| r.get(l).copied().unwrap_or(Iv::NAN)).collect();
                 *gl = gl.add(&lin(&col, &a));
             }
         }
@@ -153,39 +130,14 @@ impl TermEval {
     pub fn new(p: &Problem, term: usize, pos: Vec<usize>) -> TermEval {
         let t = &p.terms[term];
         let at: Vec<Ad> = t.args.iter().map(|a| Ad::cst(a.at)).collect();
-        let fstar = eval_ad(
-            &t.f,
-            &Env {
-                params: &p.params,
-                state: &[],
-                input: &[],
-                secondary: &[],
-                arg: &at,
-            },
-        )
-        .v;
+        let fstar = eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &at }).v;
         TermEval { term, pos, fstar }
     }
     /// φ(w) = F(w* + w) − F(w*).
     pub fn phi(&self, p: &Problem, z: &[Ad]) -> Ad {
         let t = &p.terms[self.term];
-        let args: Vec<Ad> = t
-            .args
-            .iter()
-            .zip(&self.pos)
-            .map(|(a, &j)| z.get(j).map_or(Ad::cst(Iv::NAN), |w| w.add_cst(a.at)))
-            .collect();
-        eval_ad(
-            &t.f,
-            &Env {
-                params: &p.params,
-                state: &[],
-                input: &[],
-                secondary: &[],
-                arg: &args,
-            },
-        )
-        .add_cst(-self.fstar)
+        let args: Vec<Ad> = t.args.iter().zip(&self.pos).map(|(a, &j)| z.get(j).map_or(Ad::cst(Iv::NAN), |w| w.add_cst(a.at))).collect();
+        eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &args }).add_cst(-self.fstar)
     }
 }
 
@@ -255,21 +207,9 @@ impl Query<'_> {
     /// G over the box z, with derivatives up to `order` (0, 1 or 2).
     pub fn eval(&self, p: &Problem, z: &[Iv], order: u8) -> Ad {
         let n = z.len();
-        let vars = |ord: u8| -> Vec<Ad> {
-            z.iter()
-                .enumerate()
-                .map(|(j, &v)| Ad::var(v, j, n, ord))
-                .collect()
-        };
+        let vars = |ord: u8| -> Vec<Ad> { z.iter().enumerate().map(|(j, &v)| Ad::var(v, j, n, ord)).collect() };
         match self {
-            Query::Dissip {
-                node,
-                st,
-                gain,
-                quad,
-                inputs,
-                drift,
-            } => {
+            Query::Dissip { node, st, gain, quad, inputs, drift } => {
                 let nd = &p.nodes[*node];
                 let z = vars(order);
                 let Some(m) = n.checked_sub(nd.states.len()) else {
@@ -279,22 +219,10 @@ impl Query<'_> {
                 let v: Vec<Ad> = gain.iter().map(|r| lin(r, x)).collect();
                 let c: Vec<Ad> = match inputs {
                     Inputs::Free => z[..m].to_vec(),
-                    Inputs::Terms(per) => per
-                        .iter()
-                        .map(|ts| {
-                            ts.iter()
-                                .fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, &z)))
-                        })
-                        .collect(),
+                    Inputs::Terms(per) => per.iter().map(|ts| ts.iter().fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, &z)))).collect(),
                 };
                 let f = |c: &[Ad]| -> Vec<Ad> {
-                    let env = Env {
-                        params: &p.params,
-                        state: x,
-                        input: c,
-                        secondary: &v,
-                        arg: &[],
-                    };
+                    let env = Env { params: &p.params, state: x, input: c, secondary: &v, arg: &[] };
                     nd.dynamics.iter().map(|e| eval_ad(e, &env)).collect()
                 };
                 let fc = f(&c);
@@ -303,29 +231,17 @@ impl Query<'_> {
                     Drift::Only(w) => fc.iter().map(|a| a.scale(*w)).collect(),
                     Drift::Mixed(one_minus_w) => {
                         let zero = vec![Ad::cst(Iv::ZERO); c.len()];
-                        fc.iter()
-                            .zip(f(&zero))
-                            .map(|(a, b)| a.sub(&b.scale(*one_minus_w)))
-                            .collect()
+                        fc.iter().zip(f(&zero)).map(|(a, b)| a.sub(&b.scale(*one_minus_w))).collect()
                     }
                 };
                 let g = st.grad(x);
-                let dot = g
-                    .iter()
-                    .zip(&fv)
-                    .fold(Ad::cst(Iv::ZERO), |s, (a, b)| s.add(&a.mul(b)));
+                let dot = g.iter().zip(&fv).fold(Ad::cst(Iv::ZERO), |s, (a, b)| s.add(&a.mul(b)));
                 quad.eval(&z).sub(&dot)
             }
             Query::Level { st, c } => st.value(&vars(order)).add_cst(-*c),
-            Query::InputBound {
-                terms,
-                bound,
-                upper,
-            } => {
+            Query::InputBound { terms, bound, upper } => {
                 let z = vars(order);
-                let s = terms
-                    .iter()
-                    .fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, &z)));
+                let s = terms.iter().fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, &z)));
                 if *upper {
                     s.neg().add_cst(*bound)
                 } else {
@@ -337,16 +253,8 @@ impl Query<'_> {
                 let mut g = Ad::cst(*gamma2);
                 for (k, jk) in j.iter().enumerate() {
                     let pos = term.pos.get(k).copied().unwrap_or(usize::MAX);
-                    let dg = if order >= 1 {
-                        (0..n).map(|l| f.hess(pos, l)).collect()
-                    } else {
-                        Vec::new()
-                    };
-                    let d = Ad {
-                        v: f.grad(pos),
-                        g: dg,
-                        h: Vec::new(),
-                    };
+                    let dg = if order >= 1 { (0..n).map(|l| f.hess(pos, l)).collect() } else { Vec::new() };
+                    let d = Ad { v: f.grad(pos), g: dg, h: Vec::new() };
                     g = g.sub(&d.add_cst(-*jk).sqr());
                 }
                 g

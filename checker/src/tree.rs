@@ -21,24 +21,16 @@ pub type LeafFn<'a> = dyn FnMut(usize, Method, &QBox, &[Iv]) -> Result<(), Strin
 /// Replays `tokens` over `root`, calling `leaf(index, method, exact box, f64 box)` on
 /// every leaf. Errors are `tree[i]: …`, `tree: …` or whatever `leaf` returns.
 pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<(), String> {
-    let froot: Vec<Iv> = root
-        .iter()
-        .map(|(l, h)| Iv::new(q_down(l), q_up(h)))
-        .collect();
+    let froot: Vec<Iv> = root.iter().map(|(l, h)| Iv::new(q_down(l), q_up(h))).collect();
     let mut stack: Vec<(QBox, Vec<Iv>)> = vec![(root.clone(), froot)];
     for (i, tok) in tokens.iter().enumerate() {
         let Some((mut qb, mut fb)) = stack.pop() else {
-            return Err(format!(
-                "tree[{i}]: entry after the end of the complete tree"
-            ));
+            return Err(format!("tree[{i}]: entry after the end of the complete tree"));
         };
         match tok {
             Token::Split(j, p) => {
                 let Some((lo, hi)) = qb.get(*j) else {
-                    return Err(format!(
-                        "tree[{i}]: split variable {j} out of range (the box has {} variables)",
-                        qb.len()
-                    ));
+                    return Err(format!("tree[{i}]: split variable {j} out of range (the box has {} variables)", qb.len()));
                 };
                 if !(lo < p && p < hi) {
                     return Err(format!("tree[{i}]: split point {p} is not strictly inside [{lo}, {hi}] of variable {j}"));
@@ -56,10 +48,7 @@ pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<(), St
         }
     }
     if !stack.is_empty() {
-        return Err(format!(
-            "tree: incomplete, {} subtree(s) missing after the last entry (a gap in the cover)",
-            stack.len()
-        ));
+        return Err(format!("tree: incomplete, {} subtree(s) missing after the last entry (a gap in the cover)", stack.len()));
     }
     Ok(())
 }
@@ -78,9 +67,7 @@ fn verdict(i: usize, what: &str, lo: f64, strict: bool) -> Result<(), String> {
         return Ok(());
     }
     if lo.is_nan() {
-        return Err(format!(
-            "leaf {i}: {what}: G is undefined on the leaf (no enclosure)"
-        ));
+        return Err(format!("leaf {i}: {what}: G is undefined on the leaf (no enclosure)"));
     }
     let op = if strict { "is not > 0" } else { "< 0" };
     Err(format!("leaf {i}: {what} lower bound {lo:.3e} {op}"))
@@ -89,16 +76,9 @@ fn verdict(i: usize, what: &str, lo: f64, strict: bool) -> Result<(), String> {
 /// Proves one leaf with its method: `N` G(L) ≥ 0; `C` G(m) + ∇G(L)·(L − m) ≥ 0 (m a
 /// point of L; by the mean value theorem along segments in the convex L); `T` (only if
 /// `taylor`, only on leaves containing the origin, where G(0) = 0, ∇G(0) = 0) Hc − δI ≻ 0
-/// for the Hessian enclosure H = Hc ± Δ, δ = max_j Σ_k Δ_jk. Strict: lower bound > 0.
-pub fn prove_leaf(
-    q: &Query,
-    p: &Problem,
-    i: usize,
-    m: Method,
-    qb: &QBox,
-    fb: &[Iv],
-    rules: Rules,
-) -> Result<(), String> {
+/// for the Hessian enclosure H = Hc ± Δ, δ = max_j Σ_k Δ_jk; `H` the same with H enclosed
+/// over hull(L ∪ {0}) on any c2 leaf. Strict: lower bound > 0.
+pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &QBox, fb: &[Iv], rules: Rules) -> Result<(), String> {
     let Rules { strict, taylor } = rules;
     match m {
         Method::Natural => verdict(i, "natural", q.eval(p, fb, 0).v.lo, strict),
@@ -106,23 +86,19 @@ pub fn prove_leaf(
             let mid: Vec<Iv> = fb.iter().map(|b| Iv::point(b.mid())).collect();
             let gm = q.eval(p, &mid, 0).v;
             let gr = q.eval(p, fb, 1);
-            let acc = fb
-                .iter()
-                .zip(&mid)
-                .enumerate()
-                .fold(gm, |s, (j, (b, c))| s + gr.grad(j) * (*b - *c));
+            let acc = fb.iter().zip(&mid).enumerate().fold(gm, |s, (j, (b, c))| s + gr.grad(j) * (*b - *c));
             verdict(i, "centered", acc.lo, strict)
         }
-        Method::Taylor2 => {
+        Method::Taylor2 | Method::HullTaylor2 => {
             if !taylor {
-                return Err(format!("leaf {i}: taylor2 (T) is allowed only in c2 trees"));
+                return Err(format!("leaf {i}: taylor2 (T, H) is allowed only in c2 trees"));
             }
-            if !qb.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
-                return Err(format!(
-                    "leaf {i}: taylor2 leaf does not contain the origin"
-                ));
+            if m == Method::Taylor2 && !qb.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
+                return Err(format!("leaf {i}: taylor2 leaf does not contain the origin"));
             }
-            let h = q.eval(p, fb, 2);
+            // H: the segment from 0 to any z in L lies in the box hull(L, 0), so enclose the Hessian there.
+            let hull: Vec<Iv> = fb.iter().map(|b| Iv::new(b.lo.min(0.0), b.hi.max(0.0))).collect();
+            let h = q.eval(p, &hull, 2);
             let n = fb.len();
             let two = Q::from_integer(2.into());
             let mut hc = vec![vec![Q::zero(); n]; n];
@@ -132,9 +108,7 @@ pub fn prove_leaf(
                 for k in 0..=j {
                     let e = h.hess(j, k);
                     let (Some(lo), Some(hi)) = (f64_to_q(e.lo), f64_to_q(e.hi)) else {
-                        return Err(format!(
-                            "leaf {i}: taylor2: Hessian entry ({j}, {k}) has no finite enclosure"
-                        ));
+                        return Err(format!("leaf {i}: taylor2: Hessian entry ({j}, {k}) has no finite enclosure"));
                     };
                     let c = (&lo + &hi) / &two;
                     let d = (hi - lo) / &two;
@@ -156,7 +130,11 @@ pub fn prove_leaf(
             }
             let order: Vec<usize> = (0..n).collect();
             match ldlt_pivots(&hc, &order).iter().enumerate().find(|(_, d)| !d.is_positive()) {
-                Some((k, d)) => Err(format!("leaf {i}: taylor2: Hc - delta*I is not positive definite (pivot {k} = {:.3e} <= 0, delta = {:.3e})", crate::num::q_down(d), q_down(&delta))),
+                Some((k, d)) => Err(format!(
+                    "leaf {i}: taylor2: Hc - delta*I is not positive definite (pivot {k} = {:.3e} <= 0, delta = {:.3e})",
+                    crate::num::q_down(d),
+                    q_down(&delta)
+                )),
                 None => Ok(()),
             }
         }

@@ -34,16 +34,11 @@ pub fn naive_pivots(a: &[Vec<Q>]) -> Vec<Q> {
 }
 
 pub fn qm(rows: &[&[&str]]) -> Vec<Vec<Q>> {
-    rows.iter()
-        .map(|r| r.iter().map(|s| q(s)).collect())
-        .collect()
+    rows.iter().map(|r| r.iter().map(|s| q(s)).collect()).collect()
 }
 
 pub fn pivots_json(a: &[&[&str]]) -> Value {
-    json!(naive_pivots(&qm(a))
-        .iter()
-        .map(|p| p.to_string())
-        .collect::<Vec<_>>())
+    json!(naive_pivots(&qm(a)).iter().map(|p| p.to_string()).collect::<Vec<_>>())
 }
 
 pub const SCALAR: &str = r#"format = "netlyap-problem/1"
@@ -183,11 +178,7 @@ fn faces(lo: &str, hi: &str) -> Value {
 /// (V = tanh(x)² + x²/2) storage. Trees are placeholders; `search` completes them.
 pub fn scalar_cert(mode: &str, neural_v: bool) -> Value {
     let sha = sha256_hex(SCALAR.as_bytes());
-    let (storage, alpha) = if neural_v {
-        (neural(), "1/4")
-    } else {
-        (quadratic("1"), "1/2")
-    };
+    let (storage, alpha) = if neural_v { (neural(), "1/4") } else { (quadratic("1"), "1/2") };
     let mut c = json!({
         "format_version": 1,
         "problem": {"name": "scalar", "sha256": sha},
@@ -213,11 +204,7 @@ pub fn scalar_cert(mode: &str, neural_v: bool) -> Value {
             top.push(("lmi", json!({"order": [0], "pivots": ["1/4"]})));
         }
         (_, nv) => {
-            let r = if nv {
-                json!([["8", "3/2"], ["3/2", "-3/2"]])
-            } else {
-                json!([["1", "1"], ["1", "-3/2"]])
-            };
+            let r = if nv { json!([["8", "3/2"], ["3/2", "-3/2"]]) } else { json!([["1", "1"], ["1", "-3/2"]]) };
             node["supply"] = r.clone();
             node["input_box"] = json!([["-1", "1"]]);
             node["c2"] = json!([{"terms": ["shunt"], "drift": "1", "Q": r, "box": [["-1", "1"], ["-1", "1"]], "tree": [if nv { "N" } else { "T" }]}]);
@@ -227,24 +214,15 @@ pub fn scalar_cert(mode: &str, neural_v: bool) -> Value {
             if mode == "linearized" {
                 node["c4"] = json!([]);
                 top.push(("linearized", json!({"M": [["-1/2"]]})));
-                top.push((
-                    "lmi",
-                    json!({"order": [0], "pivots": [if nv { "1/2" } else { "5/4" }]}),
-                ));
+                top.push(("lmi", json!({"order": [0], "pivots": [if nv { "1/2" } else { "5/4" }]})));
             } else {
                 node["c4"] = json!([{"box": [["-1", "1"]], "tree": ["N"]}, {"box": [["-1", "1"]], "tree": ["N"]}]);
                 let tau = if nv { "40" } else { "2" };
                 top.push(("bounded", json!({"terms": [{"name": "shunt", "J": ["-1/2"], "gamma": "1/1000", "tau": tau, "box": [["-1", "1"]], "tree": ["N"]}]})));
                 // L = [[Φ + ε + τγ², N], [N, R11 - τ]], N = R11·M + R12; A = -L.
-                let a: [[&str; 2]; 2] = if nv {
-                    [["1/2 - 40/1000000", "5/2"], ["5/2", "32"]]
-                } else {
-                    [["5/4 - 2/1000000", "-1/2"], ["-1/2", "1"]]
-                };
-                let a: Vec<Vec<Q>> = a
-                    .iter()
-                    .map(|r| r.iter().map(|s| eval_simple(s)).collect())
-                    .collect();
+                let a: [[&str; 2]; 2] =
+                    if nv { [["1/2 - 40/1000000", "5/2"], ["5/2", "32"]] } else { [["5/4 - 2/1000000", "-1/2"], ["-1/2", "1"]] };
+                let a: Vec<Vec<Q>> = a.iter().map(|r| r.iter().map(|s| eval_simple(s)).collect()).collect();
                 top.push(("lmi", json!({"order": [0, 1], "pivots": naive_pivots(&a).iter().map(|p| p.to_string()).collect::<Vec<_>>()})));
             }
         }
@@ -301,12 +279,7 @@ pub fn two_sin_cert() -> Value {
 }
 
 pub fn check(problem: &str, cert: &Value) -> Outcome {
-    check_bytes(
-        "problem.toml",
-        problem.as_bytes(),
-        "cert.json",
-        cert.to_string().as_bytes(),
-    )
+    check_bytes("problem.toml", problem.as_bytes(), "cert.json", cert.to_string().as_bytes())
 }
 
 /// The `tree` array a message's location refers to.
@@ -315,14 +288,10 @@ fn tree_ptr(cert: &Value, loc: &str) -> Option<String> {
     let idx: usize = idx.trim_end_matches(']').parse().ok()?;
     if let Some(rest) = head.strip_prefix("node ") {
         let (name, kind) = rest.split_once(' ')?;
-        let ni = cert["nodes"]
-            .as_array()?
-            .iter()
-            .position(|n| n["name"] == name)?;
+        let ni = cert["nodes"].as_array()?.iter().position(|n| n["name"] == name)?;
         return Some(format!("/nodes/{ni}/{kind}/{idx}"));
     }
-    head.strip_prefix("bounded.terms")
-        .map(|_| format!("/bounded/terms/{idx}"))
+    head.strip_prefix("bounded.terms").map(|_| format!("/bounded/terms/{idx}"))
 }
 
 /// Replays a tree (test side, rationals) to the box of entry `k`.
@@ -354,9 +323,7 @@ pub fn search(problem: &str, mut cert: Value) -> Value {
         let Outcome::Invalid(msg) = &out else {
             return cert;
         };
-        let Some((loc, rest)) = msg.split_once(" leaf ") else {
-            panic!("search stuck: {msg}")
-        };
+        let Some((loc, rest)) = msg.split_once(" leaf ") else { panic!("search stuck: {msg}") };
         let k: usize = rest.split(':').next().unwrap().parse().unwrap();
         let ptr = tree_ptr(&cert, loc).unwrap_or_else(|| panic!("no tree for {loc}"));
         let entry = cert.pointer_mut(&ptr).unwrap();
@@ -370,19 +337,10 @@ pub fn search(problem: &str, mut cert: Value) -> Value {
         if let Some(m) = next {
             tree[k] = m.to_string();
         } else {
-            let root: Vec<(Q, Q)> = entry["box"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|p| (q(p[0].as_str().unwrap()), q(p[1].as_str().unwrap())))
-                .collect();
+            let root: Vec<(Q, Q)> =
+                entry["box"].as_array().unwrap().iter().map(|p| (q(p[0].as_str().unwrap()), q(p[1].as_str().unwrap()))).collect();
             let b = leaf_box(&root, &tree, k);
-            let (j, _) = b
-                .iter()
-                .enumerate()
-                .map(|(j, (l, h))| (j, h - l))
-                .max_by(|a, b| a.1.cmp(&b.1))
-                .unwrap();
+            let (j, _) = b.iter().enumerate().map(|(j, (l, h))| (j, h - l)).max_by(|a, b| a.1.cmp(&b.1)).unwrap();
             let mid = (&b[j].0 + &b[j].1) / Q::from_integer(BigInt::from(2));
             assert!(tree.len() < 5000, "tree too large at {loc}");
             tree.splice(k..=k, [format!("S {j} {mid}"), "N".into(), "N".into()]);

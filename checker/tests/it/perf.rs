@@ -8,14 +8,7 @@ use std::time::Instant;
 fn uniform(depth: usize, dims: &[usize], lo: f64, hi: f64, leaf: &str) -> Vec<String> {
     // Preorder of a complete tree splitting dims round-robin at midpoints. Leaf "CT":
     // centered, or taylor2 on leaves containing the origin.
-    fn rec(
-        out: &mut Vec<String>,
-        d: usize,
-        depth: usize,
-        dims: &[usize],
-        b: &mut Vec<(f64, f64)>,
-        leaf: &str,
-    ) {
+    fn rec(out: &mut Vec<String>, d: usize, depth: usize, dims: &[usize], b: &mut Vec<(f64, f64)>, leaf: &str) {
         if d == depth {
             let origin = b.iter().all(|&(l, h)| l <= 0.0 && h >= 0.0);
             let outer = b.iter().all(|&(l, h)| (l + h).abs() >= 1.5);
@@ -48,13 +41,8 @@ fn uniform(depth: usize, dims: &[usize], lo: f64, hi: f64, leaf: &str) -> Vec<St
 fn large_tree_replay_speed() {
     let d = 8;
     let states: Vec<String> = (0..d).map(|j| format!("x{j}")).collect();
-    let mut p =
-        String::from("format = \"netlyap-problem/1\"\nname = \"big\"\n[[node]]\nname = \"n\"\n");
-    p += &format!(
-        "states = {:?}\noutputs = {:?}\n[node.dynamics]\n",
-        states,
-        states.iter().map(|s| format!("y{s}")).collect::<Vec<_>>()
-    );
+    let mut p = String::from("format = \"netlyap-problem/1\"\nname = \"big\"\n[[node]]\nname = \"n\"\n");
+    p += &format!("states = {:?}\noutputs = {:?}\n[node.dynamics]\n", states, states.iter().map(|s| format!("y{s}")).collect::<Vec<_>>());
     for s in &states {
         p += &format!("{s} = \"0\"\n");
     }
@@ -67,48 +55,17 @@ fn large_tree_replay_speed() {
         p += &format!("{s} = [\"-1\", \"1\"]\n");
     }
     let h = 16;
-    let w1: Vec<Vec<String>> = (0..h)
-        .map(|i| {
-            (0..d)
-                .map(|j| format!("{}", ((i * 7 + j * 3) % 5) as f64 / 8.0 - 0.25))
-                .collect()
-        })
-        .collect();
-    let w2: Vec<Vec<String>> = (0..4)
-        .map(|i| {
-            (0..h)
-                .map(|j| format!("{}", ((i + j) % 3) as f64 / 4.0))
-                .collect()
-        })
-        .collect();
-    let pm: Vec<Vec<String>> = (0..d)
-        .map(|i| {
-            (0..d)
-                .map(|j| if i == j { "1".into() } else { "0".into() })
-                .collect()
-        })
-        .collect();
+    let w1: Vec<Vec<String>> = (0..h).map(|i| (0..d).map(|j| format!("{}", ((i * 7 + j * 3) % 5) as f64 / 8.0 - 0.25)).collect()).collect();
+    let w2: Vec<Vec<String>> = (0..4).map(|i| (0..h).map(|j| format!("{}", ((i + j) % 3) as f64 / 4.0)).collect()).collect();
+    let pm: Vec<Vec<String>> = (0..d).map(|i| (0..d).map(|j| if i == j { "1".into() } else { "0".into() }).collect()).collect();
     let face = |j: usize, v: &str| -> Vec<[String; 2]> {
-        (0..d)
-            .map(|k| {
-                if k == j {
-                    [v.into(), v.into()]
-                } else {
-                    ["-1".into(), "1".into()]
-                }
-            })
-            .collect()
+        (0..d).map(|k| if k == j { [v.into(), v.into()] } else { ["-1".into(), "1".into()] }).collect()
     };
     let mut c3 = Vec::new();
     let c2tree = uniform(14, &(0..d).collect::<Vec<_>>(), -1.0, 1.0, "CT");
     let mut leaves = c2tree.iter().filter(|t| !t.starts_with('S')).count();
     let count = |m: &str| c2tree.iter().filter(|t| *t == m).count();
-    eprintln!(
-        "c2: {} N, {} C, {} T leaves",
-        count("N"),
-        count("C"),
-        count("T")
-    );
+    eprintln!("c2: {} N, {} C, {} T leaves", count("N"), count("C"), count("T"));
     for k in 0..2 * d {
         let (j, v) = (k / 2, if k % 2 == 0 { "-1" } else { "1" });
         let others: Vec<usize> = (0..d).filter(|&x| x != j).collect();
@@ -131,12 +88,7 @@ fn large_tree_replay_speed() {
     let t = Instant::now();
     let out = check_bytes("big.toml", p.as_bytes(), "big.json", bytes.as_bytes());
     let dt = t.elapsed();
-    eprintln!(
-        "{leaves} leaves, {} MB certificate: {:?} -> {:?}",
-        bytes.len() / 1_000_000,
-        dt,
-        out.exit_code()
-    );
+    eprintln!("{leaves} leaves, {} MB certificate: {:?} -> {:?}", bytes.len() / 1_000_000, dt, out.exit_code());
     // G = |x|² proves (C2) with one leaf; the LMI (checked last, after every tree) fails
     // because R = I: reaching it shows every tree was replayed.
     match out {
@@ -156,8 +108,7 @@ fn leaf_costs() {
     use netlyap_check::query::{Drift, Inputs, QuadForm, Query, StorageIv};
     use netlyap_check::tree::{prove_leaf, Rules};
     let d = 8;
-    let mut p =
-        String::from("format = \"netlyap-problem/1\"\nname = \"big\"\n[[node]]\nname = \"n\"\n");
+    let mut p = String::from("format = \"netlyap-problem/1\"\nname = \"big\"\n[[node]]\nname = \"n\"\n");
     let st: Vec<String> = (0..d).map(|j| format!("x{j}")).collect();
     let ins: Vec<String> = (0..d).map(|j| format!("u{j}")).collect();
     p += &format!(
@@ -177,13 +128,7 @@ fn leaf_costs() {
     }
     let prob = netlyap_check::problem::parse_problem(&p).unwrap();
     let qm = |r: usize, c: usize, f: &dyn Fn(usize, usize) -> f64| -> Vec<Vec<_>> {
-        (0..r)
-            .map(|i| {
-                (0..c)
-                    .map(|j| parse_q(&format!("{}", f(i, j))).unwrap())
-                    .collect()
-            })
-            .collect()
+        (0..r).map(|i| (0..c).map(|j| parse_q(&format!("{}", f(i, j))).unwrap()).collect()).collect()
     };
     let storage = Storage::Neural {
         w1: qm(16, d, &|i, j| ((i * 7 + j * 3) % 5) as f64 / 8.0 - 0.25),
@@ -191,10 +136,7 @@ fn leaf_costs() {
         p: qm(d, d, &|i, j| if i == j { 1.0 } else { 0.0 }),
     };
     let siv = StorageIv::new(&storage);
-    let level = Query::Level {
-        st: &siv,
-        c: Iv::point(0.5),
-    };
+    let level = Query::Level { st: &siv, c: Iv::point(0.5) };
     let dis = Query::Dissip {
         node: 0,
         st: &siv,
@@ -203,60 +145,25 @@ fn leaf_costs() {
         inputs: Inputs::Free,
         drift: Drift::Full,
     };
-    let q8: Vec<(netlyap_check::num::Q, netlyap_check::num::Q)> = (0..d)
-        .map(|_| (parse_q("1/2").unwrap(), parse_q("3/4").unwrap()))
-        .collect();
+    let q8: Vec<(netlyap_check::num::Q, netlyap_check::num::Q)> =
+        (0..d).map(|_| (parse_q("1/2").unwrap(), parse_q("3/4").unwrap())).collect();
     let f8: Vec<Iv> = (0..d).map(|_| Iv::new(0.5, 0.75)).collect();
     let q16: Vec<_> = q8.iter().chain(&q8).cloned().collect();
     let f16: Vec<Iv> = f8.iter().chain(&f8).copied().collect();
-    let o16: Vec<_> = (0..2 * d)
-        .map(|_| (parse_q("-1/4").unwrap(), parse_q("1/4").unwrap()))
-        .collect();
+    let o16: Vec<_> = (0..2 * d).map(|_| (parse_q("-1/4").unwrap(), parse_q("1/4").unwrap())).collect();
     let g16: Vec<Iv> = (0..2 * d).map(|_| Iv::new(-0.25, 0.25)).collect();
     let n = 2000;
     for (name, q, qb, fb, ms) in [
-        (
-            "C3 dim 8",
-            &level,
-            &q8,
-            &f8,
-            &[Method::Natural, Method::Centered][..],
-        ),
-        (
-            "C2 dim 16",
-            &dis,
-            &q16,
-            &f16,
-            &[Method::Natural, Method::Centered],
-        ),
-        (
-            "C2 dim 16 at the origin",
-            &dis,
-            &o16,
-            &g16,
-            &[Method::Taylor2],
-        ),
+        ("C3 dim 8", &level, &q8, &f8, &[Method::Natural, Method::Centered][..]),
+        ("C2 dim 16", &dis, &q16, &f16, &[Method::Natural, Method::Centered]),
+        ("C2 dim 16 at the origin", &dis, &o16, &g16, &[Method::Taylor2]),
     ] {
         for &m in ms {
             let t = std::time::Instant::now();
             for _ in 0..n {
-                let _ = prove_leaf(
-                    q,
-                    &prob,
-                    0,
-                    m,
-                    qb,
-                    fb,
-                    Rules {
-                        strict: false,
-                        taylor: true,
-                    },
-                );
+                let _ = prove_leaf(q, &prob, 0, m, qb, fb, Rules { strict: false, taylor: true });
             }
-            eprintln!(
-                "{name} {m:?}: {:.1} us/leaf",
-                t.elapsed().as_secs_f64() * 1e6 / n as f64
-            );
+            eprintln!("{name} {m:?}: {:.1} us/leaf", t.elapsed().as_secs_f64() * 1e6 / n as f64);
         }
     }
 }

@@ -13,42 +13,24 @@ fn scalar_exact_quadratic_by_hand() {
     // Hand proof: G = -x² + 2x·(3x/2) = 2x², Hessian 4 ≻ 0 on the whole box (one T leaf);
     // V(±1) = 1 > c = 1/2; A = -(-1) - 1/2 = 1/2.
     let claim = assert_valid(SCALAR, &scalar_cert("exact", false));
-    assert!(
-        claim.contains("mode: exact -- about the true nonlinear network"),
-        "{claim}"
-    );
+    assert!(claim.contains("mode: exact -- about the true nonlinear network"), "{claim}");
     assert!(claim.contains("X_n1 = [-1, 1] for (x)"), "{claim}");
-    assert!(
-        claim.contains("c = 1/2, network margin epsilon = 1/2, scale s = 1"),
-        "{claim}"
-    );
-    assert!(claim.contains(&format!(
-        "problem: scalar (sha256 {})",
-        netlyap_check::sha256_hex(SCALAR.as_bytes())
-    )));
-    assert!(
-        claim.contains("Omega_c = { x in X_n1 : V_n1(x_n1) <= c }"),
-        "{claim}"
-    );
+    assert!(claim.contains("c = 1/2, network margin epsilon = 1/2, scale s = 1"), "{claim}");
+    assert!(claim.contains(&format!("problem: scalar (sha256 {})", netlyap_check::sha256_hex(SCALAR.as_bytes()))));
+    assert!(claim.contains("Omega_c = { x in X_n1 : V_n1(x_n1) <= c }"), "{claim}");
 }
 
 #[test]
 fn scalar_linearized_quadratic_by_hand() {
     // G = u² + 2ux - 3/2 x² + 2x² - 2xu = u² + x²/2; Φ = 1/4 - 1 - 3/2 = -9/4; A = 5/4.
     let claim = assert_valid(SCALAR, &scalar_cert("linearized", false));
-    assert!(
-        claim.contains("ONLY about the network with linearised coupling u = M y"),
-        "{claim}"
-    );
+    assert!(claim.contains("ONLY about the network with linearised coupling u = M y"), "{claim}");
 }
 
 #[test]
 fn scalar_bounded_quadratic_by_hand() {
     let claim = assert_valid(SCALAR, &scalar_cert("bounded", false));
-    assert!(
-        claim.contains("mode: bounded -- about the true nonlinear network"),
-        "{claim}"
-    );
+    assert!(claim.contains("mode: bounded -- about the true nonlinear network"), "{claim}");
 }
 
 #[test]
@@ -84,4 +66,28 @@ fn scale_shrinks_boxes() {
     c["nodes"][0]["c3"] = serde_json::json!([{"box": [["-1/2", "-1/2"]], "tree": ["N"]}, {"box": [["1/2", "1/2"]], "tree": ["N"]}]);
     let claim = assert_valid(SCALAR, &c);
     assert!(claim.contains("X_n1 = [-1/2, 1/2]"));
+}
+
+/// The producer's committed certificates (if any) check, and mutations of them do not.
+#[test]
+fn committed_certificates() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../certificates");
+    let Ok(cases) = std::fs::read_dir(&root) else { return };
+    for case in cases.flatten() {
+        let problem = case.path().join("problem.toml");
+        let Ok(ptext) = std::fs::read_to_string(&problem) else { continue };
+        for f in std::fs::read_dir(case.path()).unwrap().flatten() {
+            let path = f.path();
+            if !path.to_string_lossy().ends_with(".cert.json") {
+                continue;
+            }
+            let out = netlyap_check::run(&problem, &path);
+            assert!(matches!(out, Outcome::Valid { .. }), "{}: {out:?}", path.display());
+            let mut c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            let level = super::fixtures::q(c["level"].as_str().unwrap());
+            c["level"] = serde_json::json!((level * super::fixtures::q("1000")).to_string());
+            let out = check(&ptext, &c);
+            assert!(matches!(&out, Outcome::Invalid(m) if m.contains(" c3[")), "{}: {out:?}", path.display());
+        }
+    }
 }
