@@ -796,6 +796,9 @@ fn attempt(
         let mut po = opts.prover.clone();
         po.fail_fast = false;
         po.max_leaves = po.max_leaves.min(20_000);
+        if let Ok(v) = std::env::var("NETLYAP_LEAVES") {
+            po.max_leaves = v.parse().unwrap_or(po.max_leaves);
+        }
         let pb = progress(
             qs.len() as u64,
             &format!("c2 at scale {:.4}", scale.to_f64().unwrap_or(0.0)),
@@ -809,6 +812,13 @@ fn attempt(
                 if !v.is_certified() {
                     eprintln!("  {}: {}", q.label, describe(v));
                     debug_query(q, v);
+                }
+            }
+        }
+        if std::env::var_os("NETLYAP_DEBUG").is_some() {
+            for (q, v) in qs.iter().zip(&verdicts) {
+                if let Verdict::Certified(t) = v {
+                    eprintln!("  {}: {} leaves {:?}", q.label, t.leaves(), t.method_counts());
                 }
             }
         }

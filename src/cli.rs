@@ -391,7 +391,25 @@ pub fn certify(path: &Path, storage: &str, mode: &str, seed: u64, output: Option
             dir.join(format!("{storage}{suffix}.cert.json"))
         }
     };
-    emit(Some(&out), &cert.to_json())?;
+    let json = cert.to_json();
+    // Self-check with the independent checker before anything is written.
+    let t1 = std::time::Instant::now();
+    let verdict = netlyap_check::check_bytes(
+        &p.file,
+        &std::fs::read(path).map_err(|e| CliError::input(e.to_string()))?,
+        "certificate",
+        json.as_bytes(),
+    );
+    if verdict.exit_code() != 0 {
+        return Err(CliError::failed(format!(
+            "not written: the independent checker rejects the certificate: {}{}",
+            verdict.stdout().trim(),
+            verdict.stderr().trim()
+        )));
+    }
+    let t_check = t1.elapsed().as_secs_f64();
+    emit(Some(&out), &json)?;
+    eprintln!("checker: VALID in {t_check:.2}s");
     eprintln!(
         "certified {} ({} mode): scale {} , c = {:.6}, eps = {:.3e}, inner ball {:.4}; leaves c2 {} c3 {} c4 {} c6 {}; methods N/C/T {:?}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
         p.name, m.name(), rep.scale, rep.level, rep.epsilon, rep.inner_ball,

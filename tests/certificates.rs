@@ -1,1 +1,97 @@
-//! Every committed certificate is VALID in the independent checker (issue 3).
+//! Committed certificates against the independent checker (issue 3): every certificate under
+//! certificates/<case>/ is VALID and its claim names the right model; every golden invalid
+//! certificate under certificates/invalid/ is rejected with exactly its expected message.
+
+use std::path::Path;
+
+use netlyap_check::{run, Outcome};
+
+use crate::common::repo;
+
+fn certificates() -> Vec<(std::path::PathBuf, std::path::PathBuf)> {
+    let mut out = Vec::new();
+    for case in ["mg3", "mg4", "ieee123"] {
+        let dir = repo(&format!("certificates/{case}"));
+        let mut certs: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.to_string_lossy().ends_with(".cert.json"))
+            .collect();
+        certs.sort();
+        for c in certs {
+            out.push((dir.join("problem.toml"), c));
+        }
+    }
+    out
+}
+
+#[test]
+fn every_committed_certificate_is_valid() {
+    let certs = certificates();
+    assert!(
+        certs.len() >= 4,
+        "expected the committed certificates, found {certs:?}"
+    );
+    for (problem, cert) in certs {
+        let v = run(&problem, &cert);
+        let Outcome::Valid { claim } = &v else {
+            panic!("{}: {}{}", cert.display(), v.stdout(), v.stderr());
+        };
+        let name = cert.file_name().unwrap().to_string_lossy().into_owned();
+        if name.contains("linearized") {
+            assert!(
+                claim.contains("ONLY about the network with linearised coupling"),
+                "{name}: {claim}"
+            );
+        } else {
+            assert!(claim.contains("true nonlinear network"), "{name}: {claim}");
+        }
+        assert!(claim.contains("region of attraction"), "{name}: {claim}");
+    }
+}
+
+#[test]
+fn golden_invalid_certificates_are_rejected_with_their_messages() {
+    let dir = repo("certificates/invalid");
+    let problem = repo("certificates/mg4/problem.toml");
+    let mut n = 0;
+    let mut entries: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    entries.sort();
+    for cert in entries
+        .iter()
+        .filter(|p| p.to_string_lossy().ends_with(".cert.json"))
+    {
+        let stem = cert
+            .to_string_lossy()
+            .trim_end_matches(".cert.json")
+            .to_string();
+        let expected = std::fs::read_to_string(format!("{stem}.expected")).unwrap();
+        let v = run(&problem, cert);
+        assert_eq!(
+            v.exit_code(),
+            1,
+            "{}: {}{}",
+            cert.display(),
+            v.stdout(),
+            v.stderr()
+        );
+        assert_eq!(v.stdout(), expected, "{}", cert.display());
+        n += 1;
+    }
+    assert_eq!(n, 8, "one golden certificate per defect of issue 3");
+}
+
+#[test]
+fn a_valid_verdict_ends_with_the_valid_line() {
+    let (problem, cert) = certificates().remove(0);
+    let v = run(Path::new(&problem), Path::new(&cert));
+    assert_eq!(v.exit_code(), 0);
+    assert_eq!(v.stdout().lines().last(), Some("VALID"));
+    assert!(
+        v.stdout().contains("sha256"),
+        "the claim names the problem hash"
+    );
+}

@@ -4,9 +4,17 @@
 //! - `cases`: the committed case-study problem files, their generators and derived set points (issue 2).
 //! - `network`: linearisation against finite differences, simulation of case I (issue 2).
 //! - `certificates`: every committed certificate is VALID in the independent checker (issue 3).
+//! - `mutation`: single-field mutations of every committed certificate (issue 5).
+//! - `adversarial`: certificates replayed against changed problems (issue 5).
+//! - `malformed`: bad problem files and bad certificates, messages and exit codes (issue 5).
+//! - `fuzz_corpus`: replays the committed fuzz corpus on stable (issue 5).
 
+mod adversarial;
 mod cases;
 mod certificates;
 mod common;
+mod fuzz_corpus;
+mod malformed;
+mod mutation;
 mod network;
 mod problem_errors;

@@ -1,0 +1,132 @@
+#!/usr/bin/env python3
+"""Regenerates the golden invalid certificates: one defect each, applied to
+certificates/mg4/quadratic.cert.json (about problem certificates/mg4/problem.toml), written as
+certificates/invalid/<defect>.cert.json with the checker's verdict line in <defect>.expected.
+
+Run from the repository root after `cargo build --release -p netlyap-check`; review the
+.expected files by hand: each must name the defect. tests/certificates.rs replays them."""
+import copy
+import json
+import subprocess
+import sys
+
+BASE = "certificates/mg4/quadratic.cert.json"
+PROBLEM = "certificates/mg4/problem.toml"
+CHECKER = "./target/release/netlyap-check"
+
+base = json.load(open(BASE))
+
+
+def first_tree_with_splits(c):
+    for n in c["nodes"]:
+        for p in n["c2"]:
+            if any(t.startswith("S") for t in p["tree"]):
+                return p
+    raise SystemExit("no split tree")
+
+
+def leaf_boxes(p):
+    """(index, box) of every leaf of a piece's tree, replaying splits with fractions."""
+    from fractions import Fraction as F
+
+    def num(s):
+        if "/" in s:
+            a, b = s.split("/")
+            return F(int(a), int(b))
+        return F(s)
+
+    out = []
+    stack = [[[num(l), num(h)] for l, h in p["box"]]]
+    for i, t in enumerate(p["tree"]):
+        b = stack.pop()
+        if t.startswith("S"):
+            _, j, at = t.split(" ")
+            j, at = int(j), num(at)
+            right = copy.deepcopy(b)
+            right[j][0] = at
+            b[j][1] = at
+            stack.append(right)
+            stack.append(b)
+        else:
+            out.append((i, b))
+    return out
+
+
+def gap(c):
+    p = first_tree_with_splits(c)
+    # Drop the last leaf: its part of the box is no longer covered.
+    p["tree"] = p["tree"][:-1]
+
+
+def leaf_fails(c):
+    # A centered leaf rewritten as natural, where the natural extension is too loose.
+    p = first_tree_with_splits(c)
+    for i, b in leaf_boxes(p):
+        if p["tree"][i] == "C" and all(l > 0 or h < 0 for l, h in b[:1]):
+            p["tree"][i] = "N"
+            return i
+    raise SystemExit("no centered leaf")
+
+
+def weight(c):
+    # P of mg2 scaled by 1.05 (a 5% change of a storage-function weight).
+    from fractions import Fraction as F
+
+    s = c["nodes"][1]["storage"]["P"][0][0]
+    v = (F(*map(int, s.split("/"))) if "/" in s else F(s)) * F(105, 100)
+    c["nodes"][1]["storage"]["P"][0][0] = f"{v.numerator}/{v.denominator}"
+
+
+def supply(c):
+    r = c["nodes"][1]["supply"]
+    r[0][0] = "5"
+
+
+def level(c):
+    c["level"] = "1000"
+
+
+def pivot_order(c):
+    o = c["lmi"]["order"]
+    o[0], o[1] = o[1], o[0]
+
+
+def problem_hash(c):
+    h = c["problem"]["sha256"]
+    c["problem"]["sha256"] = ("0" if h[0] != "0" else "1") + h[1:]
+
+
+def taylor2_off_origin(c):
+    p = first_tree_with_splits(c)
+    for i, b in leaf_boxes(p):
+        if p["tree"][i] in ("C", "N", "H") and any(l > 0 or h < 0 for l, h in b):
+            p["tree"][i] = "T"
+            return i
+    raise SystemExit("no leaf away from the origin")
+
+
+DEFECTS = {
+    "gap-in-cover": gap,
+    "leaf-does-not-prove": leaf_fails,
+    "changed-weight": weight,
+    "changed-supply-entry": supply,
+    "raised-level": level,
+    "changed-pivot-order": pivot_order,
+    "problem-hash-mismatch": problem_hash,
+    "taylor2-leaf-without-origin": taylor2_off_origin,
+}
+
+for name, f in DEFECTS.items():
+    c = copy.deepcopy(base)
+    f(c)
+    path = f"certificates/invalid/{name}.cert.json"
+    with open(path, "w") as out:
+        json.dump(c, out, separators=(",", ":"))
+        out.write("\n")
+    r = subprocess.run([CHECKER, PROBLEM, path], capture_output=True, text=True)
+    line = (r.stdout.strip().splitlines() or [""])[-1]
+    if r.returncode != 1 or not line.startswith("INVALID: "):
+        sys.exit(f"{name}: expected INVALID (exit 1), got exit {r.returncode}: {r.stdout}{r.stderr}")
+    with open(f"certificates/invalid/{name}.expected", "w") as out:
+        out.write(line + "\n")
+    print(f"{name}: {line}")
