@@ -418,3 +418,86 @@ pub fn certify(path: &Path, storage: &str, mode: &str, seed: u64, output: Option
     );
     Ok(())
 }
+
+/// One row of `netlyap bench`.
+struct BenchRow {
+    case: String,
+    mode: &'static str,
+    outcome: Result<(crate::certify::Report, f64, f64, usize), String>,
+}
+
+/// `netlyap bench`: certify each case in each mode, replay with the checker, and write a
+/// Markdown table of what was measured (wall times on this machine).
+pub fn bench(cases: &[String], modes: &[String], output: Option<&Path>) -> R {
+    let mut rows = Vec::new();
+    for case in cases {
+        let text = cases::builtin(case)
+            .ok_or_else(|| CliError::input(format!("unknown case `{case}`")))?;
+        let p = Problem::from_str(&text, case)?;
+        for m in modes {
+            let mode = crate::certify::Mode::parse(m)
+                .ok_or_else(|| CliError::input(format!("unknown mode `{m}`")))?;
+            eprintln!("bench: {case} {m} ...");
+            let opts = crate::certify::CertifyOptions {
+                mode,
+                progress: true,
+                ..Default::default()
+            };
+            let t0 = std::time::Instant::now();
+            let outcome = crate::certify::certify_quadratic(&p, &opts).and_then(|(cert, rep)| {
+                let total = t0.elapsed().as_secs_f64();
+                let json = cert.to_json();
+                let t1 = std::time::Instant::now();
+                let v = netlyap_check::check_bytes(
+                    case,
+                    text.as_bytes(),
+                    "certificate",
+                    json.as_bytes(),
+                );
+                let tc = t1.elapsed().as_secs_f64();
+                if v.exit_code() != 0 {
+                    return Err(format!(
+                        "checker: {}{}",
+                        v.stdout().trim(),
+                        v.stderr().trim()
+                    ));
+                }
+                Ok((rep, total, tc, json.len()))
+            });
+            rows.push(BenchRow {
+                case: case.clone(),
+                mode: mode.name(),
+                outcome,
+            });
+        }
+    }
+    let mut s = String::from(
+        "| case | mode | scale s | c | ε | inner ball | leaves (c2/c3/c4/c6) | synthesis s | proofs s | total s | checker s | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        match &r.outcome {
+            Ok((rep, total, tc, bytes)) => {
+                s += &format!(
+                    "| {} | {} | {:.4} | {:.4} | {:.2e} | {:.4} | {}/{}/{}/{} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
+                    r.case,
+                    r.mode,
+                    rep.scale,
+                    rep.level,
+                    rep.epsilon,
+                    rep.inner_ball,
+                    rep.leaves.0,
+                    rep.leaves.1,
+                    rep.leaves.2,
+                    rep.leaves.3,
+                    rep.t_synth,
+                    rep.t_prove,
+                    total,
+                    tc,
+                    bytes / 1000
+                )
+            }
+            Err(e) => s += &format!("| {} | {} | not proved: {} |||||||||\n", r.case, r.mode, e.replace('|', "/")),
+        }
+    }
+    emit(output, &s)
+}

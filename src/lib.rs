@@ -18,6 +18,7 @@ pub mod cli;
 pub mod exact;
 pub mod expr;
 pub mod interval;
+pub mod learn;
 pub mod matpower;
 pub mod network;
 pub mod parse;

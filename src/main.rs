@@ -60,6 +60,19 @@ enum Cmd {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// Benchmark: certify built-in cases in the given modes, replay with the checker, and
+    /// write a Markdown table of the measured figures.
+    Bench {
+        /// Cases (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "mg3,mg4,ieee123")]
+        cases: Vec<String>,
+        /// Modes (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "exact")]
+        modes: Vec<String>,
+        /// Output file (default: stdout).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
     /// Simulate the true nonlinear network (adaptive Dopri5) and write CSV.
     Simulate {
         /// The problem file.
@@ -144,6 +157,11 @@ fn main() -> ExitCode {
             output.as_deref(),
         ),
         Cmd::Info { problem } => cli::info(&problem),
+        Cmd::Bench {
+            cases,
+            modes,
+            output,
+        } => cli::bench(&cases, &modes, output.as_deref()),
         Cmd::Certify {
             problem,
             storage,
