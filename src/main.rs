@@ -73,6 +73,26 @@ enum Cmd {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// Figure of certified regions: projection on two states (others 0), SVG and PNG.
+    Region {
+        /// The problem file.
+        problem: PathBuf,
+        /// Certificates (the first is filled, all are outlined).
+        #[arg(required = true)]
+        certs: Vec<PathBuf>,
+        /// State on the horizontal axis.
+        #[arg(long)]
+        x: String,
+        /// State on the vertical axis.
+        #[arg(long)]
+        y: String,
+        /// Grid points per axis.
+        #[arg(long, default_value_t = 200)]
+        grid: usize,
+        /// Output stem (writes STEM.svg and STEM.png).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Simulate the true nonlinear network (adaptive Dopri5) and write CSV.
     Simulate {
         /// The problem file.
@@ -157,6 +177,14 @@ fn main() -> ExitCode {
             output.as_deref(),
         ),
         Cmd::Info { problem } => cli::info(&problem),
+        Cmd::Region {
+            problem,
+            certs,
+            x,
+            y,
+            grid,
+            output,
+        } => cli::region(&problem, &certs, &x, &y, grid, &output),
         Cmd::Bench {
             cases,
             modes,
