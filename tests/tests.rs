@@ -4,6 +4,7 @@
 //! - `cases`: the committed case-study problem files, their generators and derived set points (issue 2).
 //! - `network`: linearisation against finite differences, simulation of case I (issue 2).
 //! - `certificates`: every committed certificate is VALID in the independent checker (issue 3).
+//! - `prover`: the branch-and-bound prover on queries with known answers (issue 3).
 //! - `mutation`: single-field mutations of every committed certificate (issue 5).
 //! - `adversarial`: certificates replayed against changed problems (issue 5).
 //! - `malformed`: bad problem files and bad certificates, messages and exit codes (issue 5).
@@ -18,3 +19,4 @@ mod malformed;
 mod mutation;
 mod network;
 mod problem_errors;
+mod prover;

@@ -91,7 +91,8 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &QBox, fb: &[
         }
         Method::Taylor2 | Method::HullTaylor2 => {
             if !taylor {
-                return Err(format!("leaf {i}: taylor2 (T, H) is allowed only in c2 trees"));
+                let name = if m == Method::Taylor2 { "taylor2 (T)" } else { "hull-taylor2 (H)" };
+                return Err(format!("leaf {i}: {name} is allowed only in c2 trees"));
             }
             if m == Method::Taylor2 && !qb.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
                 return Err(format!("leaf {i}: taylor2 leaf does not contain the origin"));

@@ -143,6 +143,9 @@ fn taylor2_leaf_without_origin() {
     let mut c = scalar();
     c["nodes"][0]["c3"][0]["tree"] = json!(["T"]);
     assert_eq!(invalid(SCALAR, &c), "node n1 c3[0] leaf 0: taylor2 (T) is allowed only in c2 trees");
+    let mut c = scalar();
+    c["nodes"][0]["c3"][0]["tree"] = json!(["H"]);
+    assert_eq!(invalid(SCALAR, &c), "node n1 c3[0] leaf 0: hull-taylor2 (H) is allowed only in c2 trees");
 }
 
 #[test]
