@@ -1,6 +1,6 @@
 //! The expression engine: a hash-consed expression DAG with simplification, symbolic
 //! derivatives (gradients and Hessians), compiled tapes for fast evaluation over `f64` and
-//! [`Interval`](crate::interval::Interval), and exact rational evaluation at the origin.
+//! [`crate::interval::Interval`], and exact rational evaluation at the origin.
 //!
 //! Every expression the tool reasons about (node dynamics, coupling terms, storage
 //! functions, the dissipation inequalities) lives in a [`Pool`]. Nodes are created
