@@ -182,7 +182,7 @@ pub fn interp_token(t: &str) -> Result<Token, String> {
             let j = j.parse::<usize>().map_err(|e| e.to_string())?;
             Ok(Token::Split(j, parse_q(p)?))
         }
-        _ => Err(format!("bad tree entry {:?} (expected \"S j p\", \"N\", \"C\" or \"T\")", t.chars().take(60).collect::<String>())),
+        _ => Err(format!("bad tree entry {:?} (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")", t.chars().take(60).collect::<String>())),
     }
 }
 

@@ -1,13 +1,11 @@
-//! The problem-file parser on arbitrary bytes: it must return Ok or a located error, never
-//! panic.
+//! The producer's problem-file parser on arbitrary bytes: it must return Ok or a located error,
+//! never panic.
+//! The body is in cases.rs, shared with the stable corpus replay (tests/fuzz_corpus.rs).
 #![no_main]
 
-use libfuzzer_sys::fuzz_target;
+#[allow(dead_code)]
+mod cases;
+#[allow(dead_code)]
+mod oracle;
 
-fuzz_target!(|data: &[u8]| {
-    if let Ok(text) = std::str::from_utf8(data) {
-        if let Err(e) = netlyap::problem::Problem::from_str(text, "fuzz.toml") {
-            assert!(e.line >= 1 && e.col >= 1, "error without a position: {e}");
-        }
-    }
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| cases::problem_parser(data));

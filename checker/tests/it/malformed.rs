@@ -57,7 +57,7 @@ fn bad_number_strings() {
     c["nodes"][0]["c2"][0]["tree"] = json!(["X"]);
     assert_eq!(
         malformed_cert(&c.to_string()),
-        "cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\" or \"T\")"
+        "cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")"
     );
 }
 
