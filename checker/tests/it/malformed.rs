@@ -146,7 +146,7 @@ fn problem_errors_have_positions() {
             SCALAR.replace("F = \"-k*a\"", "F = \"-k*a^2^2\""),
             "problem.toml:24:12: `^` cannot be chained (write a^(b*c) as an integer power of one atom)",
         ),
-        ("a = [".to_string(), "problem.toml:1:6: invalid array\nexpected `]`"),
+        ("a = [".to_string(), "problem.toml:1:6: invalid array expected `]`"),
     ];
     for (p, want) in cases {
         let m = malformed_problem(&p);
