@@ -818,7 +818,12 @@ fn attempt(
         if std::env::var_os("NETLYAP_DEBUG").is_some() {
             for (q, v) in qs.iter().zip(&verdicts) {
                 if let Verdict::Certified(t) = v {
-                    eprintln!("  {}: {} leaves {:?}", q.label, t.leaves(), t.method_counts());
+                    eprintln!(
+                        "  {}: {} leaves {:?}",
+                        q.label,
+                        t.leaves(),
+                        t.method_counts()
+                    );
                 }
             }
         }

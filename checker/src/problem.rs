@@ -157,7 +157,8 @@ fn is_name(s: &str) -> bool {
 
 /// Parses and validates a problem file.
 pub fn parse_problem(text: &str) -> Result<Problem, PErr> {
-    let raw: RawProblem = toml::from_str(text).map_err(|e| PErr { at: e.span().map(|s| s.start), msg: e.message().trim().replace('\n', " ") })?;
+    let raw: RawProblem =
+        toml::from_str(text).map_err(|e| PErr { at: e.span().map(|s| s.start), msg: e.message().trim().replace('\n', " ") })?;
     Builder { text }.build(raw)
 }
 
