@@ -855,7 +855,7 @@ pub fn certify_quadratic(
     let mut report = Report::default();
     let mode = opts.mode;
     // Scale search: halve until success, then bisect.
-    let mut best: Option<(BigRational, Setup, Exact, Vec<Verdict>)> = None;
+    let mut best: Option<(BigRational, Setup, Exact, Vec<Verdict>)>;
     let mut fail_hi: Option<BigRational> = None;
     let mut s = q(1);
     if let Ok(v) = std::env::var("NETLYAP_DEBUG_SCALE") {

@@ -11,6 +11,9 @@
 //! arithmetic; [`query`] and [`prover`] are the interval branch and bound; [`certify`]
 //! drives the pipeline and writes [`certificate`]s.
 
+// Index loops over matrices and boxes are the clearest form for this numeric code.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cases;
 pub mod certificate;
 pub mod certify;

@@ -239,7 +239,7 @@ impl Search<'_, '_> {
             .eval_interval_into(x, &mut self.work, &mut self.out);
         let mut acc = gm;
         for j in 0..n {
-            acc = acc + self.out[1 + j] * (x[j] - m[j]);
+            acc += self.out[1 + j] * (x[j] - m[j]);
         }
         Some(acc)
     }
@@ -419,7 +419,7 @@ fn cholesky_ok(a: &mut [Vec<f64>]) -> bool {
         for k in 0..j {
             d -= a[j][k] * a[j][k];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();

@@ -3,8 +3,7 @@
 //! here), so a regression found by fuzzing and committed as a seed is a test failure
 //! without cargo-fuzz. Each target must have a committed corpus.
 
-#[path = "../fuzz/fuzz_targets/oracle.rs"]
-mod oracle;
+use crate::oracle;
 
 #[path = "../fuzz/fuzz_targets/cases.rs"]
 mod cases;

@@ -35,8 +35,7 @@
 //! accepted, and the checker never panics. It prints a summary per field kind; the
 //! measured numbers are recorded in docs/mutation.md.
 
-#[path = "../fuzz/fuzz_targets/oracle.rs"]
-mod oracle;
+use crate::oracle;
 
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};

@@ -18,5 +18,9 @@ mod fuzz_corpus;
 mod malformed;
 mod mutation;
 mod network;
+/// The independent exact reading of the certificate rules shared with the fuzz targets
+/// (fuzz/fuzz_targets/oracle.rs), used by `mutation` and `fuzz_corpus`.
+#[path = "../fuzz/fuzz_targets/oracle.rs"]
+mod oracle;
 mod problem_errors;
 mod prover;
