@@ -105,7 +105,7 @@ fn problem_cases() -> Vec<ProblemCase> {
             2,
             "netlyap: bad.toml:13:6: invalid table header expected `.`, `]`",
             2,
-            "problem.toml:13:6: invalid table header",
+            "problem.toml:13:6: invalid table header expected `.`, `]`",
         ),
         (
             "wrong version",
@@ -145,7 +145,7 @@ fn problem_cases() -> Vec<ProblemCase> {
             2,
             "netlyap: bad.toml:17:1: invalid table header duplicate key `node` in document root",
             2,
-            "problem.toml:17:1: invalid table header",
+            "problem.toml:17:1: invalid table header duplicate key `node` in document root",
         ),
         (
             "huge decimal exponent",
@@ -282,7 +282,7 @@ fn bad_problem_files_in_the_producer_and_the_checker() {
                 "netlyap info, {what}: expected {code} {msg:?}, got {c} {err:?}"
             ));
         }
-        // (That it is one line is `checker_malformed_problem_messages_are_one_line`: a known bug.)
+        // (That it is one line is `checker_malformed_problem_messages_are_one_line`.)
         if v.exit_code() != ccode || !v.stdout().is_empty() || !matches(cmsg, &cline) {
             bad.push(format!(
                 "checker, {what}: expected {ccode} {cmsg:?}, got {} {:?}",
