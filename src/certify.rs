@@ -156,7 +156,7 @@ fn dyadic(x: f64, bits: u32) -> BigRational {
 }
 
 /// Round down (toward −∞) to a multiple of 2^-bits.
-fn dyadic_down(x: f64, bits: u32) -> BigRational {
+pub(crate) fn dyadic_down(x: f64, bits: u32) -> BigRational {
     let s = BigRational::from_integer(BigInt::one() << bits);
     let v = BigRational::from_float(x).unwrap_or_default() * &s;
     v.floor() / s
@@ -169,7 +169,7 @@ fn dyadic_up(x: f64, bits: u32) -> BigRational {
     v.ceil() / s
 }
 
-fn round_sym(m: &DMatrix<f64>, bits: u32) -> QMat {
+pub(crate) fn round_sym(m: &DMatrix<f64>, bits: u32) -> QMat {
     let n = m.nrows();
     let mut out = vec![vec![BigRational::zero(); n]; n];
     for i in 0..n {
@@ -219,7 +219,7 @@ pub fn exact_pieces(problem: &Problem, i: usize) -> Vec<(Vec<usize>, BigRational
 }
 
 /// Global y positions of the coordinates of an exact-mode piece of node `i`.
-fn piece_sel(problem: &Problem, i: usize, terms: &[usize]) -> Vec<usize> {
+pub(crate) fn piece_sel(problem: &Problem, i: usize, terms: &[usize]) -> Vec<usize> {
     let mut sel = Vec::new();
     for k in query::piece_neighbours(problem, i, terms) {
         let off = problem.state_offset(k);
@@ -231,7 +231,7 @@ fn piece_sel(problem: &Problem, i: usize, terms: &[usize]) -> Vec<usize> {
 }
 
 /// Global y positions of [u_i; x_i] in exact mode (u_i = states of N(i)).
-fn node_sel(problem: &Problem, i: usize) -> Vec<usize> {
+pub(crate) fn node_sel(problem: &Problem, i: usize) -> Vec<usize> {
     let mut sel = Vec::new();
     for k in problem.neighbours(i) {
         let off = problem.state_offset(k);
@@ -243,23 +243,23 @@ fn node_sel(problem: &Problem, i: usize) -> Vec<usize> {
 }
 
 /// Float design of one synthesis.
-struct Design {
-    p: Vec<DMatrix<f64>>,
+pub(crate) struct Design {
+    pub(crate) p: Vec<DMatrix<f64>>,
     /// Exact mode: Q per piece; other modes: one entry per node (R_i).
-    q: Vec<Vec<DMatrix<f64>>>,
+    pub(crate) q: Vec<Vec<DMatrix<f64>>>,
     tau: Vec<f64>,
-    eps: f64,
-    mu: f64,
+    pub(crate) eps: f64,
+    pub(crate) mu: f64,
 }
 
 /// Per-mode data fixed before synthesis.
-struct Setup {
+pub(crate) struct Setup {
     mode: Mode,
-    scale: BigRational,
+    pub(crate) scale: BigRational,
     /// Exact mode: per node, its pieces (terms, drift).
-    pieces: Vec<Vec<(Vec<usize>, BigRational)>>,
+    pub(crate) pieces: Vec<Vec<(Vec<usize>, BigRational)>>,
     /// Per node, per piece (or the single free-input field): the field data.
-    fields: Vec<Vec<FieldData>>,
+    pub(crate) fields: Vec<Vec<FieldData>>,
     /// Linearized/bounded: U_i.
     input_boxes: Vec<QBox>,
     /// Linearized/bounded: M (rational).
@@ -303,7 +303,48 @@ fn grid_sup(tape: &Tape, out: usize, bx: &[[f64; 2]], cells: usize) -> f64 {
     best
 }
 
-fn make_setup(
+/// The exact-mode setup for given pieces (per node: (terms, drift weight), the weights
+/// summing to 1).
+pub(crate) fn exact_setup(
+    problem: &Problem,
+    pieces: Vec<Vec<(Vec<usize>, BigRational)>>,
+    scale: &BigRational,
+    opts: &CertifyOptions,
+    extra: &[Vec<Vec<Vec<f64>>>],
+) -> Result<Setup, String> {
+    let extra_for = |i: usize, p: usize| -> Vec<Vec<f64>> {
+        extra
+            .get(i)
+            .and_then(|e| e.get(p))
+            .cloned()
+            .unwrap_or_default()
+    };
+    let mut fields = Vec::new();
+    for (i, ps) in pieces.iter().enumerate() {
+        let gain = zeros(
+            problem.nodes[i].secondary.len(),
+            problem.nodes[i].states.len(),
+        );
+        let mut fs = Vec::new();
+        for (k, (terms, drift)) in ps.iter().enumerate() {
+            let f = query::piece_field(problem, i, &gain, terms, drift, scale)?;
+            let seed = synth::seed_for(opts.seed, &format!("{} {i} {k}", problem.name));
+            fs.push(FieldData::new(&f, opts.samples, seed, &extra_for(i, k)));
+        }
+        fields.push(fs);
+    }
+    Ok(Setup {
+        mode: Mode::Exact,
+        scale: scale.clone(),
+        pieces,
+        fields,
+        input_boxes: vec![],
+        m: None,
+        bounded: vec![],
+    })
+}
+
+pub(crate) fn make_setup(
     problem: &Problem,
     mode: Mode,
     scale: &BigRational,
@@ -325,30 +366,13 @@ fn make_setup(
             .unwrap_or_default()
     };
     match mode {
-        Mode::Exact => {
-            let mut pieces = Vec::new();
-            let mut fields = Vec::new();
-            for i in 0..n {
-                let ps = exact_pieces(problem, i);
-                let mut fs = Vec::new();
-                for (k, (terms, drift)) in ps.iter().enumerate() {
-                    let f = query::piece_field(problem, i, &zero_gain(i), terms, drift, scale)?;
-                    let seed = synth::seed_for(opts.seed, &format!("{} {i} {k}", problem.name));
-                    fs.push(FieldData::new(&f, opts.samples, seed, &extra_for(i, k)));
-                }
-                pieces.push(ps);
-                fields.push(fs);
-            }
-            Ok(Setup {
-                mode,
-                scale: scale.clone(),
-                pieces,
-                fields,
-                input_boxes: vec![],
-                m: None,
-                bounded: vec![],
-            })
-        }
+        Mode::Exact => exact_setup(
+            problem,
+            (0..n).map(|i| exact_pieces(problem, i)).collect(),
+            scale,
+            opts,
+            extra,
+        ),
         Mode::Linearized | Mode::Bounded => {
             let (mq, bounded) = if mode == Mode::Linearized {
                 let m = network::coupling_jacobian(problem);
@@ -458,7 +482,7 @@ fn make_setup(
     }
 }
 
-fn solve_design(problem: &Problem, s: &Setup) -> Result<Option<Design>, String> {
+pub(crate) fn solve_design(problem: &Problem, s: &Setup) -> Result<Option<Design>, String> {
     let n = problem.nodes.len();
     let ny = problem.n_outputs();
     let mut sdp = Sdp::new();
@@ -663,15 +687,17 @@ fn bounded_lmi(
 }
 
 /// Rounded, exact design and its queries.
-struct Exact {
-    storage: Vec<Storage>,
+pub(crate) struct Exact {
+    pub(crate) storage: Vec<Storage>,
     /// Per node, per piece: Q (exact) — or R_i for the free-input modes.
-    q: Vec<Vec<QMat>>,
-    tau: Vec<BigRational>,
-    eps: BigRational,
+    pub(crate) q: Vec<Vec<QMat>>,
+    pub(crate) tau: Vec<BigRational>,
+    pub(crate) eps: BigRational,
+    /// Per node: the secondary gain K_i (v_i = K_i x_i; zero for quadratic designs).
+    pub(crate) gains: Vec<QMat>,
 }
 
-fn round_design(d: &Design) -> Exact {
+fn round_design(problem: &Problem, d: &Design) -> Exact {
     let bits = 24;
     Exact {
         storage: d
@@ -691,16 +717,18 @@ fn round_design(d: &Design) -> Exact {
             .map(|&t| dyadic_down(t, bits).max(BigRational::zero()))
             .collect(),
         eps: dyadic_down(d.eps / 2.0, bits),
+        gains: problem
+            .nodes
+            .iter()
+            .map(|n| zeros(n.secondary.len(), n.states.len()))
+            .collect(),
     }
 }
 
-fn c2_queries(problem: &Problem, s: &Setup, e: &Exact) -> Result<Vec<Query>, String> {
+pub(crate) fn c2_queries(problem: &Problem, s: &Setup, e: &Exact) -> Result<Vec<Query>, String> {
     let mut qs = Vec::new();
     for i in 0..problem.nodes.len() {
-        let gain = zeros(
-            problem.nodes[i].secondary.len(),
-            problem.nodes[i].states.len(),
-        );
+        let gain = &e.gains[i];
         match s.mode {
             Mode::Exact => {
                 for (k, (terms, drift)) in s.pieces[i].iter().enumerate() {
@@ -709,7 +737,7 @@ fn c2_queries(problem: &Problem, s: &Setup, e: &Exact) -> Result<Vec<Query>, Str
                         i,
                         k,
                         &e.storage[i],
-                        &gain,
+                        gain,
                         terms,
                         drift,
                         &e.q[i][k],
@@ -721,7 +749,7 @@ fn c2_queries(problem: &Problem, s: &Setup, e: &Exact) -> Result<Vec<Query>, Str
                 problem,
                 i,
                 &e.storage[i],
-                &gain,
+                gain,
                 &e.q[i][0],
                 &s.input_boxes[i],
                 &s.scale,
@@ -732,7 +760,7 @@ fn c2_queries(problem: &Problem, s: &Setup, e: &Exact) -> Result<Vec<Query>, Str
 }
 
 /// Representative points of unproved or refuted leaves, per query.
-fn counterexamples(v: &Verdict) -> Vec<Vec<f64>> {
+pub(crate) fn counterexamples(v: &Verdict) -> Vec<Vec<f64>> {
     match v {
         Verdict::Certified(_) => vec![],
         Verdict::Refuted { point, .. } => vec![point.clone()],
@@ -744,7 +772,7 @@ fn counterexamples(v: &Verdict) -> Vec<Vec<f64>> {
     }
 }
 
-fn progress(n: u64, msg: &str, on: bool) -> ProgressBar {
+pub(crate) fn progress(n: u64, msg: &str, on: bool) -> ProgressBar {
     if !on {
         return ProgressBar::hidden();
     }
@@ -758,7 +786,7 @@ fn progress(n: u64, msg: &str, on: bool) -> ProgressBar {
     pb
 }
 
-fn prove_many(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdict> {
+pub(crate) fn prove_many(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdict> {
     let v: Vec<Verdict> = qs
         .par_iter()
         .map(|q| {
@@ -790,7 +818,7 @@ fn attempt(
         if design.mu <= 0.0 {
             return Ok(None);
         }
-        let ex = round_design(&design);
+        let ex = round_design(problem, &design);
         let qs = c2_queries(problem, &setup, &ex)?;
         let t1 = Instant::now();
         let mut po = opts.prover.clone();
@@ -894,11 +922,94 @@ pub fn certify_quadratic(
         }
     }
     let (scale, setup, ex, c2v) = best.expect("a scale was certified");
-    finish(problem, mode, &scale, &setup, &ex, c2v, opts, report)
+    let meta = serde_json::json!({
+        "producer": format!("netlyap {}", env!("CARGO_PKG_VERSION")),
+        "method": "quadratic",
+        "seed": opts.seed,
+        "samples": opts.samples,
+    });
+    finish(problem, mode, &scale, &setup, &ex, c2v, opts, report, meta)
+}
+
+/// Candidate levels c for (C3), largest first: each is at most a bound of min V_i over
+/// every face of X_i (the proofs decide). Quadratic storage: min over the face's hyperplane
+/// of xᵀPx = b²/(P⁻¹)_jj, shaved by 2%. Neural storage (V ≥ xᵀPx): the face minimum sampled on
+/// a grid, shaved by 3%, then the quadratic-part bound.
+fn level_candidates(
+    problem: &Problem,
+    ex: &Exact,
+    scale: &BigRational,
+) -> Result<Vec<BigRational>, String> {
+    let n = problem.nodes.len();
+    let mut cmin = f64::INFINITY;
+    let mut smin = f64::INFINITY;
+    for i in 0..n {
+        let p = f64m(ex.storage[i].p());
+        let pinv = p.clone().try_inverse().ok_or("singular P")?;
+        let bx = synth::box_f64(&node_box(problem, i, scale));
+        for (j, b) in bx.iter().enumerate() {
+            for &bound in b {
+                cmin = cmin.min(bound.powi(2) / pinv[(j, j)]);
+                if matches!(ex.storage[i], Storage::Neural { .. }) {
+                    smin = smin.min(face_min_sampled(&ex.storage[i], &bx, j, bound));
+                }
+            }
+        }
+    }
+    let mut out = Vec::new();
+    if smin.is_finite() && smin * 0.97 > cmin * 0.98 {
+        out.push(dyadic_down(smin * 0.97, 24));
+    }
+    out.push(dyadic_down(cmin * 0.98, 24));
+    out.retain(|c| c.is_positive());
+    if out.is_empty() {
+        return Err("not proved: the level c would not be positive".into());
+    }
+    Ok(out)
+}
+
+/// min of V over a grid on the face x_j = `at` of the box (at most ~4096 points).
+fn face_min_sampled(v: &Storage, bx: &[[f64; 2]], j: usize, at: f64) -> f64 {
+    let d = bx.len();
+    let per = if d <= 1 {
+        1
+    } else {
+        (4096f64.powf(1.0 / (d - 1) as f64) as usize).clamp(2, 257)
+    };
+    let total = per.pow(d.saturating_sub(1) as u32);
+    let mut best = f64::INFINITY;
+    let mut x = vec![0.0; d];
+    for idx in 0..total {
+        let mut r = idx;
+        for k in 0..d {
+            if k == j {
+                x[k] = at;
+                continue;
+            }
+            let c = r % per;
+            r /= per;
+            x[k] = bx[k][0] + (bx[k][1] - bx[k][0]) * c as f64 / (per - 1) as f64;
+        }
+        best = best.min(v.eval_f64(&x));
+    }
+    best
+}
+
+/// The network-part bound of V: |W2 tanh(W1x)|² ≤ (‖W2‖₂‖W1‖₂)²|x|² (|tanh s| ≤ |s|), so
+/// V(x) ≤ (λ_max(P) + this)|x|².
+fn storage_growth(st: &Storage) -> f64 {
+    let lp = f64m(st.p()).symmetric_eigenvalues().max();
+    match st {
+        Storage::Quadratic { .. } => lp,
+        Storage::Neural { w1, w2, .. } => {
+            let norm2 = |m: &QMat| f64m(m).singular_values().max();
+            lp + (norm2(w1) * norm2(w2)).powi(2)
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn finish(
+pub(crate) fn finish(
     problem: &Problem,
     mode: Mode,
     scale: &BigRational,
@@ -907,41 +1018,10 @@ fn finish(
     c2v: Vec<Verdict>,
     opts: &CertifyOptions,
     mut report: Report,
+    meta: serde_json::Value,
 ) -> Result<(Certificate, Report), String> {
     let n = problem.nodes.len();
-    // Level c from the faces: min over faces of min_{x on the hyperplane} xᵀPx = b²/(P⁻¹)_jj,
-    // a lower bound of the face minimum; shaved by 2% and rounded down.
-    let mut cmin = f64::INFINITY;
-    for i in 0..n {
-        let p = f64m(ex.storage[i].p());
-        let pinv = p.clone().try_inverse().ok_or("singular P")?;
-        for (j, b) in node_box(problem, i, scale).iter().enumerate() {
-            for bound in b {
-                let v = bound.to_f64().unwrap_or(0.0).powi(2) / pinv[(j, j)];
-                cmin = cmin.min(v);
-            }
-        }
-    }
-    let level = dyadic_down(cmin * 0.98, 24);
-    if !level.is_positive() {
-        return Err("not proved: the level c would not be positive".into());
-    }
-    let mut c3q = Vec::new();
-    for i in 0..n {
-        for j in 0..problem.nodes[i].states.len() {
-            for upper in [false, true] {
-                c3q.push(query::c3_face(
-                    problem,
-                    i,
-                    j,
-                    upper,
-                    &ex.storage[i],
-                    &level,
-                    scale,
-                ));
-            }
-        }
-    }
+    let candidates = level_candidates(problem, ex, scale)?;
     let mut c4q = Vec::new();
     if mode == Mode::Bounded {
         for i in 0..n {
@@ -972,12 +1052,46 @@ fn finish(
         }
     }
     let t1 = Instant::now();
-    let all: Vec<Query> = c3q.iter().chain(&c4q).chain(&c6q).cloned().collect();
-    let pb = progress(all.len() as u64, "c3, c4, c6", opts.progress);
-    let v = prove_many(&all, &opts.prover, &pb);
+    // (C3) with the largest candidate level that proves; then (C4), (C6).
+    let mut chosen = None;
+    for (k, level) in candidates.iter().enumerate() {
+        let mut c3q = Vec::new();
+        for i in 0..n {
+            for j in 0..problem.nodes[i].states.len() {
+                for upper in [false, true] {
+                    c3q.push(query::c3_face(
+                        problem,
+                        i,
+                        j,
+                        upper,
+                        &ex.storage[i],
+                        level,
+                        scale,
+                    ));
+                }
+            }
+        }
+        let pb = progress(c3q.len() as u64, "c3", opts.progress);
+        let v3 = prove_many(&c3q, &opts.prover, &pb);
+        pb.finish_and_clear();
+        match c3q.iter().zip(&v3).find(|(_, v)| !v.is_certified()) {
+            None => {
+                chosen = Some((level.clone(), c3q, v3));
+                break;
+            }
+            Some((qq, vv)) if k + 1 == candidates.len() => {
+                return Err(format!("not proved: {} ({})", qq.label, describe(vv)));
+            }
+            Some(_) => {}
+        }
+    }
+    let (level, c3q, mut v) = chosen.ok_or("not proved: no candidate level c")?;
+    let rest: Vec<Query> = c4q.iter().chain(&c6q).cloned().collect();
+    let pb = progress(rest.len() as u64, "c4, c6", opts.progress);
+    v.extend(prove_many(&rest, &opts.prover, &pb));
     pb.finish_and_clear();
     report.t_prove += t1.elapsed().as_secs_f64();
-    for (qq, vv) in all.iter().zip(&v) {
+    for (qq, vv) in rest.iter().zip(&v[c3q.len()..]) {
         if !vv.is_certified() {
             return Err(format!("not proved: {} ({})", qq.label, describe(vv)));
         }
@@ -1117,7 +1231,7 @@ fn finish(
             name: node.name.clone(),
             storage: ex.storage[i].to_wire(),
             alpha: format_rational(&alphas[i]),
-            gain: mat_to_wire(&zeros(node.secondary.len(), node.states.len())),
+            gain: mat_to_wire(&ex.gains[i]),
             supply: mat_to_wire(&supplies[i]),
             input_box: (mode != Mode::Exact).then(|| wbox(&setup.input_boxes[i])),
             c2,
@@ -1172,11 +1286,7 @@ fn finish(
     report.scale = scale.to_f64().unwrap_or(0.0);
     report.level = level.to_f64().unwrap_or(0.0);
     report.epsilon = ex.eps.to_f64().unwrap_or(0.0);
-    let lmax = ex
-        .storage
-        .iter()
-        .map(|s| f64m(s.p()).symmetric_eigenvalues().max())
-        .fold(0.0, f64::max);
+    let lmax = ex.storage.iter().map(storage_growth).fold(0.0, f64::max);
     let mut r = (report.level / lmax).sqrt();
     for i in 0..n {
         for b in node_box(problem, i, scale) {
@@ -1203,12 +1313,7 @@ fn finish(
             order,
             pivots: pivots.iter().map(format_rational).collect(),
         },
-        meta: serde_json::json!({
-            "producer": format!("netlyap {}", env!("CARGO_PKG_VERSION")),
-            "method": "quadratic",
-            "seed": opts.seed,
-            "samples": opts.samples,
-        }),
+        meta,
     };
     Ok((cert, report))
 }
@@ -1246,7 +1351,7 @@ fn debug_query(q: &Query, v: &Verdict) {
     }
 }
 
-fn describe(v: &Verdict) -> String {
+pub(crate) fn describe(v: &Verdict) -> String {
     match v {
         Verdict::Certified(_) => "certified".into(),
         Verdict::Refuted { point, value } => {

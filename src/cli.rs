@@ -360,25 +360,140 @@ pub fn simulate(
     Ok(())
 }
 
-/// `netlyap certify PROBLEM --storage quadratic [--mode M]`.
-pub fn certify(path: &Path, storage: &str, mode: &str, seed: u64, output: Option<&Path>) -> R {
+/// Arguments of `netlyap certify`.
+#[derive(Clone, Debug)]
+pub struct CertifyArgs {
+    /// quadratic, dnl or dncl.
+    pub method: String,
+    /// quadratic or neural (must agree with the method).
+    pub storage: Option<String>,
+    /// exact, linearized or bounded.
+    pub mode: String,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// dnl/dncl: hidden width.
+    pub hidden: usize,
+    /// dnl/dncl: output width.
+    pub outputs: usize,
+    /// dnl/dncl: samples per piece (`None`: the paper's 2000, or 4000 above 8 states).
+    pub samples: Option<usize>,
+    /// dnl/dncl: epochs per retraining.
+    pub epochs: usize,
+    /// dnl/dncl: ADMM iterations per scale.
+    pub admm_iters: usize,
+}
+
+/// The method of a run: quadratic (`None`) or a neural one.
+fn parse_method(a: &CertifyArgs) -> Result<Option<crate::neural::Method>, CliError> {
+    let method = match a.method.as_str() {
+        "quadratic" => None,
+        m => Some(crate::neural::Method::parse(m).ok_or_else(|| {
+            CliError::input(format!("--method {m}: expected quadratic, dnl or dncl"))
+        })?),
+    };
+    match (method, a.storage.as_deref()) {
+        (None, None | Some("quadratic")) | (Some(_), None | Some("neural")) => Ok(method),
+        (None, Some(s)) => Err(CliError::input(format!(
+            "--storage {s}: --method quadratic takes --storage quadratic (neural storage functions come with --method dnl|dncl)"
+        ))),
+        (Some(m), Some(s)) => Err(CliError::input(format!(
+            "--storage {s}: --method {} learns neural storage functions (--storage neural)",
+            m.name()
+        ))),
+    }
+}
+
+/// One certification run with any method: the certificate, the common report and, for the
+/// neural methods, their report.
+type Run = (
+    crate::certificate::Certificate,
+    crate::certify::Report,
+    Option<crate::neural::NeuralReport>,
+);
+
+fn run_method(
+    p: &Problem,
+    method: Option<crate::neural::Method>,
+    base: crate::certify::CertifyOptions,
+    a: &CertifyArgs,
+) -> Result<Run, String> {
+    match method {
+        None => crate::certify::certify_quadratic(p, &base).map(|(c, r)| (c, r, None)),
+        Some(m) => {
+            let opts = crate::neural::NeuralOptions {
+                base,
+                hidden: a.hidden,
+                outputs: a.outputs,
+                samples: a
+                    .samples
+                    .unwrap_or(if p.n_outputs() > 8 { 4000 } else { 2000 }),
+                epochs: a.epochs,
+                admm_iters: a.admm_iters,
+                ..Default::default()
+            };
+            crate::neural::certify_neural(p, &opts, m)
+                .map(|(c, nr)| (c, nr.report.clone(), Some(nr)))
+        }
+    }
+}
+
+/// The summary lines of a neural run.
+fn neural_summary(
+    p: &Problem,
+    cert: &crate::certificate::Certificate,
+    nr: &crate::neural::NeuralReport,
+) -> String {
+    let vol = crate::neural::volume_fraction(p, cert, 200_000).unwrap_or(f64::NAN);
+    let qvol = nr
+        .quadratic_cert
+        .as_ref()
+        .and_then(|q| crate::neural::volume_fraction(p, q, 200_000).ok())
+        .unwrap_or(f64::NAN);
+    let q = &nr.quadratic;
+    format!(
+        "ADMM: {} iterations, residual Σ‖R_i − Z_i‖_F = {:.2e} ({}), counterexample rounds {}; scales tried {:?}\n\
+         time: quadratic warm start {:.2}s, setup {:.2}s, R-updates (training) {:.2}s, Z-updates {:.2}s, fits {:.2}s, proofs {:.2}s\n\
+         region: scale {:.4}, c = {:.6}, inner ball {:.4}, volume {:.4} of the domain; quadratic warm start: scale {:.4}, c = {:.6}, inner ball {:.4}, volume {:.4}",
+        nr.admm_iters,
+        nr.residual,
+        if nr.converged { "converged" } else { "budget spent" },
+        nr.cex_rounds,
+        nr.tried,
+        nr.t_warm,
+        nr.t_setup,
+        nr.t_r,
+        nr.t_z,
+        nr.t_fit,
+        nr.report.t_prove,
+        nr.report.scale,
+        nr.report.level,
+        nr.report.inner_ball,
+        vol,
+        q.scale,
+        q.level,
+        q.inner_ball,
+        qvol
+    )
+}
+
+/// `netlyap certify PROBLEM [--method quadratic|dnl|dncl] [--mode M]`.
+pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     let p = Problem::from_file(path)?;
-    let m = crate::certify::Mode::parse(mode).ok_or_else(|| {
+    let m = crate::certify::Mode::parse(&a.mode).ok_or_else(|| {
         CliError::input(format!(
-            "--mode {mode}: expected exact, linearized or bounded"
+            "--mode {}: expected exact, linearized or bounded",
+            a.mode
         ))
     })?;
-    if storage != "quadratic" {
-        return Err(CliError::input(format!("--storage {storage}: only `quadratic` is available here (neural storage functions come with --method dnl|dncl)")));
-    }
-    let opts = crate::certify::CertifyOptions {
+    let method = parse_method(a)?;
+    let base = crate::certify::CertifyOptions {
         mode: m,
-        seed,
+        seed: a.seed,
         progress: true,
         ..Default::default()
     };
     let t0 = std::time::Instant::now();
-    let (cert, rep) = crate::certify::certify_quadratic(&p, &opts).map_err(CliError::failed)?;
+    let (cert, rep, neural) = run_method(&p, method, base, a).map_err(CliError::failed)?;
     let out = match output {
         Some(o) => o.to_path_buf(),
         None => {
@@ -388,7 +503,7 @@ pub fn certify(path: &Path, storage: &str, mode: &str, seed: u64, output: Option
             } else {
                 format!("-{}", m.name())
             };
-            dir.join(format!("{storage}{suffix}.cert.json"))
+            dir.join(format!("{}{suffix}.cert.json", a.method))
         }
     };
     let json = cert.to_json();
@@ -410,25 +525,40 @@ pub fn certify(path: &Path, storage: &str, mode: &str, seed: u64, output: Option
     let t_check = t1.elapsed().as_secs_f64();
     emit(Some(&out), &json)?;
     eprintln!("checker: VALID in {t_check:.2}s");
+    if let Some(nr) = &neural {
+        eprintln!("{}", neural_summary(&p, &cert, nr));
+    }
     eprintln!(
-        "certified {} ({} mode): scale {} , c = {:.6}, eps = {:.3e}, inner ball {:.4}; leaves c2 {} c3 {} c4 {} c6 {}; methods N/C/T {:?}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
-        p.name, m.name(), rep.scale, rep.level, rep.epsilon, rep.inner_ball,
+        "certified {} ({}, {} mode): scale {} , c = {:.6}, eps = {:.3e}, inner ball {:.4}; leaves c2 {} c3 {} c4 {} c6 {}; methods N/C/T {:?}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
+        p.name, a.method, m.name(), rep.scale, rep.level, rep.epsilon, rep.inner_ball,
         rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3, rep.methods,
         rep.t_synth, rep.t_prove, t0.elapsed().as_secs_f64(), out.display()
     );
     Ok(())
 }
 
+/// What one bench run measured: the report, total and checker seconds, certificate bytes,
+/// the region's volume fraction, and the neural report.
+type BenchOk = (
+    crate::certify::Report,
+    f64,
+    f64,
+    usize,
+    f64,
+    Option<crate::neural::NeuralReport>,
+);
+
 /// One row of `netlyap bench`.
 struct BenchRow {
     case: String,
     mode: &'static str,
-    outcome: Result<(crate::certify::Report, f64, f64, usize), String>,
+    method: String,
+    outcome: Result<BenchOk, String>,
 }
 
-/// `netlyap bench`: certify each case in each mode, replay with the checker, and write a
-/// Markdown table of what was measured (wall times on this machine).
-pub fn bench(cases: &[String], modes: &[String], output: Option<&Path>) -> R {
+/// `netlyap bench`: certify each case with each method in each mode, replay with the
+/// checker, and write a Markdown table of what was measured (wall times on this machine).
+pub fn bench(cases: &[String], modes: &[String], methods: &[String], output: Option<&Path>) -> R {
     let mut rows = Vec::new();
     for case in cases {
         let text = cases::builtin(case)
@@ -437,58 +567,77 @@ pub fn bench(cases: &[String], modes: &[String], output: Option<&Path>) -> R {
         for m in modes {
             let mode = crate::certify::Mode::parse(m)
                 .ok_or_else(|| CliError::input(format!("unknown mode `{m}`")))?;
-            eprintln!("bench: {case} {m} ...");
-            let opts = crate::certify::CertifyOptions {
-                mode,
-                progress: true,
-                ..Default::default()
-            };
-            let t0 = std::time::Instant::now();
-            let outcome = crate::certify::certify_quadratic(&p, &opts).and_then(|(cert, rep)| {
-                let total = t0.elapsed().as_secs_f64();
-                let json = cert.to_json();
-                let t1 = std::time::Instant::now();
-                let v = netlyap_check::check_bytes(
-                    case,
-                    text.as_bytes(),
-                    "certificate",
-                    json.as_bytes(),
-                );
-                let tc = t1.elapsed().as_secs_f64();
-                if v.exit_code() != 0 {
-                    return Err(format!(
-                        "checker: {}{}",
-                        v.stdout().trim(),
-                        v.stderr().trim()
-                    ));
-                }
-                Ok((rep, total, tc, json.len()))
-            });
-            rows.push(BenchRow {
-                case: case.clone(),
-                mode: mode.name(),
-                outcome,
-            });
+            for method in methods {
+                let a = CertifyArgs {
+                    method: method.clone(),
+                    storage: None,
+                    mode: m.clone(),
+                    seed: 1,
+                    hidden: 6,
+                    outputs: 3,
+                    samples: None,
+                    epochs: 300,
+                    admm_iters: 8,
+                };
+                let meth = parse_method(&a)?;
+                eprintln!("bench: {case} {m} {method} ...");
+                let base = crate::certify::CertifyOptions {
+                    mode,
+                    progress: true,
+                    ..Default::default()
+                };
+                let t0 = std::time::Instant::now();
+                let outcome = run_method(&p, meth, base, &a).and_then(|(cert, rep, nr)| {
+                    let total = t0.elapsed().as_secs_f64();
+                    let json = cert.to_json();
+                    let t1 = std::time::Instant::now();
+                    let v = netlyap_check::check_bytes(
+                        case,
+                        text.as_bytes(),
+                        "certificate",
+                        json.as_bytes(),
+                    );
+                    let tc = t1.elapsed().as_secs_f64();
+                    if v.exit_code() != 0 {
+                        return Err(format!(
+                            "checker: {}{}",
+                            v.stdout().trim(),
+                            v.stderr().trim()
+                        ));
+                    }
+                    let vol = crate::neural::volume_fraction(&p, &cert, 200_000)?;
+                    Ok((rep, total, tc, json.len(), vol, nr))
+                });
+                rows.push(BenchRow {
+                    case: case.clone(),
+                    mode: mode.name(),
+                    method: method.clone(),
+                    outcome,
+                });
+            }
         }
     }
     let mut s = String::from(
-        "| case | mode | scale s | c | ε | inner ball | leaves (c2/c3/c4/c6) | synthesis s | proofs s | total s | checker s | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| case | mode | method | scale s | c | ε | inner ball | volume | leaves (c2/c3/c4/c6) | ADMM it. | synthesis s | proofs s | total s | checker s | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         match &r.outcome {
-            Ok((rep, total, tc, bytes)) => {
+            Ok((rep, total, tc, bytes, vol, nr)) => {
                 s += &format!(
-                    "| {} | {} | {:.4} | {:.4} | {:.2e} | {:.4} | {}/{}/{}/{} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
+                    "| {} | {} | {} | {:.4} | {:.4} | {:.2e} | {:.4} | {:.4} | {}/{}/{}/{} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
                     r.case,
                     r.mode,
+                    r.method,
                     rep.scale,
                     rep.level,
                     rep.epsilon,
                     rep.inner_ball,
+                    vol,
                     rep.leaves.0,
                     rep.leaves.1,
                     rep.leaves.2,
                     rep.leaves.3,
+                    nr.as_ref().map_or("–".to_string(), |n| n.admm_iters.to_string()),
                     rep.t_synth,
                     rep.t_prove,
                     total,
@@ -496,7 +645,15 @@ pub fn bench(cases: &[String], modes: &[String], output: Option<&Path>) -> R {
                     bytes / 1000
                 )
             }
-            Err(e) => s += &format!("| {} | {} | not proved: {} |||||||||\n", r.case, r.mode, e.replace('|', "/")),
+            Err(e) => {
+                s += &format!(
+                    "| {} | {} | {} | not proved: {} ||||||||||||\n",
+                    r.case,
+                    r.mode,
+                    r.method,
+                    e.replace('|', "/")
+                )
+            }
         }
     }
     emit(output, &s)

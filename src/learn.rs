@@ -1330,7 +1330,8 @@ fn mix_seed(base: u64, node: usize, iter: usize) -> u64 {
 /// 3. S_i ← S_i + R_i − Z_i,
 ///
 /// until Σ_i ‖R_i − Z_i‖_F ≤ η or `opts.max_iter` iterations. `progress(k, residual)` is
-/// called on the calling thread after iteration k (1-based). Every node's work is
+/// called on the calling thread after iteration k (1-based); returning `false` stops the
+/// loop there (the caller's budget, e.g. a residual that stalls). Every node's work is
 /// single-threaded and seeded by (opts.seed, node, iteration), so the outcome does not
 /// depend on the number of rayon threads. Errors: shape mismatch, or a fit or the Z-update
 /// failing (with the iteration and node).
@@ -1339,7 +1340,7 @@ pub fn admm(
     z0: &[DMatrix<f64>],
     phi: &dyn Fn(&[AffMat]) -> AffMat,
     opts: &AdmmOptions,
-    progress: &dyn Fn(usize, f64),
+    progress: &dyn Fn(usize, f64) -> bool,
 ) -> Result<AdmmResult, String> {
     if z0.len() != nodes.len()
         || z0
@@ -1393,9 +1394,12 @@ pub fn admm(
             z_update: t2 - t1,
             train_loss,
         });
-        progress(it + 1, residual);
+        let go_on = progress(it + 1, residual);
         if residual <= opts.eta {
             converged = true;
+            break;
+        }
+        if !go_on {
             break;
         }
     }
@@ -2091,7 +2095,8 @@ mod tests {
         let z0 = vec![DMatrix::zeros(2, 2), DMatrix::zeros(2, 2)];
         let seen = std::sync::Mutex::new(Vec::new());
         let res = admm(&mut nodes, &z0, &phi, &opts, &|k, r| {
-            seen.lock().unwrap().push((k, r))
+            seen.lock().unwrap().push((k, r));
+            true
         })
         .unwrap();
         assert!(res.converged, "residuals {:?}", res.residuals);
@@ -2142,7 +2147,7 @@ mod tests {
                 .build()
                 .unwrap();
             let res = pool
-                .install(|| admm(&mut nodes, &z0, &phi, &opts, &|_, _| {}))
+                .install(|| admm(&mut nodes, &z0, &phi, &opts, &|_, _| true))
                 .unwrap();
             (res, nodes)
         };

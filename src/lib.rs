@@ -9,7 +9,8 @@
 //! Layout: [`problem`] reads problem files into expressions ([`expr`], [`parse`]);
 //! [`network`] assembles the closed loop; [`interval`] and [`exact`] are the sound
 //! arithmetic; [`query`] and [`prover`] are the interval branch and bound; [`certify`]
-//! drives the pipeline and writes [`certificate`]s.
+//! drives the pipeline and writes [`certificate`]s;
+//! [`learn`] and [`neural`] are the paper's DNL/DNCL learning around the same verifier.
 
 // Index loops over matrices and boxes are the clearest form for this numeric code.
 #![allow(clippy::needless_range_loop)]
@@ -24,6 +25,7 @@ pub mod interval;
 pub mod learn;
 pub mod matpower;
 pub mod network;
+pub mod neural;
 pub mod parse;
 pub mod plot;
 pub mod problem;

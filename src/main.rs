@@ -47,16 +47,36 @@ enum Cmd {
     Certify {
         /// The problem file.
         problem: PathBuf,
-        /// Storage-function form (quadratic).
+        /// Method: quadratic (one SDP), dnl (neural storage functions, ADMM) or dncl (dnl
+        /// with secondary gains).
         #[arg(long, default_value = "quadratic")]
-        storage: String,
+        method: String,
+        /// Storage-function form: quadratic, or neural (implied by --method dnl|dncl).
+        #[arg(long)]
+        storage: Option<String>,
+        /// dnl/dncl: hidden width of the storage networks.
+        #[arg(long, default_value_t = 6)]
+        hidden: usize,
+        /// dnl/dncl: output width of the storage networks.
+        #[arg(long, default_value_t = 3)]
+        outputs: usize,
+        /// dnl/dncl: samples per (C2) piece (default: 2000, or 4000 with more than 8 states,
+        /// as in the paper).
+        #[arg(long)]
+        samples: Option<usize>,
+        /// dnl/dncl: Adam epochs per retraining.
+        #[arg(long, default_value_t = 300)]
+        epochs: usize,
+        /// dnl/dncl: ADMM iteration budget per box scale.
+        #[arg(long, default_value_t = 8)]
+        admm_iters: usize,
         /// Interconnection mode: exact (the true network), linearized (the paper's model) or bounded.
         #[arg(long, default_value = "exact")]
         mode: String,
         /// Seed of every random choice.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Output certificate (default: next to the problem, quadratic[-MODE].cert.json).
+        /// Output certificate (default: next to the problem, METHOD[-MODE].cert.json).
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
@@ -69,6 +89,9 @@ enum Cmd {
         /// Modes (comma-separated).
         #[arg(long, value_delimiter = ',', default_value = "exact")]
         modes: Vec<String>,
+        /// Methods (comma-separated): quadratic, dnl, dncl.
+        #[arg(long, value_delimiter = ',', default_value = "quadratic")]
+        methods: Vec<String>,
         /// Output file (default: stdout).
         #[arg(short, long)]
         output: Option<PathBuf>,
@@ -188,15 +211,36 @@ fn main() -> ExitCode {
         Cmd::Bench {
             cases,
             modes,
+            methods,
             output,
-        } => cli::bench(&cases, &modes, output.as_deref()),
+        } => cli::bench(&cases, &modes, &methods, output.as_deref()),
         Cmd::Certify {
             problem,
+            method,
             storage,
             mode,
             seed,
             output,
-        } => cli::certify(&problem, &storage, &mode, seed, output.as_deref()),
+            hidden,
+            outputs,
+            samples,
+            epochs,
+            admm_iters,
+        } => cli::certify(
+            &problem,
+            &cli::CertifyArgs {
+                method,
+                storage,
+                mode,
+                seed,
+                hidden,
+                outputs,
+                samples,
+                epochs,
+                admm_iters,
+            },
+            output.as_deref(),
+        ),
         Cmd::Linearize { problem } => cli::linearize(&problem),
         Cmd::Simulate {
             problem,

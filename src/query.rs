@@ -248,6 +248,39 @@ pub fn piece_field(
     drift: &BigRational,
     scale: &BigRational,
 ) -> Result<Field, String> {
+    piece_field_with(problem, i, terms, drift, scale, &mut |pool, x, _| {
+        gain_times(pool, gain, x)
+    })
+}
+
+/// The exact-mode field of a piece with the secondary inputs v free: F_p(z, v) over the
+/// variables z (0..n, the query coordinates as in [`piece_field`]) then v (n..n + n_v); the
+/// box covers z only. For the learner's B_v = ∂F_p/∂v samples (DNCL).
+pub fn piece_field_free_v(
+    problem: &Problem,
+    i: usize,
+    terms: &[usize],
+    drift: &BigRational,
+    scale: &BigRational,
+) -> Result<Field, String> {
+    let nv = problem.nodes[i].secondary.len() as u32;
+    piece_field_with(problem, i, terms, drift, scale, &mut |pool, _, next| {
+        (0..nv).map(|c| pool.var(next + c)).collect()
+    })
+}
+
+/// v as expressions, from (pool, x, the next free variable).
+type SecondaryOf<'a> = dyn FnMut(&mut Pool, &[Id], u32) -> Vec<Id> + 'a;
+
+/// [`piece_field`] with v given by `v_of(pool, x, next free variable)`.
+fn piece_field_with(
+    problem: &Problem,
+    i: usize,
+    terms: &[usize],
+    drift: &BigRational,
+    scale: &BigRational,
+    v_of: &mut SecondaryOf<'_>,
+) -> Result<Field, String> {
     let np = piece_neighbours(problem, i, terms);
     let mut pool = Pool::new();
     let mut states: HashMap<u32, Id> = HashMap::new();
@@ -271,7 +304,7 @@ pub fn piece_field(
         next += 1;
     }
     let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
-    let v = gain_times(&mut pool, gain, &x);
+    let v = v_of(&mut pool, &x, next);
     let cp = input_sums(problem, i, terms, &mut pool, &states)?;
     let zeros: Vec<Id> = cp.iter().map(|_| pool.zero()).collect();
     let f_c = dynamics(problem, i, &mut pool, &states, &cp, &v);
