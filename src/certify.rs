@@ -3,6 +3,7 @@
 //! certificate. The result is re-checked by the independent checker before it is written.
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -309,6 +310,7 @@ fn make_setup(
     scale: &BigRational,
     opts: &CertifyOptions,
     extra: &[Vec<Vec<Vec<f64>>>],
+    taylor: bool,
 ) -> Result<Setup, String> {
     let n = problem.nodes.len();
     let zero_gain = |i: usize| {
@@ -333,8 +335,18 @@ fn make_setup(
                 let mut fs = Vec::new();
                 for (k, (terms, drift)) in ps.iter().enumerate() {
                     let f = query::piece_field(problem, i, &zero_gain(i), terms, drift, scale)?;
-                    let seed = synth::seed_for(opts.seed, &format!("{} {i} {k}", problem.name));
-                    fs.push(FieldData::new(&f, opts.samples, seed, &extra_for(i, k)));
+                    let mut fd = if taylor {
+                        // The taylor2 design needs no samples.
+                        FieldData::new(&f, 0, 0, &[])
+                    } else {
+                        let seed = synth::seed_for(opts.seed, &format!("{} {i} {k}", problem.name));
+                        FieldData::new(&f, opts.samples, seed, &extra_for(i, k))
+                    };
+                    if taylor {
+                        let b = synth::box_f64(&f.bx);
+                        fd.taylor = synth::taylor_boxes(&f, &synth::orthant_boxes(&b));
+                    }
+                    fs.push(fd);
                 }
                 pieces.push(ps);
                 fields.push(fs);
@@ -458,7 +470,18 @@ fn make_setup(
     }
 }
 
-fn solve_design(problem: &Problem, s: &Setup) -> Result<Option<Design>, String> {
+/// What the synthesis SDP aims for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Aim {
+    /// Largest margin μ: Q − L(P) ⪰ μI at the origin and G(z_s) ≥ μ|z_s|² at samples.
+    Margin,
+    /// The `taylor2` leaf test on every orthant of every piece's box, with the largest
+    /// margin relative to the piece's Hessian variation ([`synth::add_taylor_design`]);
+    /// such a design needs only `taylor2` leaves. Exact mode only.
+    Taylor,
+}
+
+fn solve_design(problem: &Problem, s: &Setup, aim: Aim) -> Result<Option<Design>, String> {
     let n = problem.nodes.len();
     let ny = problem.n_outputs();
     let mut sdp = Sdp::new();
@@ -471,6 +494,28 @@ fn solve_design(problem: &Problem, s: &Setup) -> Result<Option<Design>, String> 
     for p in &ps {
         synth::add_storage_bounds(&mut sdp, p, 100.0)?;
     }
+    // The taylor2 design bounds the Hessian variation by Σ |P_ab| R_ab: variables
+    // t_ab ≥ |P_ab| off the diagonal (P_aa > 0 itself on it).
+    let mut abs_ps = Vec::new();
+    if aim == Aim::Taylor {
+        for p in &ps {
+            let d = p.n();
+            let mut a = AffMat::zeros(d, d);
+            for r in 0..d {
+                a.set(r, r, p.as_mat()[(r, r)].clone());
+                for c in r + 1..d {
+                    let t = AffExpr::from(sdp.var());
+                    let prc = p.as_mat()[(r, c)].clone();
+                    sdp.nonneg(t.clone() - prc.clone())
+                        .map_err(|e| e.to_string())?;
+                    sdp.nonneg(t.clone() + prc).map_err(|e| e.to_string())?;
+                    a.set(r, c, t.clone());
+                    a.set(c, r, t);
+                }
+            }
+            abs_ps.push(a);
+        }
+    }
     let mut qs: Vec<Vec<SymMat>> = Vec::new();
     let mut phi = AffMat::zeros(ny, ny);
     for i in 0..n {
@@ -478,7 +523,19 @@ fn solve_design(problem: &Problem, s: &Setup) -> Result<Option<Design>, String> 
         for (k, fd) in s.fields[i].iter().enumerate() {
             let dim = fd.jac.ncols();
             let qm = sdp.sym_matrix(dim);
-            synth::add_dissipation(&mut sdp, fd, ps[i].as_mat(), qm.as_mat(), &mu)?;
+            match aim {
+                Aim::Margin => {
+                    synth::add_dissipation(&mut sdp, fd, ps[i].as_mat(), qm.as_mat(), &mu)?
+                }
+                Aim::Taylor => synth::add_taylor_design(
+                    &mut sdp,
+                    &fd.taylor,
+                    ps[i].as_mat(),
+                    &abs_ps[i],
+                    qm.as_mat(),
+                    &mu,
+                )?,
+            }
             if s.mode == Mode::Exact {
                 let sel = piece_sel(problem, i, &s.pieces[i][k].0);
                 for a in 0..dim {
@@ -554,7 +611,7 @@ fn solve_design(problem: &Problem, s: &Setup) -> Result<Option<Design>, String> 
     let sol = sdp.solve(&synth::solve_options());
     if std::env::var_os("NETLYAP_DEBUG").is_some() {
         eprintln!(
-            "sdp at scale {}: {:?}, mu = {:e}, eps = {:e}",
+            "sdp ({aim:?}) at scale {}: {:?}, mu = {:e}, eps = {:e}",
             s.scale,
             sol.status,
             sol.value(&mu),
@@ -770,8 +827,93 @@ fn prove_many(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdi
     v
 }
 
-/// Try to certify at one scale: synthesis with up to `rounds` counterexample rounds.
+/// Like [`prove_many`], but once a query hits a search limit (`Inconclusive`), the queries
+/// not yet started are skipped (`Inconclusive`, "skipped"). Which ones are skipped may
+/// depend on the number of threads; the caller only uses the verdicts when none is
+/// `Inconclusive`, and then every query was proved, so its results do not.
+fn prove_until_limit(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdict> {
+    let stop = AtomicBool::new(false);
+    qs.par_iter()
+        .map(|q| {
+            if stop.load(Ordering::Relaxed) {
+                return Verdict::Inconclusive {
+                    unproved: vec![],
+                    reason: "skipped after a search limit elsewhere".into(),
+                };
+            }
+            let r = prover::prove(q, opts);
+            if matches!(r, Verdict::Inconclusive { .. }) {
+                stop.store(true, Ordering::Relaxed);
+            }
+            pb.inc(1);
+            r
+        })
+        .collect()
+}
+
+/// Try to certify at one scale: the margin design with up to three counterexample rounds
+/// (stopping at the first search limit: more samples hardly change such a design); in
+/// exact mode, if that fails, the design aimed at `taylor2` leaves.
 fn attempt(
+    problem: &Problem,
+    mode: Mode,
+    scale: &BigRational,
+    opts: &CertifyOptions,
+    report: &mut Report,
+) -> Result<Option<(Setup, Exact, Vec<Verdict>)>, String> {
+    if let Some(r) = attempt_margin(problem, mode, scale, opts, report)? {
+        return Ok(Some(r));
+    }
+    if mode != Mode::Exact {
+        return Ok(None);
+    }
+    attempt_taylor(problem, scale, opts, report)
+}
+
+/// The exact-mode fallback: one SDP (no samples) asking every piece to pass the `taylor2`
+/// test on each orthant of its box, with the largest margin relative to its Hessian
+/// variation. It succeeds on small boxes of stiff networks (IEEE 123), where the margin
+/// design's pieces have badly conditioned Hessians and need too many leaves.
+fn attempt_taylor(
+    problem: &Problem,
+    scale: &BigRational,
+    opts: &CertifyOptions,
+    report: &mut Report,
+) -> Result<Option<(Setup, Exact, Vec<Verdict>)>, String> {
+    let t0 = Instant::now();
+    let setup = make_setup(problem, Mode::Exact, scale, opts, &[], true)?;
+    let design = solve_design(problem, &setup, Aim::Taylor)?;
+    report.t_synth += t0.elapsed().as_secs_f64();
+    let Some(design) = design.filter(|d| d.mu > 0.0) else {
+        return Ok(None);
+    };
+    let ex = round_design(&design);
+    let qs = c2_queries(problem, &setup, &ex)?;
+    let t1 = Instant::now();
+    let mut po = opts.prover.clone();
+    po.fail_fast = false;
+    po.max_leaves = po.max_leaves.min(20_000);
+    let pb = progress(
+        qs.len() as u64,
+        &format!("c2 (taylor2) at scale {:.4}", scale.to_f64().unwrap_or(0.0)),
+        opts.progress,
+    );
+    let verdicts = prove_until_limit(&qs, &po, &pb);
+    pb.finish_and_clear();
+    report.t_prove += t1.elapsed().as_secs_f64();
+    if std::env::var_os("NETLYAP_DEBUG").is_some() {
+        for (q, v) in qs.iter().zip(&verdicts) {
+            eprintln!("  {} (taylor2 design): {}", q.label, describe(v));
+        }
+    }
+    if verdicts.iter().all(Verdict::is_certified) {
+        return Ok(Some((setup, ex, verdicts)));
+    }
+    Ok(None)
+}
+
+/// The margin design at one scale, with up to three counterexample rounds.
+fn attempt_margin(
     problem: &Problem,
     mode: Mode,
     scale: &BigRational,
@@ -781,8 +923,8 @@ fn attempt(
     let mut extra: Vec<Vec<Vec<Vec<f64>>>> = Vec::new();
     for _round in 0..3 {
         let t0 = Instant::now();
-        let setup = make_setup(problem, mode, scale, opts, &extra)?;
-        let design = solve_design(problem, &setup)?;
+        let setup = make_setup(problem, mode, scale, opts, &extra, false)?;
+        let design = solve_design(problem, &setup, Aim::Margin)?;
         report.t_synth += t0.elapsed().as_secs_f64();
         let Some(design) = design else {
             return Ok(None);
@@ -804,7 +946,13 @@ fn attempt(
             &format!("c2 at scale {:.4}", scale.to_f64().unwrap_or(0.0)),
             opts.progress,
         );
-        let verdicts = prove_many(&qs, &po, &pb);
+        // Exact mode stops at the first search limit (see below); the other modes keep
+        // every verdict for the next round's counterexamples.
+        let verdicts = if mode == Mode::Exact {
+            prove_until_limit(&qs, &po, &pb)
+        } else {
+            prove_many(&qs, &po, &pb)
+        };
         pb.finish_and_clear();
         report.t_prove += t1.elapsed().as_secs_f64();
         if std::env::var_os("NETLYAP_DEBUG").is_some() {
@@ -829,6 +977,15 @@ fn attempt(
         }
         if verdicts.iter().all(Verdict::is_certified) {
             return Ok(Some((setup, ex, verdicts)));
+        }
+        if mode == Mode::Exact
+            && verdicts
+                .iter()
+                .any(|v| matches!(v, Verdict::Inconclusive { .. }))
+        {
+            // A search limit: the design's pieces are too hard for the prover, and more
+            // samples hardly change that; the taylor2 design is tried next.
+            return Ok(None);
         }
         // Counterexamples join the samples of their field.
         if extra.is_empty() {

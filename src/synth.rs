@@ -11,6 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::expr::Tape;
+use crate::interval::Interval;
 use crate::query::{Field, QBox};
 use crate::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
 
@@ -23,6 +24,177 @@ pub struct FieldData {
     pub x_pos: Vec<usize>,
     /// Sample points z_s and F(z_s).
     pub samples: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Hessian data for a design aimed at `taylor2` leaves (empty unless requested).
+    pub taylor: Vec<TaylorBox>,
+}
+
+/// The Hessian of the Lie-derivative part of a (C2) query over one box, split by the
+/// entries of P: with g_ab(z) = 2(x_a F_b + x_b F_a) (a < b) and g_aa = 2x_a F_a, the query
+/// is G = zᵀQz − Σ_{a≤b} P_ab g_ab, so its interval Hessian over the box is contained in
+/// 2Q − Σ P_ab [K_ab ± R_ab]. Used to design for the `taylor2` leaf test (untrusted: the
+/// prover re-derives the enclosure of the rounded design).
+#[derive(Clone, Debug)]
+pub struct TaylorBox {
+    /// The (a, b) pairs, a ≤ b, in the order of `mid` and `rows`.
+    pub pairs: Vec<(usize, usize)>,
+    /// Midpoint matrices K_ab.
+    pub mid: Vec<DMatrix<f64>>,
+    /// Row sums of the radius matrices R_ab.
+    pub rows: Vec<Vec<f64>>,
+}
+
+/// The [`TaylorBox`] data of `field` over each box of `boxes`.
+pub fn taylor_boxes(field: &Field, boxes: &[Vec<[f64; 2]>]) -> Vec<TaylorBox> {
+    let n = field.dim();
+    let d = field.x_vars.len();
+    let mut pool = field.pool.clone();
+    let mut pairs = Vec::new();
+    let mut ids = Vec::new();
+    for a in 0..d {
+        for b in a..d {
+            let xa = pool.var(field.x_vars[a]);
+            let xb = pool.var(field.x_vars[b]);
+            let t = if a == b {
+                pool.mul(xa, field.f[a])
+            } else {
+                let t1 = pool.mul(xa, field.f[b]);
+                let t2 = pool.mul(xb, field.f[a]);
+                pool.add(t1, t2)
+            };
+            let two = pool.int(2);
+            let g = pool.mul(two, t);
+            let h = pool.hessian(g, n as u32);
+            for j in 0..n {
+                for k in j..n {
+                    ids.push(h[j][k]);
+                }
+            }
+            pairs.push((a, b));
+        }
+    }
+    let tape = Tape::new(&pool, &ids);
+    let per = n * (n + 1) / 2;
+    boxes
+        .iter()
+        .map(|bx| {
+            let x: Vec<Interval> = bx
+                .iter()
+                .map(|[l, h]| Interval::new(l.next_down(), h.next_up()))
+                .collect();
+            let v = tape.eval_interval(&x);
+            let mut mid = Vec::new();
+            let mut rows = Vec::new();
+            for pi in 0..pairs.len() {
+                let mut m = DMatrix::zeros(n, n);
+                let mut r = vec![0.0; n];
+                let mut idx = pi * per;
+                for j in 0..n {
+                    for k in j..n {
+                        let iv = v[idx];
+                        idx += 1;
+                        let (c, w) = if iv.lo().is_finite() && iv.hi().is_finite() {
+                            (iv.mid(), iv.rad())
+                        } else {
+                            (0.0, f64::INFINITY)
+                        };
+                        m[(j, k)] = c;
+                        m[(k, j)] = c;
+                        r[j] += w;
+                        if k != j {
+                            r[k] += w;
+                        }
+                    }
+                }
+                mid.push(m);
+                rows.push(r);
+            }
+            TaylorBox {
+                pairs: pairs.clone(),
+                mid,
+                rows,
+            }
+        })
+        .collect()
+}
+
+/// The orthants of a box around the origin (the sub-boxes with one corner at 0), or the
+/// box itself when the origin is not interior. The prover splits a box around the origin
+/// at 0 first (the midpoint of a symmetric box), so a design that passes the `taylor2`
+/// test on every orthant needs only `taylor2` leaves.
+pub fn orthant_boxes(bx: &[[f64; 2]]) -> Vec<Vec<[f64; 2]>> {
+    let n = bx.len();
+    if bx.iter().any(|[l, h]| !(*l < 0.0 && *h > 0.0)) {
+        return vec![bx.to_vec()];
+    }
+    (0..1usize << n)
+        .map(|mask| {
+            (0..n)
+                .map(|j| {
+                    if mask >> j & 1 == 1 {
+                        [0.0, bx[j][1]]
+                    } else {
+                        [bx[j][0], 0.0]
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The `taylor2` design constraints of one field: for every box of `tb`,
+/// 2Q − Σ P_ab K_ab − δI ⪰ γ·ν·I with δ ≥ Σ_ab |P_ab| rowsum_j(R_ab) for every row j, where
+/// ν is the field's Hessian variation with every |P_ab| = 1 (so that γ is relative to the
+/// field's own nonlinearity). `abs_p[(a, b)]` must be an upper bound of |P_ab| (P_aa
+/// itself on the diagonal).
+pub fn add_taylor_design(
+    sdp: &mut Sdp,
+    tb: &[TaylorBox],
+    p: &AffMat,
+    abs_p: &AffMat,
+    q: &AffMat,
+    gamma: &AffExpr,
+) -> Result<(), String> {
+    let n = q.nrows();
+    let nu = tb
+        .iter()
+        .flat_map(|b| (0..n).map(move |j| b.rows.iter().map(|r| r[j]).sum::<f64>()))
+        .fold(0.0, f64::max)
+        .max(1e-12);
+    for b in tb {
+        let delta = AffExpr::from(sdp.var());
+        for j in 0..n {
+            let mut e = delta.clone();
+            for (pi, &(a, c)) in b.pairs.iter().enumerate() {
+                let r = b.rows[pi][j];
+                if !r.is_finite() {
+                    return Err("taylor design: Hessian enclosure not finite".into());
+                }
+                if r != 0.0 {
+                    e -= abs_p[(a, c)].clone() * r;
+                }
+            }
+            sdp.nonneg(e).map_err(|e| e.to_string())?;
+        }
+        let mut h = q.scale(2.0);
+        for (pi, &(a, c)) in b.pairs.iter().enumerate() {
+            let k = &b.mid[pi];
+            for j in 0..n {
+                for l in 0..n {
+                    let v = k[(j, l)];
+                    if v != 0.0 {
+                        let e = h[(j, l)].clone() - p[(a, c)].clone() * v;
+                        h.set(j, l, e);
+                    }
+                }
+            }
+        }
+        for j in 0..n {
+            let v = h[(j, j)].clone() - delta.clone() - gamma.clone() * nu;
+            h.set(j, j, v);
+        }
+        sdp.psd(&h).map_err(|e| e.to_string())?;
+    }
+    Ok(())
 }
 
 /// Box bounds as f64.
@@ -88,6 +260,7 @@ impl FieldData {
             jac,
             x_pos,
             samples,
+            taylor: Vec::new(),
         }
     }
 }
