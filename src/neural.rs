@@ -385,12 +385,12 @@ fn attempt_inner(
             ps
         })
         .collect();
-    let setup = certify::exact_setup(problem, pieces, scale, &co, &[])?;
+    let setup = certify::exact_setup(problem, pieces, scale, &co, &[], false)?;
     // Warm start at this scale: its own quadratic design if the SDP has a positive margin,
     // else the quadratic certificate's.
     // The fits' margin μ: half the quadratic design's where it has one (room between the
     // samples for the proofs), at least MU.
-    let (p0, z0, mu) = match certify::solve_design(problem, &setup)? {
+    let (p0, z0, mu) = match certify::solve_design(problem, &setup, certify::Aim::Margin)? {
         Some(d) if d.mu > 0.0 => {
             let z = node_supplies(problem, &setup, &d.q);
             (d.p, z, (d.mu / 2.0).max(MU))

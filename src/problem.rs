@@ -193,6 +193,34 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 // ---------------------------------------------------------------------------------------
 // Wire types (TOML)
 
+/// A struct read only from a TOML table: serde's derived `Deserialize` also accepts the
+/// struct's values as an array in field order (`["u", "a.y1", "0"]` for an argument), which
+/// the format does not allow.
+struct Table<T>(T);
+
+impl<T> std::ops::Deref for Table<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for Table<T> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<T>(std::marker::PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> serde::de::Visitor<'de> for V<T> {
+            type Value = T;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a table")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, a: A) -> Result<T, A::Error> {
+                T::deserialize(serde::de::value::MapAccessDeserializer::new(a))
+            }
+        }
+        d.deserialize_map(V(std::marker::PhantomData)).map(Table)
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct WireProblem {
@@ -202,9 +230,9 @@ struct WireProblem {
     description: Option<String>,
     #[serde(default)]
     parameters: BTreeMap<String, Spanned<toml::Value>>,
-    node: Vec<Spanned<WireNode>>,
+    node: Vec<Spanned<Table<WireNode>>>,
     #[serde(default)]
-    coupling: Vec<Spanned<WireCoupling>>,
+    coupling: Vec<Spanned<Table<WireCoupling>>>,
 }
 
 #[derive(Deserialize)]
@@ -229,7 +257,7 @@ struct WireCoupling {
     feeds: Spanned<String>,
     #[serde(rename = "F")]
     f: Spanned<String>,
-    args: Spanned<Vec<Spanned<WireArg>>>,
+    args: Spanned<Vec<Spanned<Table<WireArg>>>>,
 }
 
 #[derive(Deserialize)]

@@ -366,7 +366,8 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("a byte that is not UTF-8", non_utf8, 2, s("cert.json:{pos}: invalid unicode code point")),
         ("truncated after `\"nodes\": [`", c.as_bytes()[..at_nodes].to_vec(), 2, s("cert.json:{pos}: EOF while parsing a list")),
         ("truncated inside a string", c.as_bytes()[..at_name].to_vec(), 2, s("cert.json:{pos}: EOF while parsing a string")),
-        ("an empty array", b"[]".to_vec(), 2, s("cert.json:1:2: invalid length 0, expected struct WCert with 11 elements")),
+        ("an empty array", b"[]".to_vec(), 2, s("cert.json:1:0: invalid type: sequence, expected an object")),
+        ("null", b"null".to_vec(), 2, s("cert.json:1:4: invalid type: null, expected an object")),
         ("wrong type: scale a JSON number", crep(c, "\"scale\": \"1\"", "\"scale\": 1"), 2, s("cert.json:{pos}: invalid type: integer `1`, expected a string")),
         ("wrong type: a supply entry a JSON float", crep(c, "\"1632874839/16777216\",\n          \"-1096673091", "0.5,\n          \"-1096673091"), 2, s("cert.json:{pos}: invalid type: floating point `0.5`, expected a string")),
         ("wrong type: format_version a string", crep(c, "\"format_version\": 1", "\"format_version\": \"1\""), 2, s("cert.json:{pos}: invalid type: string \"1\", expected u64")),
@@ -386,7 +387,7 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("a JSON NaN literal", with_level("NaN"), 2, s("cert.json:{pos}: expected value")),
         ("200 nested arrays in meta", crep(c, meta, &format!("{deep_meta}\"b\": {{")).into_iter().collect(), 2, s("cert.json:{pos}: recursion limit exceeded")),
         ("100000 nested objects in meta", crep(c, meta, &deep_obj), 2, s("cert.json:{pos}: recursion limit exceeded")),
-        ("100000 nested arrays at the top", format!("{}{}", "[".repeat(100_000), "]".repeat(100_000)).into_bytes(), 2, s("cert.json:1:1: invalid type: sequence, expected u64")),
+        ("100000 nested arrays at the top", format!("{}{}", "[".repeat(100_000), "]".repeat(100_000)).into_bytes(), 2, s("cert.json:1:0: invalid type: sequence, expected an object")),
         ("duplicated key", crep(c, lvl, &format!("{lvl},\n  \"level\": \"1\"")), 2, s("cert.json:{pos}: duplicate field `level`")),
         ("duplicated key inside meta (free-form: accepted)", crep(c, "\"seed\": 1", "\"seed\": 1, \"seed\": 2"), 0, s("problem: mg3 (sha256 2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94)")),
         ("unknown top-level key", crep(c, lvl, &format!("{lvl},\n  \"levels\": \"1\"")), 2, s("cert.json:{pos}: unknown field `levels`, expected one of `format_version`, `problem`, `mode`, `scale`, `level`, `epsilon`, `nodes`, `bounded`, `linearized`, `lmi`, `meta`")),
@@ -446,84 +447,295 @@ fn bad_certificates_in_the_checker() {
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
 
-// ---- Known checker bugs (minor: malformed input accepted or reported on two lines; none
-// ---- changes what a VALID verdict proves). Run with `--ignored`.
+// ---- Conformance: a JSON `null` is never a value (serde reads it as an absent optional
+// ---- field), and an object (a TOML table) is never written as an array of its values
+// ---- (serde's sequence form of a struct). Each case below was VALID (or accepted) before.
+
+/// A certificate under the mg3 problem: (exit code, first line of stderr, stdout).
+fn check_cert(cert: &[u8]) -> (u8, String, String) {
+    let p = std::fs::read(repo("certificates/mg3/problem.toml")).unwrap();
+    let v = check_bytes("problem.toml", &p, "cert.json", cert);
+    let line = v.stderr().lines().next().unwrap_or("").to_string();
+    (v.exit_code(), line, v.stdout())
+}
+
+fn mg3_cert(name: &str) -> String {
+    std::fs::read_to_string(repo(&format!("certificates/mg3/{name}.cert.json"))).unwrap()
+}
 
 #[test]
-#[ignore = "checker bug: a JSON null is read as an absent optional field (`\"meta\": null`, `\"bounded\": null` give VALID, expected exit 2)"]
-fn checker_rejects_null_for_optional_objects() {
-    let (p, c) = base_cert();
-    for (from, to) in [
-        (META, "\"meta\": null"),
-        ("\"lmi\": {", "\"bounded\": null,\n  \"lmi\": {"),
-    ] {
-        let v = check_bytes("problem.toml", &p, "cert.json", &crep(&c, from, to));
-        assert_eq!(v.exit_code(), 2, "{to}: {}{}", v.stdout(), v.stderr());
+fn checker_rejects_null_for_optional_fields() {
+    let lin = mg3_cert("quadratic-linearized");
+    let bounded = mg3_cert("quadratic-bounded");
+    let exact = mg3_cert("quadratic");
+    let ty = "\"type\": \"quadratic\",";
+    let lmi = "\"lmi\": {";
+    let cases = [
+        (crep(&lin, META, "\"meta\": null"), "meta"),
+        (
+            crep(&lin, lmi, &format!("\"bounded\": null, {lmi}")),
+            "bounded",
+        ),
+        (
+            crep(&bounded, lmi, &format!("\"linearized\": null, {lmi}")),
+            "linearized",
+        ),
+        (
+            crep_first(&exact, "\"alpha\":", "\"input_box\": null, \"alpha\":"),
+            "nodes[0].input_box",
+        ),
+        (
+            crep_first(&lin, ty, &format!("{ty} \"W1\": null,")),
+            "nodes[0].storage.W1",
+        ),
+        (
+            crep_first(&lin, ty, &format!("{ty} \"W2\": null,")),
+            "nodes[0].storage.W2",
+        ),
+        (
+            crep_first(&bounded, ty, &format!("{ty} \"W1\": null, \"W2\": null,")),
+            "nodes[0].storage.W1",
+        ),
+    ];
+    let mut bad = Vec::new();
+    for (bytes, at) in cases {
+        let want = format!("cert.json: {at}: null is not a value (leave an absent field out)");
+        let (code, line, out) = check_cert(&bytes);
+        if (code, line.as_str(), out.as_str()) != (2, want.as_str(), "") {
+            bad.push(format!(
+                "{at}: null: got {code} {line:?} {:?}",
+                out.lines().last()
+            ));
+        }
+    }
+    // Inside `meta` (free-form) a null is fine.
+    let (code, _, out) = check_cert(&crep(&lin, "\"seed\": 1", "\"seed\": null"));
+    assert_eq!(code, 0, "null inside meta: {out}");
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+/// The fields of each certificate object in declaration order, by the name of the field
+/// holding it (`""`: the top level); serde's sequence form lists the values in this order.
+const FIELD_ORDER: [(&str, &[&str]); 11] = [
+    (
+        "",
+        &[
+            "format_version",
+            "problem",
+            "mode",
+            "scale",
+            "level",
+            "epsilon",
+            "nodes",
+            "bounded",
+            "linearized",
+            "lmi",
+            "meta",
+        ],
+    ),
+    ("problem", &["name", "sha256"]),
+    (
+        "nodes",
+        &[
+            "name",
+            "storage",
+            "alpha",
+            "gain",
+            "supply",
+            "input_box",
+            "c2",
+            "c3",
+            "c4",
+        ],
+    ),
+    ("storage", &["type", "P", "W1", "W2"]),
+    ("c2", &["terms", "drift", "Q", "box", "tree"]),
+    ("c3", &["box", "tree"]),
+    ("c4", &["box", "tree"]),
+    ("bounded", &["terms"]),
+    ("terms", &["name", "J", "gamma", "tau", "box", "tree"]),
+    ("linearized", &["M"]),
+    ("lmi", &["order", "pivots"]),
+];
+
+/// Every object of a certificate outside `meta`: (JSON pointer, name of the field holding it).
+fn objects(v: &serde_json::Value, ptr: &str, key: &str, out: &mut Vec<(String, String)>) {
+    match v {
+        serde_json::Value::Object(m) if key != "meta" => {
+            out.push((ptr.to_string(), key.to_string()));
+            for (k, x) in m {
+                objects(x, &format!("{ptr}/{k}"), k, out);
+            }
+        }
+        serde_json::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                objects(x, &format!("{ptr}/{i}"), key, out);
+            }
+        }
+        _ => {}
     }
 }
 
 #[test]
-#[ignore = "checker bug: serde's sequence form of a struct is accepted: a certificate whose objects are JSON arrays of their values in field order gives VALID, expected exit 2"]
 fn checker_rejects_positional_objects() {
-    let (p, c) = base_cert();
-    let v: serde_json::Value = serde_json::from_str(&c).unwrap();
-    let keys = [
-        "format_version",
-        "problem",
-        "mode",
-        "scale",
-        "level",
-        "epsilon",
-        "nodes",
-        "bounded",
-        "linearized",
-        "lmi",
-        "meta",
-    ];
-    let arr: Vec<serde_json::Value> = keys
-        .iter()
-        .map(|k| v.get(*k).cloned().unwrap_or(serde_json::Value::Null))
-        .collect();
-    let out = check_bytes(
-        "problem.toml",
-        &p,
-        "cert.json",
-        serde_json::to_string(&arr).unwrap().as_bytes(),
+    let (mut kinds, mut n, mut bad) = (std::collections::BTreeSet::new(), 0, Vec::new());
+    for name in ["quadratic-linearized", "quadratic-bounded"] {
+        let v: serde_json::Value = serde_json::from_str(&mg3_cert(name)).unwrap();
+        let mut objs = Vec::new();
+        objects(&v, "", "", &mut objs);
+        for (ptr, key) in objs {
+            let fields = FIELD_ORDER
+                .iter()
+                .find(|f| f.0 == key)
+                .unwrap_or_else(|| panic!("{name} {ptr}: `{key}`"))
+                .1;
+            let obj = v.pointer(&ptr).unwrap().as_object().unwrap();
+            assert!(
+                obj.keys().all(|k| fields.contains(&k.as_str())),
+                "{name} {ptr}: a field not in {fields:?}"
+            );
+            let mut w = v.clone();
+            *w.pointer_mut(&ptr).unwrap() = fields
+                .iter()
+                .map(|f| obj.get(*f).cloned().unwrap_or_default())
+                .collect();
+            let (code, line, out) =
+                check_cert(serde_json::to_string_pretty(&w).unwrap().as_bytes());
+            let ok = matches(
+                "cert.json:{pos}: invalid type: sequence, expected an object",
+                &line,
+            );
+            if !(code == 2 && ok && out.is_empty()) {
+                bad.push(format!(
+                    "{name} `{ptr}` as an array: got {code} {line:?} {:?}",
+                    out.lines().last()
+                ));
+            }
+            kinds.insert(key);
+            n += 1;
+        }
+    }
+    let all: std::collections::BTreeSet<String> =
+        FIELD_ORDER.iter().map(|f| f.0.to_string()).collect();
+    assert_eq!(kinds, all, "every kind of object is tried");
+    assert!(
+        bad.is_empty(),
+        "{} of {n} objects:\n{}",
+        bad.len(),
+        bad.join("\n")
     );
-    assert_eq!(
-        out.exit_code(),
-        2,
-        "top level as an array: {}",
-        out.stdout()
-    );
-    let mut nested = v.clone();
-    nested["problem"] = serde_json::json!([v["problem"]["name"], v["problem"]["sha256"]]);
-    let out = check_bytes(
-        "problem.toml",
-        &p,
-        "cert.json",
-        serde_json::to_string(&nested).unwrap().as_bytes(),
-    );
-    assert_eq!(out.exit_code(), 2, "problem as an array: {}", out.stdout());
 }
 
 #[test]
-#[ignore = "producer and checker bug: an `args` entry written as a TOML array [\"a\", \"mg1.y1\", \"ds1\"] instead of { name, output, at } is accepted by both problem parsers, expected exit 2"]
 fn problem_parsers_reject_positional_tables() {
-    let text = GOOD.replace(
-        "{ name = \"u\", output = \"a.y1\", at = \"0\" }",
-        "[\"u\", \"a.y1\", \"0\"]",
+    let arg = "{ name = \"u\", output = \"a.y1\", at = \"0\" }";
+    let coupling = GOOD.find("[[coupling]]").unwrap();
+    let head = "format = \"netlyap-problem/1\"\nname = \"t\"\n";
+    let args = "[{ name = \"u\", output = \"a.y1\", at = \"0\" }, { name = \"w\", output = \"b.y2\", at = \"1/2\" }]";
+    let coup = |t: &str| format!("{head}coupling = [{t}]\n{}", &GOOD[head.len()..coupling]);
+    let nodes = |t: &str| {
+        let (p, c) = (GOOD.find("[[node]]").unwrap(), coupling);
+        format!("{head}node = [{t}]\n{}{}", &GOOD[head.len()..p], &GOOD[c..])
+    };
+    // Node a and node b: name, states, inputs, secondary, outputs, dynamics, output, domain.
+    let (na, nb) = (
+        [
+            "\"a\"",
+            "[\"x1\"]",
+            "[\"p1\"]",
+            "[]",
+            "[\"y1\"]",
+            "{ x1 = \"(-x1 - p1) / J\" }",
+            "{ y1 = \"x1\" }",
+            "{ x1 = [\"-1\", \"1\"] }",
+        ],
+        [
+            "\"b\"",
+            "[\"x2\"]",
+            "[\"p2\"]",
+            "[]",
+            "[\"y2\"]",
+            "{ x2 = \"-x2 - p2\" }",
+            "{ y2 = \"x2\" }",
+            "{ x2 = [\"-1\", \"1\"] }",
+        ],
     );
-    assert_ne!(text, GOOD);
+    let keys = [
+        "name",
+        "states",
+        "inputs",
+        "secondary",
+        "outputs",
+        "dynamics",
+        "output",
+        "domain",
+    ];
+    let table = |v: &[&str; 8]| {
+        format!(
+            "{{ {} }}",
+            keys.iter()
+                .zip(v)
+                .map(|(k, x)| format!("{k} = {x}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
+    let array = |v: &[&str; 8]| format!("[{}]", v.join(", "));
+    // (what, the file with tables, the file with an array of values instead, its first byte)
+    let cases = [
+        (
+            "an `args` entry",
+            GOOD.to_string(),
+            GOOD.replace(arg, "[\"u\", \"a.y1\", \"0\"]"),
+            "[\"u\"",
+        ),
+        (
+            "a [[coupling]]",
+            coup(&format!(
+                "{{ name = \"P_ab\", feeds = \"a.p1\", F = \"g*sin(u - w)\", args = {args} }}"
+            )),
+            coup(&format!("[\"P_ab\", \"a.p1\", \"g*sin(u - w)\", {args}]")),
+            "[\"P_ab\"",
+        ),
+        (
+            "a [[node]]",
+            nodes(&format!("{}, {}", table(&na), table(&nb))),
+            nodes(&format!("{}, {}", table(&na), array(&nb))),
+            "[\"b\"",
+        ),
+    ];
     let dir = tempfile::tempdir().unwrap();
-    let (code, _, err) = run_info(text.as_bytes(), dir.path());
-    let v = check_bytes("problem.toml", text.as_bytes(), "cert.json", b"{}");
-    assert_eq!(
-        (code, v.exit_code(), v.stderr().starts_with("problem.toml:")),
-        (2, 2, true),
-        "netlyap: {err}; checker: {}",
-        v.stderr()
-    );
+    let mut bad = Vec::new();
+    for (what, tables, arrays, first) in cases {
+        assert_ne!(tables, arrays, "{what}");
+        let (code, _, err) = run_info(tables.as_bytes(), dir.path());
+        assert_eq!(code, 0, "{what} as a table: {err}");
+        let v = check_bytes("problem.toml", tables.as_bytes(), "cert.json", b"{}");
+        assert_eq!(
+            v.stderr(),
+            "cert.json:1:2: missing field `format_version`\n",
+            "{what} as a table"
+        );
+        let at = arrays.find(first).unwrap();
+        let line = arrays[..at].matches('\n').count() + 1;
+        let col = at - arrays[..at].rfind('\n').map_or(0, |i| i + 1) + 1;
+        let msg = format!("{line}:{col}: invalid type: sequence, expected a table");
+        let (code, _, err) = run_info(arrays.as_bytes(), dir.path());
+        if (code, err.as_str()) != (2, format!("netlyap: bad.toml:{msg}\n").as_str()) {
+            bad.push(format!(
+                "netlyap info, {what} as an array: got {code} {err:?}"
+            ));
+        }
+        let v = check_bytes("problem.toml", arrays.as_bytes(), "cert.json", b"{}");
+        if (v.exit_code(), v.stderr()) != (2, format!("problem.toml:{msg}\n")) {
+            bad.push(format!(
+                "checker, {what} as an array: got {} {:?}",
+                v.exit_code(),
+                v.stderr()
+            ));
+        }
+    }
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
 
 #[test]

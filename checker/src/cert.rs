@@ -222,20 +222,13 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
             }
             (k, _, _) => return Err(format!("{at}.storage.type: unknown type {k:?}")),
         };
-        let c2 =
-            n.c2.iter()
-                .enumerate()
-                .map(|(k, pc)| {
-                    let a = format!("{at}.c2[{k}]");
-                    Ok(Piece {
-                        terms: pc.terms.clone(),
-                        drift: num(&pc.drift, &format!("{a}.drift"))?,
-                        q: mat(&pc.q, &format!("{a}.Q"))?,
-                        proof: proof(&pc.bx, &pc.tree, &a)?,
-                    })
-                })
-                .collect::<Result<_, String>>()?;
-        let proofs = |v: &[WProof], f: &str| {
+        let piece = |k: usize, pc: &WPiece| {
+            let a = format!("{at}.c2[{k}]");
+            let (drift, q) = (num(&pc.drift, &format!("{a}.drift"))?, mat(&pc.q, &format!("{a}.Q"))?);
+            Ok(Piece { terms: pc.terms.clone(), drift, q, proof: proof(&pc.bx, &pc.tree, &a)? })
+        };
+        let c2 = n.c2.iter().enumerate().map(|(k, pc)| piece(k, pc)).collect::<Result<_, String>>()?;
+        let proofs = |v: &[Obj<WProof>], f: &str| {
             v.iter().enumerate().map(|(k, p)| proof(&p.bx, &p.tree, &format!("{at}.{f}[{k}]"))).collect::<Result<Vec<_>, _>>()
         };
         nodes.push(NodeCert {
@@ -250,25 +243,18 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
             c4: proofs(&n.c4, "c4")?,
         });
     }
-    let bounded = match &w.bounded {
-        None => None,
-        Some(b) => Some(
-            b.terms
-                .iter()
-                .enumerate()
-                .map(|(k, t)| {
-                    let a = format!("bounded.terms[{k}]");
-                    Ok(TermBound {
-                        name: t.name.clone(),
-                        j: t.j.iter().enumerate().map(|(j, x)| num(x, &format!("{a}.J[{j}]"))).collect::<Result<_, _>>()?,
-                        gamma: num(&t.gamma, &format!("{a}.gamma"))?,
-                        tau: num(&t.tau, &format!("{a}.tau"))?,
-                        proof: proof(&t.bx, &t.tree, &a)?,
-                    })
-                })
-                .collect::<Result<_, String>>()?,
-        ),
+    let term = |k: usize, t: &WTermBound| {
+        let a = format!("bounded.terms[{k}]");
+        Ok(TermBound {
+            name: t.name.clone(),
+            j: t.j.iter().enumerate().map(|(j, x)| num(x, &format!("{a}.J[{j}]"))).collect::<Result<_, _>>()?,
+            gamma: num(&t.gamma, &format!("{a}.gamma"))?,
+            tau: num(&t.tau, &format!("{a}.tau"))?,
+            proof: proof(&t.bx, &t.tree, &a)?,
+        })
     };
+    let bounded =
+        w.bounded.as_ref().map(|b| b.terms.iter().enumerate().map(|(k, t)| term(k, t)).collect::<Result<_, String>>()).transpose()?;
     Ok(Cert {
         problem_name: w.problem.name.clone(),
         sha256: h.clone(),

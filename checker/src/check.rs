@@ -18,6 +18,13 @@ use std::collections::BTreeSet;
 fn zeros(r: usize, c: usize) -> Mat {
     vec![vec![Q::zero(); c]; r]
 }
+/// The row e_j of length n.
+fn unit(n: usize, j: usize) -> Vec<Q> {
+    (0..n).map(|k| if k == j { Q::one() } else { Q::zero() }).collect()
+}
+fn neg(m: Mat) -> Mat {
+    m.into_iter().map(|r| r.into_iter().map(|v| -v).collect()).collect()
+}
 fn fmt_box(b: &[(Q, Q)]) -> String {
     b.iter().map(|(l, h)| format!("[{l}, {h}]")).collect::<Vec<_>>().join(" x ")
 }
@@ -312,12 +319,10 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
                     .collect()
             })
             .collect();
-        let drift = if pc.drift.is_one() {
-            Drift::Full
-        } else if ts.is_empty() {
-            Drift::Only(Iv::from_q(&pc.drift))
-        } else {
-            Drift::Mixed(Iv::from_q(&(Q::one() - &pc.drift)))
+        let drift = match (pc.drift.is_one(), ts.is_empty()) {
+            (true, _) => Drift::Full,
+            (_, true) => Drift::Only(Iv::from_q(&pc.drift)),
+            _ => Drift::Mixed(Iv::from_q(&(Q::one() - &pc.drift))),
         };
         pieces.push((Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift }, wk));
     }
@@ -341,13 +346,9 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
         let (mut lo, mut hi) = (Q::zero(), Q::zero());
         for (mk, (a, b)) in row.iter().zip(&ys) {
             let (x, y) = (mk * a, mk * b);
-            if x <= y {
-                lo += x;
-                hi += y;
-            } else {
-                lo += y;
-                hi += x;
-            }
+            let (x, y) = if x <= y { (x, y) } else { (y, x) };
+            lo += x;
+            hi += y;
         }
         if lo < u.0 || hi > u.1 {
             return Err(format!(
@@ -498,15 +499,7 @@ pub fn lmi_matrix(net: &Net) -> Mat {
     for (i, nd) in p.nodes.iter().enumerate() {
         let rows: Mat = match (c.mode, &c.lin_m, &bounded_m) {
             (Mode::Exact, _, _) => {
-                let mut rows = Vec::new();
-                for k in net.nbrs(i, &net.feeds[i]) {
-                    for o in 0..net.dim(k) {
-                        let mut r = vec![Q::zero(); ny];
-                        r[net.yoff[k] + o] = Q::one();
-                        rows.push(r);
-                    }
-                }
-                rows
+                net.nbrs(i, &net.feeds[i]).iter().flat_map(|&k| (0..net.dim(k)).map(move |o| unit(ny, net.yoff[k] + o))).collect()
             }
             (_, Some(m), _) | (_, None, Some(m)) => m[net.uoff[i]..net.uoff[i] + nd.inputs.len()].to_vec(),
             _ => Vec::new(),
@@ -516,22 +509,15 @@ pub fn lmi_matrix(net: &Net) -> Mat {
     let mut phi = zeros(ny, ny);
     for (i, nd) in p.nodes.iter().enumerate() {
         let mut s = mrows[i].clone();
-        for o in 0..nd.states.len() {
-            let mut r = vec![Q::zero(); ny];
-            r[net.yoff[i] + o] = Q::one();
-            s.push(r);
-        }
+        s.extend((0..nd.states.len()).map(|o| unit(ny, net.yoff[i] + o)));
         add_congruence(&mut phi, &s, &c.nodes[i].supply);
     }
     let (Some(b), Some(m)) = (&c.bounded, &bounded_m) else {
-        // A = −Φ − εI.
+        // A = −(Φ + εI).
         for (j, row) in phi.iter_mut().enumerate() {
-            for v in row.iter_mut() {
-                *v = -&*v;
-            }
-            row[j] -= &c.epsilon;
+            row[j] += &c.epsilon;
         }
-        return phi;
+        return neg(phi);
     };
     // Bounded: L = [[Φ + εI + Σ τγ² CᵀC, Nᵀ B], [Bᵀ N, Bᵀ R¹¹ B − T]], N = R¹¹M + R¹², A = −L.
     let kt = p.terms.len();
@@ -579,12 +565,7 @@ pub fn lmi_matrix(net: &Net) -> Mat {
         }
         l[ny + k][ny + k] -= &tb.tau;
     }
-    for row in l.iter_mut() {
-        for v in row.iter_mut() {
-            *v = -&*v;
-        }
-    }
-    l
+    neg(l)
 }
 
 fn check_lmi(net: &Net) -> Result<(), String> {

@@ -214,6 +214,18 @@ impl Parser<'_> {
         }
         Ok(if neg { -n } else { n })
     }
+    /// `( expr )`, at the `(`.
+    fn group(&mut self) -> R {
+        self.i += 1;
+        self.enter()?;
+        let e = self.expr()?;
+        self.nest -= 1;
+        if self.peek() != Some(b')') {
+            return Err(self.err("expected `)`"));
+        }
+        self.i += 1;
+        Ok(e)
+    }
     fn atom(&mut self) -> R {
         let start = match self.peek() {
             None => return Err(self.err("unexpected end of expression")),
@@ -221,15 +233,7 @@ impl Parser<'_> {
         };
         let c = self.s[start];
         if c == b'(' {
-            self.i += 1;
-            self.enter()?;
-            let e = self.expr()?;
-            self.nest -= 1;
-            if self.peek() != Some(b')') {
-                return Err(self.err("expected `)`"));
-            }
-            self.i += 1;
-            return Ok(e);
+            return self.group();
         }
         if c.is_ascii_digit() {
             while self.i < self.s.len() && (self.s[self.i].is_ascii_alphanumeric() || self.s[self.i] == b'.') {
@@ -266,14 +270,7 @@ impl Parser<'_> {
                 if self.peek() != Some(b'(') {
                     return Err(self.err(format!("`{name}` must be followed by `(`")));
                 }
-                self.i += 1;
-                self.enter()?;
-                let (e, d) = self.expr()?;
-                self.nest -= 1;
-                if self.peek() != Some(b')') {
-                    return Err(self.err("expected `)`"));
-                }
-                self.i += 1;
+                let (e, d) = self.group()?;
                 return Ok((Expr::Func(f, Box::new(e)), d + 1));
             }
             return match (self.resolve)(name) {

@@ -97,7 +97,7 @@ pub fn check_bytes(problem_name: &str, problem: &[u8], cert_name: &str, cert: &[
         Ok(p) => p,
         Err(e) => return Outcome::Malformed(e.render(problem_name, text)),
     };
-    let wire: wire::WCert = match serde_json::from_slice(cert) {
+    let wire: wire::Obj<wire::WCert> = match serde_json::from_slice(cert) {
         Ok(w) => w,
         Err(e) if e.line() > 0 => {
             let msg = e.to_string();
@@ -106,6 +106,9 @@ pub fn check_bytes(problem_name: &str, problem: &[u8], cert_name: &str, cert: &[
         }
         Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),
     };
+    if let Some(at) = serde_json::from_slice(cert).ok().and_then(|v| wire::null_at(&v, "")) {
+        return Outcome::Malformed(format!("{cert_name}: {at}: null is not a value (leave an absent field out)"));
+    }
     let c = match cert::interp_cert(&wire) {
         Ok(c) => c,
         Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),

@@ -5,6 +5,7 @@
 use crate::expr::{self, eval_exact, Expr, Sym, Var, XVal};
 use crate::ival::Iv;
 use crate::num::Q;
+use crate::wire::Table;
 use num_traits::{Signed, Zero};
 use serde::Deserialize;
 use std::collections::{BTreeMap, HashMap, HashSet};
@@ -110,9 +111,9 @@ struct RawProblem {
     description: Option<String>,
     #[serde(default)]
     parameters: BTreeMap<String, S<toml::Value>>,
-    node: Vec<RawNode>,
+    node: Vec<Table<RawNode>>,
     #[serde(default)]
-    coupling: Vec<RawCoupling>,
+    coupling: Vec<Table<RawCoupling>>,
 }
 
 #[derive(Deserialize)]
@@ -137,7 +138,7 @@ struct RawCoupling {
     feeds: S<String>,
     #[serde(rename = "F")]
     f: S<String>,
-    args: S<Vec<RawArg>>,
+    args: S<Vec<Table<RawArg>>>,
 }
 
 #[derive(Deserialize)]
@@ -235,7 +236,7 @@ impl Builder<'_> {
             if !term_names.insert(rc.name.get_ref().clone()) {
                 return err(rc.name.span().start, format!("coupling term `{}` is declared twice", rc.name.get_ref()));
             }
-            let (node, input) = self.reference(&rc.feeds, &raw.node, &node_names, true)?;
+            let (node, input) = Self::reference(&rc.feeds, &raw.node, &node_names, true)?;
             let mut args = Vec::new();
             let mut anames: Vec<String> = Vec::new();
             let mut read: HashSet<(usize, usize)> = HashSet::new();
@@ -250,7 +251,7 @@ impl Builder<'_> {
                     return err(a.name.span().start, format!("argument `{}` is declared twice", a.name.get_ref()));
                 }
                 anames.push(a.name.get_ref().clone());
-                let (an, ao) = self.reference(&a.output, &raw.node, &node_names, false)?;
+                let (an, ao) = Self::reference(&a.output, &raw.node, &node_names, false)?;
                 if !read.insert((an, ao)) {
                     return err(a.output.span().start, "two arguments of one term may not name the same output");
                 }
@@ -274,7 +275,7 @@ impl Builder<'_> {
     }
 
     /// Resolves `"node.input"` (want_input) or `"node.output"`.
-    fn reference(&self, r: &S<String>, raw: &[RawNode], names: &HashMap<String, usize>, want_input: bool) -> Result<(usize, usize), PErr> {
+    fn reference(r: &S<String>, raw: &[Table<RawNode>], names: &HashMap<String, usize>, want_input: bool) -> Result<(usize, usize), PErr> {
         let at = r.span().start;
         let kind = if want_input { "input" } else { "output" };
         let Some((n, v)) = r.get_ref().rsplit_once('.') else {
@@ -382,26 +383,14 @@ impl Builder<'_> {
         for (s, src) in states.iter().zip(&dyn_src) {
             let e = self.expr(src, &dres)?;
             // Validation 3: f_i(0, 0, 0) = 0 exactly.
-            match eval_exact(&e, params, &zero) {
-                Ok(XVal::Q(q)) if q.is_zero() => {}
-                Ok(XVal::Q(q)) => {
-                    return err(
-                        src.span().start,
-                        format!("node {}: the dynamics of state {s} is {q} at the origin, not 0", rn.name.get_ref()),
-                    )
-                }
-                Ok(XVal::R(_)) => {
-                    return err(
-                        src.span().start,
-                        format!(
-                            "node {}: the dynamics of state {s} cannot be established to be exactly 0 at the origin",
-                            rn.name.get_ref()
-                        ),
-                    )
-                }
-                Err(m) => {
-                    return err(src.span().start, format!("node {}: the dynamics of state {s} at the origin: {m}", rn.name.get_ref()))
-                }
+            let why = match eval_exact(&e, params, &zero) {
+                Ok(XVal::Q(q)) if q.is_zero() => None,
+                Ok(XVal::Q(q)) => Some(format!("is {q} at the origin, not 0")),
+                Ok(XVal::R(_)) => Some("cannot be established to be exactly 0 at the origin".into()),
+                Err(m) => Some(format!("at the origin: {m}")),
+            };
+            if let Some(why) = why {
+                return err(src.span().start, format!("node {}: the dynamics of state {s} {why}", rn.name.get_ref()));
             }
             dynamics.push(e);
         }

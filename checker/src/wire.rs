@@ -1,8 +1,54 @@
-//! The certificate's wire format (certificates/README.md, normative): serde types only.
-//! Every number is a JSON string; unknown fields are rejected everywhere except `meta`.
+//! The certificate's wire format (certificates/README.md, normative): serde types, and the
+//! two rules derived serde does not enforce. Every number is a JSON string; unknown fields
+//! are rejected everywhere except `meta`; every struct is read through [`Obj`] (an object,
+//! never an array of its values), and no field is ever null ([`null_at`]).
 //! [`crate::cert`] turns these into exact domain types.
 
+use serde::de::{value::MapAccessDeserializer, Deserializer, MapAccess, Visitor};
 use serde::Deserialize;
+use serde_json::Value;
+use std::{fmt, marker::PhantomData};
+
+/// A struct read only from an object (`TABLE`: a TOML table): serde's derived `Deserialize`
+/// also takes the struct's values as an array in field order, which no format here allows.
+pub struct Obj<T, const TABLE: bool = false>(pub T);
+/// A struct read only from a TOML table.
+pub type Table<T> = Obj<T, true>;
+
+impl<T, const TABLE: bool> std::ops::Deref for Obj<T, TABLE> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+impl<'de, T: Deserialize<'de>, const TABLE: bool> Deserialize<'de> for Obj<T, TABLE> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<T, const TABLE: bool>(PhantomData<T>);
+        impl<'de, T: Deserialize<'de>, const TABLE: bool> Visitor<'de> for V<T, TABLE> {
+            type Value = T;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str(if TABLE { "a table" } else { "an object" })
+            }
+            fn visit_map<A: MapAccess<'de>>(self, a: A) -> Result<T, A::Error> {
+                T::deserialize(MapAccessDeserializer::new(a))
+            }
+        }
+        d.deserialize_map(V::<T, TABLE>(PhantomData)).map(Obj)
+    }
+}
+
+/// The path of a JSON `null` outside `meta`'s content, if any. No field of the format is
+/// ever null, but serde reads a null as an absent optional field.
+pub fn null_at(v: &Value, at: &str) -> Option<String> {
+    let join = |k: &str| if at.is_empty() { k.to_string() } else { format!("{at}.{k}") };
+    match v {
+        Value::Null => Some(at.to_string()),
+        Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| null_at(x, &format!("{at}[{i}]"))),
+        Value::Object(m) if at != "meta" => m.iter().find_map(|(k, x)| null_at(x, &join(k))),
+        _ => None,
+    }
+}
 
 /// A matrix: rows of exact-number strings.
 pub type WMat = Vec<Vec<String>>;
@@ -16,7 +62,7 @@ pub struct WCert {
     /// Must be the integer 1.
     pub format_version: u64,
     /// The problem it is about.
-    pub problem: WProblem,
+    pub problem: Obj<WProblem>,
     /// `exact`, `linearized` or `bounded`.
     pub mode: String,
     /// s.
@@ -26,13 +72,13 @@ pub struct WCert {
     /// ε.
     pub epsilon: String,
     /// One entry per problem node.
-    pub nodes: Vec<WNode>,
+    pub nodes: Vec<Obj<WNode>>,
     /// Present iff mode is bounded.
-    pub bounded: Option<WBounded>,
+    pub bounded: Option<Obj<WBounded>>,
     /// Present iff mode is linearized.
-    pub linearized: Option<WLinearized>,
+    pub linearized: Option<Obj<WLinearized>>,
     /// The network-LMI hint.
-    pub lmi: WLmi,
+    pub lmi: Obj<WLmi>,
     /// Free-form, ignored; must be an object.
     pub meta: Option<serde_json::Map<String, serde_json::Value>>,
 }
@@ -72,7 +118,7 @@ pub struct WNode {
     /// Node name.
     pub name: String,
     /// V_i.
-    pub storage: WStorage,
+    pub storage: Obj<WStorage>,
     /// α_i.
     pub alpha: String,
     /// K_i.
@@ -82,11 +128,11 @@ pub struct WNode {
     /// U_i (linearized and bounded modes).
     pub input_box: Option<WBox>,
     /// (C2) pieces.
-    pub c2: Vec<WPiece>,
+    pub c2: Vec<Obj<WPiece>>,
     /// (C3) faces.
-    pub c3: Vec<WProof>,
+    pub c3: Vec<Obj<WProof>>,
     /// (C4) input bounds.
-    pub c4: Vec<WProof>,
+    pub c4: Vec<Obj<WProof>>,
 }
 
 /// One (C2) piece.
@@ -123,7 +169,7 @@ pub struct WProof {
 #[serde(deny_unknown_fields)]
 pub struct WBounded {
     /// One per coupling term, in problem order.
-    pub terms: Vec<WTermBound>,
+    pub terms: Vec<Obj<WTermBound>>,
 }
 
 /// One (C6) entry.
