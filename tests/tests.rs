@@ -9,6 +9,7 @@
 //! - `adversarial`: certificates replayed against changed problems (issue 5).
 //! - `malformed`: bad problem files and bad certificates, messages and exit codes (issue 5).
 //! - `fuzz_corpus`: replays the committed fuzz corpus on stable (issue 5).
+//! - `neural`: the DNL/DNCL pipeline end to end on case I, small budget (issue 4).
 
 mod adversarial;
 mod cases;
@@ -18,6 +19,7 @@ mod fuzz_corpus;
 mod malformed;
 mod mutation;
 mod network;
+mod neural;
 /// The independent exact reading of the certificate rules shared with the fuzz targets
 /// (fuzz/fuzz_targets/oracle.rs), used by `mutation` and `fuzz_corpus`.
 #[path = "../fuzz/fuzz_targets/oracle.rs"]

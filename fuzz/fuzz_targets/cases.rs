@@ -4,7 +4,7 @@
 //! Each function panics on a violated property; libFuzzer reports a panic as a crash.
 #![allow(dead_code)]
 
-use super::oracle::{self, get, get_mut, judge, show, JPath, Prob, Reject, Seg};
+use super::oracle::{self, get, get_mut, judge, show, JPath, Prob, Seg};
 use serde_json::Value;
 use std::sync::OnceLock;
 
@@ -118,13 +118,6 @@ fn contract(out: &netlyap_check::Outcome) {
     }
 }
 
-/// Known checker bugs (tests/malformed.rs, ignored tests) that the oracle would report:
-/// a JSON null read as an absent field, a struct given in sequence (array) form.
-fn known_bug(r: &Reject) -> bool {
-    let m = r.to_string();
-    m.contains("not an object") || m.contains("present iff")
-}
-
 /// `check_bytes`: the checker on arbitrary bytes as the certificate, against the fixed
 /// committed problem: never panics, keeps its output contract, and a VALID verdict on a
 /// JSON object implies the exact rules of the format hold (the oracle agrees).
@@ -134,10 +127,7 @@ pub fn check_bytes(data: &[u8]) {
     if out.exit_code() == 0 {
         if let Ok(v @ Value::Object(_)) = serde_json::from_slice::<Value>(data) {
             if let Err(r) = judge(prob(), &v, None) {
-                assert!(
-                    known_bug(&r),
-                    "VALID, but the oracle says it must be rejected: {r}"
-                );
+                panic!("VALID, but the oracle says it must be rejected: {r}");
             }
         }
     }
@@ -362,8 +352,7 @@ pub fn check_mutate(data: &[u8]) {
     contract(&out);
     if out.exit_code() == 0 {
         if let Err(r) = judge(prob(), &c, Some(&certs()[which])) {
-            assert!(
-                known_bug(&r),
+            panic!(
                 "CHECKER ACCEPTED a must-reject mutation of {}: {r}; steps {steps:?}",
                 CERTS_NAMES[which]
             );

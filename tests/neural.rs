@@ -1,0 +1,114 @@
+//! The DNL/DNCL pipeline end to end on case I with a small budget (issue 4): the
+//! certificate has the neural form, is VALID in the independent checker, is reproduced byte
+//! for byte, and a wrong method/storage pair is refused before any work.
+
+use netlyap::certify::CertifyOptions;
+use netlyap::neural::{certify_neural, Method, NeuralOptions};
+use netlyap::problem::Problem;
+use serde_json::Value;
+
+use crate::common::{netlyap, repo};
+
+fn small(seed: u64) -> NeuralOptions {
+    NeuralOptions {
+        base: CertifyOptions {
+            seed,
+            ..CertifyOptions::default()
+        },
+        samples: 300,
+        epochs: 30,
+        admm_iters: 3,
+        rounds: 2,
+        grow_steps: 0,
+        ..NeuralOptions::default()
+    }
+}
+
+fn mg3() -> (Problem, Vec<u8>) {
+    let path = repo("certificates/mg3/problem.toml");
+    let text = std::fs::read(&path).unwrap();
+    (Problem::from_file(&path).unwrap(), text)
+}
+
+#[test]
+fn dnl_certificate_of_case_one_is_neural_valid_and_reproducible() {
+    let (p, text) = mg3();
+    let (cert, rep) = certify_neural(&p, &small(7), Method::Dnl).expect("certified");
+    let json = cert.to_json();
+    let v = netlyap_check::check_bytes("mg3", &text, "dnl", json.as_bytes());
+    assert_eq!(v.exit_code(), 0, "{}{}", v.stdout(), v.stderr());
+    let doc: Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(doc["meta"]["method"], "dnl");
+    for n in doc["nodes"].as_array().unwrap() {
+        assert_eq!(n["storage"]["type"], "neural", "{}", n["storage"]);
+        let w2 = n["storage"]["W2"].as_array().unwrap();
+        assert_eq!(w2.len(), 3, "m = 3 outputs");
+        assert!(
+            w2.iter()
+                .flat_map(|r| r.as_array().unwrap())
+                .any(|x| x != "0"),
+            "the network part must not vanish"
+        );
+        // DNL: v = 0.
+        assert!(n["gain"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|r| r.as_array().unwrap())
+            .all(|x| x == "0"));
+    }
+    // At least the quadratic warm start's region: same or larger box scale.
+    assert!(rep.report.scale >= rep.quadratic.scale, "{rep:?}");
+    assert!(rep.report.level > 0.0 && rep.admm_iters >= 1);
+    // The same problem and seed give the same bytes.
+    let (again, _) = certify_neural(&p, &small(7), Method::Dnl).unwrap();
+    assert_eq!(again.to_json(), json);
+}
+
+#[test]
+fn dncl_certificate_of_case_one_is_valid_and_carries_its_gains() {
+    let (p, text) = mg3();
+    let (cert, _) = certify_neural(&p, &small(3), Method::Dncl).expect("certified");
+    let json = cert.to_json();
+    let v = netlyap_check::check_bytes("mg3", &text, "dncl", json.as_bytes());
+    assert_eq!(v.exit_code(), 0, "{}{}", v.stdout(), v.stderr());
+    let doc: Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(doc["meta"]["method"], "dncl");
+    // Each node's gain is 1 × 1 (one secondary input, one state) and the claim is made for
+    // the closed loop with it: the checker's output names the gains only through the
+    // certificate, so a changed gain must be rejected.
+    let mut bad = doc.clone();
+    bad["nodes"][0]["gain"][0][0] = Value::String("-1000".into());
+    let bytes = serde_json::to_vec(&bad).unwrap();
+    let v = netlyap_check::check_bytes("mg3", &text, "dncl", &bytes);
+    assert_eq!(v.exit_code(), 1, "{}{}", v.stdout(), v.stderr());
+}
+
+#[test]
+fn method_and_storage_must_agree() {
+    let dir = repo("certificates/mg3");
+    let (code, _, err) = netlyap(
+        &[
+            "certify",
+            "problem.toml",
+            "--method",
+            "dnl",
+            "--storage",
+            "quadratic",
+            "-o",
+            "/dev/null",
+        ],
+        &dir,
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--storage quadratic: --method dnl learns neural storage functions"),
+        "{err}"
+    );
+    let (code, _, err) = netlyap(&["certify", "problem.toml", "--method", "lyap"], &dir);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--method lyap: expected quadratic, dnl or dncl"),
+        "{err}"
+    );
+}
