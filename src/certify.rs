@@ -208,10 +208,6 @@ pub fn exact_pieces(problem: &Problem, i: usize) -> Vec<(Vec<usize>, BigRational
             None => groups.push((others, vec![t])),
         }
     }
-    if std::env::var("NETLYAP_PIECES").as_deref() == Ok("one") {
-        let all: Vec<usize> = groups.into_iter().flat_map(|g| g.1).collect();
-        return vec![(all, q(1))];
-    }
     groups
         .into_iter()
         .enumerate()
@@ -507,7 +503,11 @@ pub(crate) enum Aim {
     Taylor,
 }
 
-pub(crate) fn solve_design(problem: &Problem, s: &Setup, aim: Aim) -> Result<Option<Design>, String> {
+pub(crate) fn solve_design(
+    problem: &Problem,
+    s: &Setup,
+    aim: Aim,
+) -> Result<Option<Design>, String> {
     let n = problem.nodes.len();
     let ny = problem.n_outputs();
     let mut sdp = Sdp::new();
@@ -968,9 +968,6 @@ fn attempt_margin(
         let mut po = opts.prover.clone();
         po.fail_fast = false;
         po.max_leaves = po.max_leaves.min(20_000);
-        if let Ok(v) = std::env::var("NETLYAP_LEAVES") {
-            po.max_leaves = v.parse().unwrap_or(po.max_leaves);
-        }
         let pb = progress(
             qs.len() as u64,
             &format!("c2 at scale {:.4}", scale.to_f64().unwrap_or(0.0)),
@@ -1045,9 +1042,6 @@ pub fn certify_quadratic(
     let mut best: Option<(BigRational, Setup, Exact, Vec<Verdict>)>;
     let mut fail_hi: Option<BigRational> = None;
     let mut s = q(1);
-    if let Ok(v) = std::env::var("NETLYAP_DEBUG_SCALE") {
-        s = crate::exact::parse_rational(&v).unwrap_or(s);
-    }
     let min_s = opts.min_scale;
     loop {
         let r = attempt(problem, mode, &s, opts, &mut report)?;

@@ -548,6 +548,15 @@ type BenchOk = (
     Option<crate::neural::NeuralReport>,
 );
 
+/// Four significant digits, in scientific notation below 0.01.
+fn sig(x: f64) -> String {
+    if x != 0.0 && x.abs() < 0.01 {
+        format!("{x:.3e}")
+    } else {
+        format!("{x:.4}")
+    }
+}
+
 /// One row of `netlyap bench`.
 struct BenchRow {
     case: String,
@@ -624,15 +633,15 @@ pub fn bench(cases: &[String], modes: &[String], methods: &[String], output: Opt
         match &r.outcome {
             Ok((rep, total, tc, bytes, vol, nr)) => {
                 s += &format!(
-                    "| {} | {} | {} | {:.4} | {:.4} | {:.2e} | {:.4} | {:.4} | {}/{}/{}/{} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
+                    "| {} | {} | {} | {:.4} | {} | {:.2e} | {} | {} | {}/{}/{}/{} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
                     r.case,
                     r.mode,
                     r.method,
                     rep.scale,
-                    rep.level,
+                    sig(rep.level),
                     rep.epsilon,
-                    rep.inner_ball,
-                    vol,
+                    sig(rep.inner_ball),
+                    sig(*vol),
                     rep.leaves.0,
                     rep.leaves.1,
                     rep.leaves.2,
