@@ -61,6 +61,8 @@ const TREE_SAMPLES_LARGE: usize = 10;
 /// profile takes 0.1–0.25 s): its box bounds are sampled every BOX_STRIDE-th.
 const LARGE: usize = 2000;
 const BOX_STRIDE: usize = 6;
+/// Neural storage weights (W1, W2) are mutated every WEIGHT_STRIDE-th.
+const WEIGHT_STRIDE: usize = 8;
 
 /// The a-priori meaning of a mutation (before any checking).
 #[derive(Clone, Debug, PartialEq)]
@@ -177,6 +179,8 @@ fn field_kind(path: &[Seg]) -> Option<&'static str> {
         "level" => "level",
         "epsilon" => "epsilon",
         "P" => "storage.P",
+        "W1" => "storage.W1",
+        "W2" => "storage.W2",
         "alpha" => "alpha",
         "gain" => "gain",
         "supply" => "supply",
@@ -272,10 +276,18 @@ fn number_mutations(c: &Value, large: bool, out: &mut Vec<Mutation>) {
     let mut sites = Vec::new();
     number_sites(c, &mut Vec::new(), &mut sites);
     let mut nbox = 0;
+    let mut nweight = 0;
     for (path, field) in &sites {
         if *field == "box" {
             nbox += 1;
             if large && (nbox - 1) % BOX_STRIDE != 0 {
+                continue;
+            }
+        }
+        if field.starts_with("storage.W") {
+            // Neural weights: every WEIGHT_STRIDE-th entry (each costs a full replay).
+            nweight += 1;
+            if (nweight - 1) % WEIGHT_STRIDE != 0 {
                 continue;
             }
         }
