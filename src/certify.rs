@@ -24,7 +24,7 @@ use crate::problem::Problem;
 use crate::prover::{self, ProverOptions, Verdict};
 use crate::query::{self, node_box, QBox, Query};
 use crate::sdp::{AffExpr, AffMat, Sdp, SymMat};
-use crate::storage::{mat_from_wire, mat_to_wire, QMat, Storage};
+use crate::storage::{mat_from_wire, mat_to_wire, QMat, Storage, StorageF64};
 use crate::synth::{self, FieldData};
 
 /// Read the gains K_i from a certificate about `problem` (for `simulate --gains-from`).
@@ -857,6 +857,16 @@ pub(crate) fn prove_many(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -
     v
 }
 
+/// The prover limits of the (C2) proofs inside a scale search: every leaf tried (the
+/// unproved ones give counterexamples), at most 20 000 leaves per query.
+pub(crate) fn search_prover(base: &ProverOptions) -> ProverOptions {
+    ProverOptions {
+        fail_fast: false,
+        max_leaves: base.max_leaves.min(20_000),
+        ..base.clone()
+    }
+}
+
 /// Like [`prove_many`], but once a query hits a search limit (`Inconclusive`), the queries
 /// not yet started are skipped (`Inconclusive`, "skipped"). Which ones are skipped may
 /// depend on the number of threads; the caller only uses the verdicts when none is
@@ -920,9 +930,7 @@ fn attempt_taylor(
     let ex = round_design(problem, &design);
     let qs = c2_queries(problem, &setup, &ex)?;
     let t1 = Instant::now();
-    let mut po = opts.prover.clone();
-    po.fail_fast = false;
-    po.max_leaves = po.max_leaves.min(20_000);
+    let po = search_prover(&opts.prover);
     let pb = progress(
         qs.len() as u64,
         &format!("c2 (taylor2) at scale {:.4}", scale.to_f64().unwrap_or(0.0)),
@@ -965,9 +973,7 @@ fn attempt_margin(
         let ex = round_design(problem, &design);
         let qs = c2_queries(problem, &setup, &ex)?;
         let t1 = Instant::now();
-        let mut po = opts.prover.clone();
-        po.fail_fast = false;
-        po.max_leaves = po.max_leaves.min(20_000);
+        let po = search_prover(&opts.prover);
         let pb = progress(
             qs.len() as u64,
             &format!("c2 at scale {:.4}", scale.to_f64().unwrap_or(0.0)),
@@ -1100,11 +1106,12 @@ fn level_candidates(
         let p = f64m(ex.storage[i].p());
         let pinv = p.clone().try_inverse().ok_or("singular P")?;
         let bx = synth::box_f64(&node_box(problem, i, scale));
+        let vf = ex.storage[i].to_f64();
         for (j, b) in bx.iter().enumerate() {
             for &bound in b {
                 cmin = cmin.min(bound.powi(2) / pinv[(j, j)]);
                 if matches!(ex.storage[i], Storage::Neural { .. }) {
-                    smin = smin.min(face_min_sampled(&ex.storage[i], &bx, j, bound));
+                    smin = smin.min(face_min_sampled(&vf, &bx, j, bound));
                 }
             }
         }
@@ -1122,7 +1129,7 @@ fn level_candidates(
 }
 
 /// min of V over a grid on the face x_j = `at` of the box (at most ~4096 points).
-fn face_min_sampled(v: &Storage, bx: &[[f64; 2]], j: usize, at: f64) -> f64 {
+fn face_min_sampled(v: &StorageF64, bx: &[[f64; 2]], j: usize, at: f64) -> f64 {
     let d = bx.len();
     let per = if d <= 1 {
         1
@@ -1143,7 +1150,7 @@ fn face_min_sampled(v: &Storage, bx: &[[f64; 2]], j: usize, at: f64) -> f64 {
             r /= per;
             x[k] = bx[k][0] + (bx[k][1] - bx[k][0]) * c as f64 / (per - 1) as f64;
         }
-        best = best.min(v.eval_f64(&x));
+        best = best.min(v.eval(&x));
     }
     best
 }

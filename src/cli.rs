@@ -672,7 +672,7 @@ pub fn bench(cases: &[String], modes: &[String], methods: &[String], output: Opt
 /// only; the claim itself is the checker's).
 struct Region {
     label: String,
-    storages: Vec<crate::storage::Storage>,
+    storages: Vec<crate::storage::StorageF64>,
     boxes: Vec<Vec<[f64; 2]>>,
     level: f64,
 }
@@ -696,6 +696,7 @@ impl Region {
             .iter()
             .map(|n| {
                 crate::storage::Storage::from_wire(&n.storage)
+                    .map(|s| s.to_f64())
                     .map_err(|e| CliError::input(format!("{f}: {e}")))
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -737,7 +738,7 @@ impl Region {
                     return false;
                 }
             }
-            v += self.storages[i].eval_f64(xi);
+            v += self.storages[i].eval(xi);
         }
         v <= self.level
     }

@@ -41,7 +41,7 @@ use crate::learn::{
 use crate::problem::Problem;
 use crate::prover::Verdict;
 use crate::query::{self, node_box, Field};
-use crate::storage::{mat_from_wire, Storage};
+use crate::storage::{mat_from_wire, Storage, StorageF64};
 use crate::synth;
 
 /// The network-LMI margin ε of the Z-update and the fits (the certificate carries ε/2).
@@ -510,9 +510,7 @@ fn attempt_inner(
         let ex = rationalise(problem, &learners, &qs)?;
         let queries = certify::c2_queries(problem, &setup, &ex)?;
         let t2 = Instant::now();
-        let mut po = opts.base.prover.clone();
-        po.fail_fast = false;
-        po.max_leaves = po.max_leaves.min(20_000);
+        let po = certify::search_prover(&opts.base.prover);
         let pb = certify::progress(
             queries.len() as u64,
             &format!("{} c2 at scale {sf:.4} (round {round})", method.name()),
@@ -615,10 +613,10 @@ pub fn volume_fraction(
         .to_f64()
         .unwrap_or(0.0);
     let one = BigRational::one();
-    let storages: Vec<Storage> = cert
+    let storages: Vec<StorageF64> = cert
         .nodes
         .iter()
-        .map(|n| Storage::from_wire(&n.storage))
+        .map(|n| Storage::from_wire(&n.storage).map(|s| s.to_f64()))
         .collect::<Result<_, _>>()?;
     let doms: Vec<Vec<[f64; 2]>> = (0..problem.nodes.len())
         .map(|i| synth::box_f64(&node_box(problem, i, &one)))
@@ -640,7 +638,7 @@ pub fn volume_fraction(
                 .iter()
                 .zip(&boxes[i])
                 .all(|(xv, [l, h])| l <= xv && xv <= h);
-            v += storages[i].eval_f64(&x);
+            v += storages[i].eval(&x);
         }
         if in_box && v <= level {
             inside += 1;

@@ -118,27 +118,21 @@ impl Storage {
         pool.sum(&terms)
     }
 
-    /// V(x) in f64.
+    /// V(x) in f64 (converts the rationals on every call; for repeated evaluation use
+    /// [`Storage::to_f64`] once).
     pub fn eval_f64(&self, x: &[f64]) -> f64 {
-        let p = mat_f64(self.p());
-        let mut v = 0.0;
-        for j in 0..x.len() {
-            for k in 0..x.len() {
-                v += p[j][k] * x[j] * x[k];
-            }
+        self.to_f64().eval(x)
+    }
+
+    /// An f64 copy for repeated evaluation (figures, sampling; never for a proof).
+    pub fn to_f64(&self) -> StorageF64 {
+        StorageF64 {
+            p: mat_f64(self.p()),
+            net: match self {
+                Storage::Quadratic { .. } => None,
+                Storage::Neural { w1, w2, .. } => Some((mat_f64(w1), mat_f64(w2))),
+            },
         }
-        if let Storage::Neural { w1, w2, .. } = self {
-            let (w1, w2) = (mat_f64(w1), mat_f64(w2));
-            let t: Vec<f64> = w1
-                .iter()
-                .map(|r| r.iter().zip(x).map(|(a, b)| a * b).sum::<f64>().tanh())
-                .collect();
-            for r in &w2 {
-                let a: f64 = r.iter().zip(&t).map(|(a, b)| a * b).sum();
-                v += a * a;
-            }
-        }
-        v
     }
 
     /// To the wire form.
@@ -165,5 +159,39 @@ impl Storage {
                 p: mat_from_wire(p)?,
             },
         })
+    }
+}
+
+/// A storage function in f64 ([`Storage::to_f64`]).
+#[derive(Clone, Debug)]
+pub struct StorageF64 {
+    p: Vec<Vec<f64>>,
+    /// (W1, W2) of a neural storage function.
+    net: Option<(F64Mat, F64Mat)>,
+}
+
+/// A row-major f64 matrix.
+type F64Mat = Vec<Vec<f64>>;
+
+impl StorageF64 {
+    /// V(x) = |W2 tanh(W1 x)|² + xᵀPx in f64.
+    pub fn eval(&self, x: &[f64]) -> f64 {
+        let mut v = 0.0;
+        for j in 0..x.len() {
+            for k in 0..x.len() {
+                v += self.p[j][k] * x[j] * x[k];
+            }
+        }
+        if let Some((w1, w2)) = &self.net {
+            let t: Vec<f64> = w1
+                .iter()
+                .map(|r| r.iter().zip(x).map(|(a, b)| a * b).sum::<f64>().tanh())
+                .collect();
+            for r in w2 {
+                let a: f64 = r.iter().zip(&t).map(|(a, b)| a * b).sum();
+                v += a * a;
+            }
+        }
+        v
     }
 }

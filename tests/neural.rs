@@ -112,3 +112,36 @@ fn method_and_storage_must_agree() {
         "{err}"
     );
 }
+
+#[test]
+fn a_neural_level_above_the_face_minimum_is_rejected() {
+    // The committed DNL certificate of case I, with c raised 1% above min over the faces of
+    // V_i (1-D nodes: the faces are the points ±3·s), is a false claim: (C3) must fail.
+    use netlyap::certificate::Certificate;
+    use netlyap::storage::Storage;
+    let (_, text) = mg3();
+    let bytes = std::fs::read(repo("certificates/mg3/dnl.cert.json")).unwrap();
+    let cert: Certificate = serde_json::from_slice(&bytes).unwrap();
+    let s = netlyap::exact::parse_rational(&cert.scale).unwrap();
+    let s: f64 = num_traits::ToPrimitive::to_f64(&s).unwrap();
+    let mut vmin = f64::INFINITY;
+    for n in &cert.nodes {
+        let v = Storage::from_wire(&n.storage).unwrap();
+        assert!(matches!(v, Storage::Neural { .. }));
+        for x in [-3.0 * s, 3.0 * s] {
+            vmin = vmin.min(v.eval_f64(&[x]));
+        }
+    }
+    let c: f64 = netlyap::exact::parse_rational(&cert.level)
+        .map(|q| num_traits::ToPrimitive::to_f64(&q).unwrap())
+        .unwrap();
+    assert!(
+        c < vmin,
+        "the committed c = {c} is below min face V = {vmin}"
+    );
+    let mut doc: Value = serde_json::from_slice(&bytes).unwrap();
+    doc["level"] = Value::String(format!("{}", (vmin * 1.01).ceil() as u64));
+    let v = netlyap_check::check_bytes("mg3", &text, "dnl", &serde_json::to_vec(&doc).unwrap());
+    assert_eq!(v.exit_code(), 1, "{}{}", v.stdout(), v.stderr());
+    assert!(v.stdout().contains("c3"), "{}", v.stdout());
+}
