@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use netlyap::cli;
+use netlyap::tools::cli;
 
 #[derive(Parser)]
 #[command(

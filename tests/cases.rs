@@ -1,9 +1,9 @@
 //! The case-study problem files: committed = generated, parse, and the derived set points
 //! match ../shared/microgrid-data.md and data/ieee123 (issue 2).
 
-use netlyap::cases;
-use netlyap::network::{coupling_jacobian, set_point_inputs};
-use netlyap::problem::Problem;
+use netlyap::model::cases;
+use netlyap::model::network::{coupling_jacobian, set_point_inputs};
+use netlyap::model::problem::Problem;
 
 use crate::common::{netlyap, repo, root};
 
@@ -101,10 +101,13 @@ fn case_iii_reduced_admittance_matches_the_reference_json() {
         &std::fs::read_to_string(repo("data/ieee123/ieee123_5mg.json")).unwrap(),
     )
     .unwrap();
-    let case = netlyap::matpower::parse_case(cases::IEEE123_CASE, "case_ieee123.m").unwrap();
-    let net =
-        netlyap::matpower::reduce_case(&case, &netlyap::matpower::ieee123_default_pcc(), false)
-            .unwrap();
+    let case = netlyap::model::matpower::parse_case(cases::IEEE123_CASE, "case_ieee123.m").unwrap();
+    let net = netlyap::model::matpower::reduce_case(
+        &case,
+        &netlyap::model::matpower::ieee123_default_pcc(),
+        false,
+    )
+    .unwrap();
     let mut ymax: f64 = 0.0;
     for i in 0..5 {
         for k in 0..5 {

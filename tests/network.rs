@@ -2,9 +2,9 @@
 //! (issue 2).
 
 use nalgebra::DMatrix;
-use netlyap::network::{coupling_jacobian, Coupling, Network};
-use netlyap::problem::Problem;
-use netlyap::simulate::{simulate, SimOptions};
+use netlyap::model::network::{coupling_jacobian, Coupling, Network};
+use netlyap::model::problem::Problem;
+use netlyap::tools::simulate::{simulate, SimOptions};
 
 use crate::common::{netlyap, repo};
 

@@ -3,8 +3,8 @@
 //! for byte, and a wrong method/storage pair is refused before any work.
 
 use netlyap::certify::CertifyOptions;
-use netlyap::neural::{certify_neural, Method, NeuralOptions};
-use netlyap::problem::Problem;
+use netlyap::methods::neural::{certify_neural, Method, NeuralOptions};
+use netlyap::model::problem::Problem;
 use serde_json::Value;
 
 use crate::common::{netlyap, repo};
@@ -117,12 +117,12 @@ fn method_and_storage_must_agree() {
 fn a_neural_level_above_the_face_minimum_is_rejected() {
     // The committed DNL certificate of case I, with c raised 1% above min over the faces of
     // V_i (1-D nodes: the faces are the points ±3·s), is a false claim: (C3) must fail.
-    use netlyap::certificate::Certificate;
-    use netlyap::storage::Storage;
+    use netlyap::certify::certificate::Certificate;
+    use netlyap::sound::storage::Storage;
     let (_, text) = mg3();
     let bytes = std::fs::read(repo("certificates/mg3/dnl.cert.json")).unwrap();
     let cert: Certificate = serde_json::from_slice(&bytes).unwrap();
-    let s = netlyap::exact::parse_rational(&cert.scale).unwrap();
+    let s = netlyap::sound::exact::parse_rational(&cert.scale).unwrap();
     let s: f64 = num_traits::ToPrimitive::to_f64(&s).unwrap();
     let mut vmin = f64::INFINITY;
     for n in &cert.nodes {
@@ -132,7 +132,7 @@ fn a_neural_level_above_the_face_minimum_is_rejected() {
             vmin = vmin.min(v.eval_f64(&[x]));
         }
     }
-    let c: f64 = netlyap::exact::parse_rational(&cert.level)
+    let c: f64 = netlyap::sound::exact::parse_rational(&cert.level)
         .map(|q| num_traits::ToPrimitive::to_f64(&q).unwrap())
         .unwrap();
     assert!(

@@ -2,9 +2,9 @@
 //! are certified (with taylor2 at the origin), known-false ones refuted at a point where G
 //! is provably negative, and limits give an honest Inconclusive.
 
-use netlyap::expr::Pool;
-use netlyap::prover::{prove, prove_all, Entry, Method, ProverOptions, Verdict};
-use netlyap::query::{QBox, Query};
+use netlyap::model::expr::Pool;
+use netlyap::sound::prover::{prove, prove_all, Entry, Method, ProverOptions, Verdict};
+use netlyap::sound::query::{QBox, Query};
 use num_bigint::BigInt;
 use num_rational::BigRational;
 
@@ -172,7 +172,7 @@ fn parallel_proofs_are_deterministic_and_in_input_order() {
 
 #[test]
 fn neural_storage_vanishes_with_its_gradient_at_the_origin_exactly() {
-    use netlyap::storage::Storage;
+    use netlyap::sound::storage::Storage;
     let w1 = vec![
         vec![q(1, 2), q(-3, 4)],
         vec![q(2, 1), q(1, 8)],

@@ -37,7 +37,7 @@ fn certs() -> &'static [Value] {
 /// error with a position, never panics.
 pub fn problem_parser(data: &[u8]) {
     if let Ok(text) = std::str::from_utf8(data) {
-        if let Err(e) = netlyap::problem::Problem::from_str(text, "fuzz.toml") {
+        if let Err(e) = netlyap::model::problem::Problem::from_str(text, "fuzz.toml") {
             assert!(e.line >= 1 && e.col >= 1, "error without a position: {e}");
         }
     }
@@ -48,7 +48,7 @@ pub fn problem_parser(data: &[u8]) {
 /// relative positions of exact points inside them; each of + − × ÷ √ x² must enclose the
 /// exact result.
 pub fn interval_ops(data: &[u8]) {
-    use netlyap::interval::Interval;
+    use netlyap::sound::interval::Interval;
     use num_rational::BigRational;
     let mut buf = [0u8; 48];
     let n = data.len().min(48);

@@ -6,9 +6,9 @@
 use num_rational::BigRational;
 use num_traits::{ToPrimitive, Zero};
 
-use crate::certificate::StorageCert;
-use crate::exact::{format_rational, parse_rational};
-use crate::expr::{Id, Pool};
+use crate::certify::certificate::StorageCert;
+use crate::model::expr::{Id, Pool};
+use crate::sound::exact::{format_rational, parse_rational};
 
 /// A rational matrix, row-major.
 pub type QMat = Vec<Vec<BigRational>>;

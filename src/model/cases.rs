@@ -11,7 +11,7 @@
 
 use std::fmt::Write as _;
 
-use crate::matpower;
+use crate::model::matpower;
 
 /// Names of the built-in cases.
 pub const BUILTIN: [&str; 3] = ["mg3", "mg4", "ieee123"];
@@ -446,9 +446,9 @@ pub fn droop_network(
 }
 
 /// The IEEE 123-node data, embedded.
-pub const IEEE123_CASE: &str = include_str!("../data/ieee123/case_ieee123.m");
+pub const IEEE123_CASE: &str = include_str!("../../data/ieee123/case_ieee123.m");
 /// The paper's droop parameters for case III, embedded.
-pub const IEEE123_DROOP: &str = include_str!("../data/ieee123/droop.toml");
+pub const IEEE123_DROOP: &str = include_str!("../../data/ieee123/droop.toml");
 
 /// The problem text `netlyap import matpower` writes: the case Kron-reduced to the PCC buses
 /// (MATPOWER numbers), with one droop-controlled microgrid per PCC. `cmd` is the command

@@ -1,6 +1,6 @@
 //! The expression engine: a hash-consed expression DAG with simplification, symbolic
 //! derivatives (gradients and Hessians), compiled tapes for fast evaluation over `f64` and
-//! [`crate::interval::Interval`], and exact rational evaluation at the origin.
+//! [`crate::sound::interval::Interval`], and exact rational evaluation at the origin.
 //!
 //! Every expression the tool reasons about (node dynamics, coupling terms, storage
 //! functions, the dissipation inequalities) lives in a [`Pool`]. Nodes are created
@@ -18,7 +18,7 @@ use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::{One, Signed, ToPrimitive, Zero};
 
-use crate::interval::Interval;
+use crate::sound::interval::Interval;
 
 /// Index of a node in a [`Pool`].
 pub type Id = u32;

@@ -11,8 +11,8 @@ use serde::Deserialize;
 use sha2::{Digest, Sha256};
 use toml::Spanned;
 
-use crate::expr::{Id, Pool};
-use crate::parse::{parse_expr, Ast, BinOp, Func, RESERVED};
+use crate::model::expr::{Id, Pool};
+use crate::model::parse::{parse_expr, Ast, BinOp, Func, RESERVED};
 
 /// The `format` string this version reads.
 pub const FORMAT: &str = "netlyap-problem/1";
@@ -454,7 +454,7 @@ impl Problem {
                 ));
             }
             for (k, o) in n.outputs.iter().enumerate() {
-                if *self.pool.op(o.expr) != crate::expr::Op::Var(n.states[k]) {
+                if *self.pool.op(o.expr) != crate::model::expr::Op::Var(n.states[k]) {
                     return Err(format!(
                         "node {}: certification requires y = x, but output {} is not the state {}",
                         n.name, o.name, self.vars[n.states[k] as usize].name

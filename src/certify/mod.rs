@@ -2,6 +2,8 @@
 //! exact rationals, the interval proofs of every condition, the exact network LMI, and the
 //! certificate. The result is re-checked by the independent checker before it is written.
 
+pub mod certificate;
+
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -13,19 +15,19 @@ use num_rational::BigRational;
 use num_traits::{One, Signed, ToPrimitive, Zero};
 use rayon::prelude::*;
 
-use crate::certificate::*;
-use crate::exact::{
+use crate::certify::certificate::*;
+use crate::methods::quadratic::{self, FieldData};
+use crate::methods::sdp::{AffExpr, AffMat, Sdp, SymMat};
+use crate::model::expr::Tape;
+use crate::model::network::{self, Gains};
+use crate::model::problem::Problem;
+use crate::sound::exact::{
     check_positive_definite, format_rational, ldlt_pivots, min_degree_order, round_dyadic,
 };
-use crate::expr::Tape;
-use crate::interval::Interval;
-use crate::network::{self, Gains};
-use crate::problem::Problem;
-use crate::prover::{self, ProverOptions, Verdict};
-use crate::query::{self, node_box, QBox, Query};
-use crate::sdp::{AffExpr, AffMat, Sdp, SymMat};
-use crate::storage::{mat_from_wire, mat_to_wire, QMat, Storage, StorageF64};
-use crate::synth::{self, FieldData};
+use crate::sound::interval::Interval;
+use crate::sound::prover::{self, ProverOptions, Verdict};
+use crate::sound::query::{self, node_box, QBox, Query};
+use crate::sound::storage::{mat_from_wire, mat_to_wire, QMat, Storage, StorageF64};
 
 /// Read the gains K_i from a certificate about `problem` (for `simulate --gains-from`).
 pub fn gains_from_certificate(problem: &Problem, path: &Path) -> Result<Gains, String> {
@@ -330,12 +332,12 @@ pub(crate) fn exact_setup(
                 // The taylor2 design needs no samples.
                 FieldData::new(&f, 0, 0, &[])
             } else {
-                let seed = synth::seed_for(opts.seed, &format!("{} {i} {k}", problem.name));
+                let seed = quadratic::seed_for(opts.seed, &format!("{} {i} {k}", problem.name));
                 FieldData::new(&f, opts.samples, seed, &extra_for(i, k))
             };
             if taylor {
-                let b = synth::box_f64(&f.bx);
-                fd.taylor = synth::taylor_boxes(&f, &synth::orthant_boxes(&b));
+                let b = quadratic::box_f64(&f.bx);
+                fd.taylor = quadratic::taylor_boxes(&f, &quadratic::orthant_boxes(&b));
             }
             fs.push(fd);
         }
@@ -420,7 +422,7 @@ pub(crate) fn make_setup(
                     let mut pp = probe.pool.clone();
                     let neg = pp.neg(probe.g);
                     let tp = Tape::new(&pp, &[neg]);
-                    let bxf = synth::box_f64(&probe.bx);
+                    let bxf = quadratic::box_f64(&probe.bx);
                     let cells = if bxf.len() <= 2 { 24 } else { 6 };
                     let sup = grid_sup(&tp, 0, &bxf, cells).max(0.0);
                     let gamma = dyadic_up(sup.sqrt() * 1.02 + 1e-9, 20);
@@ -453,7 +455,7 @@ pub(crate) fn make_setup(
                         let mut pp = up.pool.clone();
                         let neg = pp.neg(up.g);
                         let t = Tape::new(&pp, &[up.g, neg]);
-                        let bxf = synth::box_f64(&up.bx);
+                        let bxf = quadratic::box_f64(&up.bx);
                         let cells = if bxf.len() <= 2 { 24 } else { 5 };
                         // G = −c for bound 0 (upper query): sup(−G) = sup c; sup(G) = −inf c.
                         let sup_c = grid_sup(&t, 1, &bxf, cells);
@@ -471,7 +473,7 @@ pub(crate) fn make_setup(
             let mut fields = Vec::new();
             for i in 0..n {
                 let f = query::free_input_field(problem, i, &zero_gain(i), &input_boxes[i], scale)?;
-                let seed = synth::seed_for(opts.seed, &format!("{} {i} 0", problem.name));
+                let seed = quadratic::seed_for(opts.seed, &format!("{} {i} 0", problem.name));
                 fields.push(vec![FieldData::new(
                     &f,
                     opts.samples,
@@ -498,7 +500,7 @@ pub(crate) enum Aim {
     /// Largest margin μ: Q − L(P) ⪰ μI at the origin and G(z_s) ≥ μ|z_s|² at samples.
     Margin,
     /// The `taylor2` leaf test on every orthant of every piece's box, with the largest
-    /// margin relative to the piece's Hessian variation ([`synth::add_taylor_design`]);
+    /// margin relative to the piece's Hessian variation ([`quadratic::add_taylor_design`]);
     /// such a design needs only `taylor2` leaves. Exact mode only.
     Taylor,
 }
@@ -518,7 +520,7 @@ pub(crate) fn solve_design(
         .map(|i| sdp.sym_matrix(problem.nodes[i].states.len()))
         .collect();
     for p in &ps {
-        synth::add_storage_bounds(&mut sdp, p, 100.0)?;
+        quadratic::add_storage_bounds(&mut sdp, p, 100.0)?;
     }
     // The taylor2 design bounds the Hessian variation by Σ |P_ab| R_ab: variables
     // t_ab ≥ |P_ab| off the diagonal (P_aa > 0 itself on it).
@@ -551,9 +553,9 @@ pub(crate) fn solve_design(
             let qm = sdp.sym_matrix(dim);
             match aim {
                 Aim::Margin => {
-                    synth::add_dissipation(&mut sdp, fd, ps[i].as_mat(), qm.as_mat(), &mu)?
+                    quadratic::add_dissipation(&mut sdp, fd, ps[i].as_mat(), qm.as_mat(), &mu)?
                 }
-                Aim::Taylor => synth::add_taylor_design(
+                Aim::Taylor => quadratic::add_taylor_design(
                     &mut sdp,
                     &fd.taylor,
                     ps[i].as_mat(),
@@ -634,7 +636,7 @@ pub(crate) fn solve_design(
         .map_err(|e| e.to_string())?;
     sdp.minimize(-mu.clone() - eps.clone() * 0.1)
         .map_err(|e| e.to_string())?;
-    let sol = sdp.solve(&synth::solve_options());
+    let sol = sdp.solve(&quadratic::solve_options());
     if std::env::var_os("NETLYAP_DEBUG").is_some() {
         eprintln!(
             "sdp ({aim:?}) at scale {}: {:?}, mu = {:e}, eps = {:e}",
@@ -1105,7 +1107,7 @@ fn level_candidates(
     for i in 0..n {
         let p = f64m(ex.storage[i].p());
         let pinv = p.clone().try_inverse().ok_or("singular P")?;
-        let bx = synth::box_f64(&node_box(problem, i, scale));
+        let bx = quadratic::box_f64(&node_box(problem, i, scale));
         let vf = ex.storage[i].to_f64();
         for (j, b) in bx.iter().enumerate() {
             for &bound in b {
@@ -1487,10 +1489,14 @@ fn debug_query(q: &Query, v: &Verdict) {
     let hv = t.eval_f64(&vec![0.0; n]);
     let hm = DMatrix::from_row_slice(n, n, &hv);
     let e = hm.clone().symmetric_eigen();
-    eprintln!("    names {:?} box {:?}", q.names, synth::box_f64(&q.bx));
+    eprintln!(
+        "    names {:?} box {:?}",
+        q.names,
+        quadratic::box_f64(&q.bx)
+    );
     eprintln!("    hess(0) eig {:?}", e.eigenvalues.as_slice());
     eprintln!("    hess(0) {}", hm);
-    let half: Vec<f64> = synth::box_f64(&q.bx)
+    let half: Vec<f64> = quadratic::box_f64(&q.bx)
         .iter()
         .map(|[l, h]| (h - l) / 2.0)
         .collect();

@@ -31,18 +31,18 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::certificate::Certificate;
+use crate::certify::certificate::Certificate;
 use crate::certify::{self, CertifyOptions, Exact, Mode, Report, Setup};
-use crate::exact::{parse_rational, round_matrix_dyadic};
-use crate::expr::Tape;
-use crate::learn::{
+use crate::methods::learn::{
     self, AdmmOptions, NeuralStorage, NodeLearner, PieceData, Sample, TrainOptions,
 };
-use crate::problem::Problem;
-use crate::prover::Verdict;
-use crate::query::{self, node_box, Field};
-use crate::storage::{mat_from_wire, Storage, StorageF64};
-use crate::synth;
+use crate::methods::quadratic;
+use crate::model::expr::Tape;
+use crate::model::problem::Problem;
+use crate::sound::exact::{parse_rational, round_matrix_dyadic};
+use crate::sound::prover::Verdict;
+use crate::sound::query::{self, node_box, Field};
+use crate::sound::storage::{mat_from_wire, Storage, StorageF64};
 
 /// The network-LMI margin ε of the Z-update and the fits (the certificate carries ε/2).
 const EPS: f64 = 1e-3;
@@ -431,7 +431,7 @@ fn attempt_inner(
             });
             tp.push(pt);
         }
-        let seed = synth::seed_for(opts.base.seed, &format!("{} neural {i}", problem.name));
+        let seed = quadratic::seed_for(opts.base.seed, &format!("{} neural {i}", problem.name));
         learners.push(NodeLearner {
             pieces,
             n_u: sel.len() - d,
@@ -549,7 +549,7 @@ fn attempt_inner(
         }
         let seeds: Vec<u64> = (0..n)
             .map(|i| {
-                synth::seed_for(
+                quadratic::seed_for(
                     opts.base.seed,
                     &format!("{} retrain {i} {round}", problem.name),
                 )
@@ -619,10 +619,10 @@ pub fn volume_fraction(
         .map(|n| Storage::from_wire(&n.storage).map(|s| s.to_f64()))
         .collect::<Result<_, _>>()?;
     let doms: Vec<Vec<[f64; 2]>> = (0..problem.nodes.len())
-        .map(|i| synth::box_f64(&node_box(problem, i, &one)))
+        .map(|i| quadratic::box_f64(&node_box(problem, i, &one)))
         .collect();
     let boxes: Vec<Vec<[f64; 2]>> = (0..problem.nodes.len())
-        .map(|i| synth::box_f64(&node_box(problem, i, &scale)))
+        .map(|i| quadratic::box_f64(&node_box(problem, i, &scale)))
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(0x766f_6c75_6d65);
     let mut inside = 0usize;
@@ -661,7 +661,7 @@ mod tests {
 
     #[test]
     fn other_modes_are_refused() {
-        let p = Problem::from_str(&crate::cases::builtin("mg3").unwrap(), "mg3").unwrap();
+        let p = Problem::from_str(&crate::model::cases::builtin("mg3").unwrap(), "mg3").unwrap();
         let opts = NeuralOptions {
             base: CertifyOptions {
                 mode: Mode::Linearized,
@@ -676,7 +676,7 @@ mod tests {
     #[test]
     fn piece_tape_gives_the_field_and_its_secondary_jacobian() {
         // mg3 node 0, own piece: f = (−D1 d1 − p1 + v1)/J1 with p1 the own terms; ∂f/∂v1 = 1/J1.
-        let p = Problem::from_str(&crate::cases::builtin("mg3").unwrap(), "mg3").unwrap();
+        let p = Problem::from_str(&crate::model::cases::builtin("mg3").unwrap(), "mg3").unwrap();
         let pieces = certify::exact_pieces(&p, 0);
         let (terms, drift) = &pieces[0];
         let one = BigRational::one();
@@ -706,7 +706,7 @@ mod tests {
     #[test]
     fn volume_of_a_box_filling_level_is_the_box_share() {
         // With c huge, Ω_c is the whole box X = s·D: the fraction is s^n.
-        let p = Problem::from_str(&crate::cases::builtin("mg3").unwrap(), "mg3").unwrap();
+        let p = Problem::from_str(&crate::model::cases::builtin("mg3").unwrap(), "mg3").unwrap();
         let text = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/certificates/mg3/quadratic-linearized.cert.json"

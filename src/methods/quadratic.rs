@@ -10,10 +10,10 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::expr::Tape;
-use crate::interval::Interval;
-use crate::query::{Field, QBox};
-use crate::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
+use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
+use crate::model::expr::Tape;
+use crate::sound::interval::Interval;
+use crate::sound::query::{Field, QBox};
 
 /// A (C2) field with its linearisation and samples, ready for the SDP.
 #[derive(Clone, Debug)]

@@ -2,7 +2,7 @@
 //!
 //! Every figure is written twice, `<stem>.svg` and `<stem>.png` (800×500 pixels), each one
 //! atomically (temporary file in the same directory, fsync, rename; see
-//! [`crate::simulate::write_atomic`]). The two files are independent: if the PNG fails after
+//! [`crate::tools::simulate::write_atomic`]). The two files are independent: if the PNG fails after
 //! the SVG was written, the SVG stays.
 //!
 //! Text in the PNG is rendered with the embedded DejaVu Sans font (`assets/DejaVuSans.ttf`,
@@ -18,7 +18,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
-use crate::simulate::{replace_atomically_with, write_atomic, Trajectory};
+use crate::tools::simulate::{replace_atomically_with, write_atomic, Trajectory};
 
 /// Figure size in pixels (SVG and PNG).
 pub const FIGURE_SIZE: (u32, u32) = (800, 500);
@@ -30,7 +30,7 @@ pub const MAX_LEGEND_ENTRIES: usize = 12;
 const MAX_POINTS_PER_SERIES: usize = 4000;
 
 const FONT: &str = "sans-serif";
-static DEJAVU_SANS: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// Line colours (the "tab10" palette), cycled.
 const PALETTE: [RGBColor; 10] = [
@@ -638,7 +638,7 @@ pub fn plot_region(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::simulate::{simulate, SimOptions};
+    use crate::tools::simulate::{simulate, SimOptions};
     use std::fs;
 
     const PNG_MAGIC: &[u8] = b"\x89PNG\r\n\x1a\n";

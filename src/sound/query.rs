@@ -7,9 +7,9 @@ use std::collections::HashMap;
 use num_rational::BigRational;
 use num_traits::Zero;
 
-use crate::expr::{Id, Pool};
-use crate::problem::{Problem, VarKind};
-use crate::storage::{QMat, Storage};
+use crate::model::expr::{Id, Pool};
+use crate::model::problem::{Problem, VarKind};
+use crate::sound::storage::{QMat, Storage};
 
 /// A box of exact bounds.
 pub type QBox = Vec<[BigRational; 2]>;
@@ -199,7 +199,7 @@ impl Field {
             .into_iter()
             .map(|(fj, k)| pool.deriv(fj, k))
             .collect();
-        let v = crate::expr::Tape::new(&pool, &ids).eval_f64(&vec![0.0; n]);
+        let v = crate::model::expr::Tape::new(&pool, &ids).eval_f64(&vec![0.0; n]);
         v.chunks(n).map(|c| c.to_vec()).collect()
     }
 

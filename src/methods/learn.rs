@@ -53,7 +53,7 @@
 //! ∇V·F = 2xᵀH̃Az + O(|z|³) = zᵀ(E_xᵀH̃A + AᵀH̃E_x)z + O(|z|³), so
 //! G(z) = zᵀ(Q − L)z + O(|z|³), L = E_xᵀH̃A + AᵀH̃E_x, and ∇²G(0) = 2(Q − L). The prover's
 //! `taylor2` leaf at the origin needs Q − L ≻ 0 (design §4); the learner asks Q − L ⪰ μI.
-//! (This is `synth::add_dissipation`'s L(P) with P replaced by H̃.)
+//! (This is `quadratic::add_dissipation`'s L(P) with P replaced by H̃.)
 //!
 //! # ADMM (paper eq. RZS-update)
 //!
@@ -74,9 +74,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::exact::{round_matrix_dyadic, round_symmetric_dyadic};
-use crate::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
-use crate::storage::Storage;
+use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
+use crate::sound::exact::{round_matrix_dyadic, round_symmetric_dyadic};
+use crate::sound::storage::Storage;
 
 // ---------------------------------------------------------------------------------------
 // The network

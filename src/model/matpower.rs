@@ -55,7 +55,7 @@ const SYMMETRY_TOL: f64 = 1e-12;
 
 /// The balanced IEEE 123-node feeder case (Bolognani & Zampieri), embedded byte for byte from
 /// `data/ieee123/case_ieee123.m`; provenance in `data/ieee123/SOURCE.md`.
-pub const IEEE123_CASE_M: &str = include_str!("../data/ieee123/case_ieee123.m");
+pub const IEEE123_CASE_M: &str = include_str!("../../data/ieee123/case_ieee123.m");
 
 /// Everything that can go wrong in this module.
 #[derive(Debug, Clone, PartialEq)]

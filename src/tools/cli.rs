@@ -7,11 +7,11 @@ use std::path::Path;
 
 use nalgebra::DMatrix;
 
-use crate::cases;
-use crate::matpower;
-use crate::network::{self, Coupling, Network};
-use crate::problem::Problem;
-use crate::simulate::{self, SimOptions};
+use crate::model::cases;
+use crate::model::matpower;
+use crate::model::network::{self, Coupling, Network};
+use crate::model::problem::Problem;
+use crate::tools::simulate::{self, SimOptions};
 
 /// A failed command: exit code and one-line message.
 #[derive(Debug)]
@@ -39,8 +39,8 @@ impl CliError {
     }
 }
 
-impl From<crate::problem::ProblemError> for CliError {
-    fn from(e: crate::problem::ProblemError) -> Self {
+impl From<crate::model::problem::ProblemError> for CliError {
+    fn from(e: crate::model::problem::ProblemError) -> Self {
         CliError::input(e.to_string())
     }
 }
@@ -140,7 +140,7 @@ pub fn import_matpower(
             .collect(),
     };
     for b in [boxes.0, boxes.1] {
-        crate::exact::parse_rational(b)
+        crate::sound::exact::parse_rational(b)
             .map_err(|e| CliError::input(format!("box half-width `{b}`: {e}")))?;
     }
     let mut cmd = format!("netlyap import matpower {file} --pcc {}", pcc.join(" "));
@@ -354,8 +354,13 @@ pub fn simulate(
         }
     }
     if let Some(stem) = plot {
-        crate::plot::plot_trajectories(stem, &format!("{}: simulation", p.name), &net.names, &traj)
-            .map_err(|e| CliError::failed(format!("cannot plot: {e}")))?;
+        crate::tools::plot::plot_trajectories(
+            stem,
+            &format!("{}: simulation", p.name),
+            &net.names,
+            &traj,
+        )
+        .map_err(|e| CliError::failed(format!("cannot plot: {e}")))?;
     }
     Ok(())
 }
@@ -384,10 +389,10 @@ pub struct CertifyArgs {
 }
 
 /// The method of a run: quadratic (`None`) or a neural one.
-fn parse_method(a: &CertifyArgs) -> Result<Option<crate::neural::Method>, CliError> {
+fn parse_method(a: &CertifyArgs) -> Result<Option<crate::methods::neural::Method>, CliError> {
     let method = match a.method.as_str() {
         "quadratic" => None,
-        m => Some(crate::neural::Method::parse(m).ok_or_else(|| {
+        m => Some(crate::methods::neural::Method::parse(m).ok_or_else(|| {
             CliError::input(format!("--method {m}: expected quadratic, dnl or dncl"))
         })?),
     };
@@ -406,21 +411,21 @@ fn parse_method(a: &CertifyArgs) -> Result<Option<crate::neural::Method>, CliErr
 /// One certification run with any method: the certificate, the common report and, for the
 /// neural methods, their report.
 type Run = (
-    crate::certificate::Certificate,
+    crate::certify::certificate::Certificate,
     crate::certify::Report,
-    Option<crate::neural::NeuralReport>,
+    Option<crate::methods::neural::NeuralReport>,
 );
 
 fn run_method(
     p: &Problem,
-    method: Option<crate::neural::Method>,
+    method: Option<crate::methods::neural::Method>,
     base: crate::certify::CertifyOptions,
     a: &CertifyArgs,
 ) -> Result<Run, String> {
     match method {
         None => crate::certify::certify_quadratic(p, &base).map(|(c, r)| (c, r, None)),
         Some(m) => {
-            let opts = crate::neural::NeuralOptions {
+            let opts = crate::methods::neural::NeuralOptions {
                 base,
                 hidden: a.hidden,
                 outputs: a.outputs,
@@ -431,7 +436,7 @@ fn run_method(
                 admm_iters: a.admm_iters,
                 ..Default::default()
             };
-            crate::neural::certify_neural(p, &opts, m)
+            crate::methods::neural::certify_neural(p, &opts, m)
                 .map(|(c, nr)| (c, nr.report.clone(), Some(nr)))
         }
     }
@@ -440,14 +445,14 @@ fn run_method(
 /// The summary lines of a neural run.
 fn neural_summary(
     p: &Problem,
-    cert: &crate::certificate::Certificate,
-    nr: &crate::neural::NeuralReport,
+    cert: &crate::certify::certificate::Certificate,
+    nr: &crate::methods::neural::NeuralReport,
 ) -> String {
-    let vol = crate::neural::volume_fraction(p, cert, 200_000).unwrap_or(f64::NAN);
+    let vol = crate::methods::neural::volume_fraction(p, cert, 200_000).unwrap_or(f64::NAN);
     let qvol = nr
         .quadratic_cert
         .as_ref()
-        .and_then(|q| crate::neural::volume_fraction(p, q, 200_000).ok())
+        .and_then(|q| crate::methods::neural::volume_fraction(p, q, 200_000).ok())
         .unwrap_or(f64::NAN);
     let q = &nr.quadratic;
     format!(
@@ -545,7 +550,7 @@ type BenchOk = (
     f64,
     usize,
     f64,
-    Option<crate::neural::NeuralReport>,
+    Option<crate::methods::neural::NeuralReport>,
 );
 
 /// Four significant digits, in scientific notation below 0.01.
@@ -614,7 +619,7 @@ pub fn bench(cases: &[String], modes: &[String], methods: &[String], output: Opt
                             v.stderr().trim()
                         ));
                     }
-                    let vol = crate::neural::volume_fraction(&p, &cert, 200_000)?;
+                    let vol = crate::methods::neural::volume_fraction(&p, &cert, 200_000)?;
                     Ok((rep, total, tc, json.len(), vol, nr))
                 });
                 rows.push(BenchRow {
@@ -672,7 +677,7 @@ pub fn bench(cases: &[String], modes: &[String], methods: &[String], output: Opt
 /// only; the claim itself is the checker's).
 struct Region {
     label: String,
-    storages: Vec<crate::storage::StorageF64>,
+    storages: Vec<crate::sound::storage::StorageF64>,
     boxes: Vec<Vec<[f64; 2]>>,
     level: f64,
 }
@@ -682,10 +687,10 @@ impl Region {
         let f = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|e| CliError::input(format!("{f}: cannot read: {e}")))?;
-        let cert: crate::certificate::Certificate = serde_json::from_str(&text)
+        let cert: crate::certify::certificate::Certificate = serde_json::from_str(&text)
             .map_err(|e| CliError::input(format!("{f}:{}:{}: {e}", e.line(), e.column())))?;
         let num = |s: &str| -> Result<f64, CliError> {
-            crate::exact::parse_rational(s)
+            crate::sound::exact::parse_rational(s)
                 .map(|q| num_traits::ToPrimitive::to_f64(&q).unwrap_or(f64::NAN))
                 .map_err(|e| CliError::input(format!("{f}: {e}")))
         };
@@ -695,7 +700,7 @@ impl Region {
             .nodes
             .iter()
             .map(|n| {
-                crate::storage::Storage::from_wire(&n.storage)
+                crate::sound::storage::Storage::from_wire(&n.storage)
                     .map(|s| s.to_f64())
                     .map_err(|e| CliError::input(format!("{f}: {e}")))
             })
@@ -808,7 +813,7 @@ pub fn region(
                 .collect()
         })
         .collect();
-    let grid = crate::plot::RegionGrid {
+    let grid = crate::tools::plot::RegionGrid {
         x: xs,
         y: ys,
         inside,
@@ -862,7 +867,7 @@ pub fn region(
         "{}: certified region, projection on ({xname}, {yname}), other states 0",
         p.name
     );
-    crate::plot::plot_region(stem, &title, xname, yname, &grid, outline, &contours)
+    crate::tools::plot::plot_region(stem, &title, xname, yname, &grid, outline, &contours)
         .map_err(|e| CliError::failed(format!("cannot plot: {e}")))?;
     eprintln!("wrote {}.svg and {}.png", stem.display(), stem.display());
     Ok(())

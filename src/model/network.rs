@@ -6,8 +6,8 @@ use std::collections::HashMap;
 
 use nalgebra::DMatrix;
 
-use crate::expr::{Id, Pool, Tape};
-use crate::problem::{Problem, VarKind};
+use crate::model::expr::{Id, Pool, Tape};
+use crate::model::problem::{Problem, VarKind};
 
 /// How the primary inputs are formed.
 #[derive(Clone, Debug)]

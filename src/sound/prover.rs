@@ -10,10 +10,10 @@ use num_rational::BigRational;
 use num_traits::{Signed, ToPrimitive, Zero};
 use rayon::prelude::*;
 
-use crate::exact::{check_positive_definite, format_rational};
-use crate::expr::{Id, Tape};
-use crate::interval::Interval;
-use crate::query::{QBox, Query};
+use crate::model::expr::{Id, Tape};
+use crate::sound::exact::{check_positive_definite, format_rational};
+use crate::sound::interval::Interval;
+use crate::sound::query::{QBox, Query};
 
 /// A leaf proof method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,0 +1,6 @@
+//! Candidate design.
+
+pub mod learn;
+pub mod neural;
+pub mod quadratic;
+pub mod sdp;

@@ -1,0 +1,8 @@
+//! The model: problem files, expressions, built-in cases, MATPOWER import, network assembly.
+
+pub mod cases;
+pub mod expr;
+pub mod matpower;
+pub mod network;
+pub mod parse;
+pub mod problem;
