@@ -207,13 +207,13 @@ fn main() -> ExitCode {
             y,
             grid,
             output,
-        } => cli::region(&problem, &certs, &x, &y, grid, &output),
+        } => netlyap::tools::region::region(&problem, &certs, &x, &y, grid, &output),
         Cmd::Bench {
             cases,
             modes,
             methods,
             output,
-        } => cli::bench(&cases, &modes, &methods, output.as_deref()),
+        } => netlyap::tools::bench::bench(&cases, &modes, &methods, output.as_deref()),
         Cmd::Certify {
             problem,
             method,

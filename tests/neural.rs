@@ -2,26 +2,28 @@
 //! certificate has the neural form, is VALID in the independent checker, is reproduced byte
 //! for byte, and a wrong method/storage pair is refused before any work.
 
-use netlyap::certify::CertifyOptions;
-use netlyap::methods::neural::{certify_neural, Method, NeuralOptions};
+use netlyap::certify::{self, Certified, CertifyOptions};
+use netlyap::methods::neural::{Kind, Neural};
 use netlyap::model::problem::Problem;
 use serde_json::Value;
 
 use crate::common::{netlyap, repo};
 
-fn small(seed: u64) -> NeuralOptions {
-    NeuralOptions {
-        base: CertifyOptions {
-            seed,
-            ..CertifyOptions::default()
-        },
+/// A small budget of `kind` on `p` with `seed`.
+fn small(p: &Problem, kind: Kind, seed: u64) -> Certified {
+    let m = Neural {
         samples: 300,
         epochs: 30,
         admm_iters: 3,
         rounds: 2,
         grow_steps: 0,
-        ..NeuralOptions::default()
-    }
+        ..Neural::new(kind)
+    };
+    let opts = CertifyOptions {
+        seed,
+        ..CertifyOptions::default()
+    };
+    certify::run(p, &m, &opts).expect("certified")
 }
 
 fn mg3() -> (Problem, Vec<u8>) {
@@ -33,8 +35,8 @@ fn mg3() -> (Problem, Vec<u8>) {
 #[test]
 fn dnl_certificate_of_case_one_is_neural_valid_and_reproducible() {
     let (p, text) = mg3();
-    let (cert, rep) = certify_neural(&p, &small(7), Method::Dnl).expect("certified");
-    let json = cert.to_json();
+    let c = small(&p, Kind::Dnl, 7);
+    let json = c.cert.to_json();
     let v = netlyap_check::check_bytes("mg3", &text, "dnl", json.as_bytes());
     assert_eq!(v.exit_code(), 0, "{}{}", v.stdout(), v.stderr());
     let doc: Value = serde_json::from_str(&json).unwrap();
@@ -58,18 +60,19 @@ fn dnl_certificate_of_case_one_is_neural_valid_and_reproducible() {
             .all(|x| x == "0"));
     }
     // At least the quadratic warm start's region: same or larger box scale.
-    assert!(rep.report.scale >= rep.quadratic.scale, "{rep:?}");
-    assert!(rep.report.level > 0.0 && rep.admm_iters >= 1);
+    let warm = c.warm.as_ref().expect("the quadratic warm start");
+    assert_eq!(warm.cert.meta["method"], "quadratic");
+    assert!(c.report.scale >= warm.report.scale, "{:?}", c.report);
+    assert!(c.report.level > 0.0 && c.report.design["admm_iterations"].as_u64() >= Some(1));
     // The same problem and seed give the same bytes.
-    let (again, _) = certify_neural(&p, &small(7), Method::Dnl).unwrap();
-    assert_eq!(again.to_json(), json);
+    let again = small(&p, Kind::Dnl, 7);
+    assert_eq!(again.cert.to_json(), json);
 }
 
 #[test]
 fn dncl_certificate_of_case_one_is_valid_and_carries_its_gains() {
     let (p, text) = mg3();
-    let (cert, _) = certify_neural(&p, &small(3), Method::Dncl).expect("certified");
-    let json = cert.to_json();
+    let json = small(&p, Kind::Dncl, 3).cert.to_json();
     let v = netlyap_check::check_bytes("mg3", &text, "dncl", json.as_bytes());
     assert_eq!(v.exit_code(), 0, "{}{}", v.stdout(), v.stderr());
     let doc: Value = serde_json::from_str(&json).unwrap();
@@ -126,7 +129,7 @@ fn a_neural_level_above_the_face_minimum_is_rejected() {
     let s: f64 = num_traits::ToPrimitive::to_f64(&s).unwrap();
     let mut vmin = f64::INFINITY;
     for n in &cert.nodes {
-        let v = Storage::from_wire(&n.storage).unwrap();
+        let v = n.storage.to_storage().unwrap();
         assert!(matches!(v, Storage::Neural { .. }));
         for x in [-3.0 * s, 3.0 * s] {
             vmin = vmin.min(v.eval_f64(&[x]));

@@ -5,6 +5,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::sound::exact::{format_rational, parse_rational};
+use crate::sound::storage::{QMat, Storage};
+
 /// Current certificate format version.
 pub const FORMAT_VERSION: u32 = 1;
 
@@ -189,5 +192,52 @@ impl Certificate {
             serde_json::to_string_pretty(self).expect("certificate serialisation cannot fail");
         s.push('\n');
         s
+    }
+}
+
+/// Matrix to wire strings.
+pub fn mat_to_wire(m: &QMat) -> WireMatrix {
+    m.iter()
+        .map(|r| r.iter().map(format_rational).collect())
+        .collect()
+}
+
+/// Wire strings to a matrix.
+pub fn mat_from_wire(m: &[Vec<String>]) -> Result<QMat, String> {
+    m.iter()
+        .map(|r| {
+            r.iter()
+                .map(|s| parse_rational(s).map_err(|e| format!("`{s}`: {e}")))
+                .collect()
+        })
+        .collect()
+}
+
+impl From<&Storage> for StorageCert {
+    fn from(s: &Storage) -> StorageCert {
+        match s {
+            Storage::Quadratic { p } => StorageCert::Quadratic { p: mat_to_wire(p) },
+            Storage::Neural { w1, w2, p } => StorageCert::Neural {
+                w1: mat_to_wire(w1),
+                w2: mat_to_wire(w2),
+                p: mat_to_wire(p),
+            },
+        }
+    }
+}
+
+impl StorageCert {
+    /// The storage function it writes.
+    pub fn to_storage(&self) -> Result<Storage, String> {
+        Ok(match self {
+            StorageCert::Quadratic { p } => Storage::Quadratic {
+                p: mat_from_wire(p)?,
+            },
+            StorageCert::Neural { w1, w2, p } => Storage::Neural {
+                w1: mat_from_wire(w1)?,
+                w2: mat_from_wire(w2)?,
+                p: mat_from_wire(p)?,
+            },
+        })
     }
 }

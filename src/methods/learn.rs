@@ -1071,7 +1071,7 @@ fn lmi_slack(phi: &AffMat, eps: f64) -> AffMat {
 
 /// Φ(Z) = Σ_i T_iᵀZ_iT_i for constant maps T_i = [M_i; E_i] from y to [u_i; x_i] (rows
 /// [u_i; x_i], columns y): in exact mode T_i is the 0/1 selection of [x_{N(i)}; x_i]
-/// ([`selection_map`]); in linearized mode the rows of M for node i over E_i.
+/// ([`crate::certify::target::selection_map`]); in linearized mode the rows of M for node i over E_i.
 ///
 /// # Panics
 /// The returned closure panics if a Z_i does not have T_i's row count.
@@ -1089,12 +1089,6 @@ pub fn congruence_phi(maps: Vec<DMatrix<f64>>) -> impl Fn(&[AffMat]) -> AffMat {
         }
         acc
     }
-}
-
-/// The 0/1 map T with `T[a][sel[a]]` = 1 (rows: the node's coordinates, columns: y of
-/// size ny); `sel` lists the global y positions of [u_i; x_i].
-pub fn selection_map(sel: &[usize], ny: usize) -> DMatrix<f64> {
-    DMatrix::from_fn(sel.len(), ny, |a, c| if sel[a] == c { 1.0 } else { 0.0 })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1470,6 +1464,7 @@ pub fn joint_fit(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::certify::target::selection_map;
     use num_dual::{Dual64, DualNum, HyperDual64};
     use proptest::prelude::*;
     use rand::Rng;

@@ -1,32 +1,29 @@
-//! Synthesis of quadratic storage functions and supply rates (untrusted): one SDP over the
-//! per-node dissipation inequalities — linearised at the origin with a margin, and sampled
-//! on the target box with the true nonlinear field — jointly with the network LMI.
+//! The quadratic method (`--method quadratic`): storage functions V_i = xᵀP_i x and supply
+//! rates from one SDP over the per-node dissipation inequalities — linearised at the origin
+//! with a margin, and sampled on the target box with the true nonlinear field — jointly with
+//! the network LMI. Per target it proposes up to three such *margin* designs (the later ones
+//! with the counterexamples of the earlier ones among the samples); in exact mode, when they
+//! fail or hit a search limit of the prover, one *taylor2-aimed* design: every piece must
+//! pass the `taylor2` leaf test on each orthant of its box, with the largest margin relative
+//! to its Hessian variation (it certifies small boxes of stiff networks such as IEEE 123).
 //!
 //! For V_i = xᵀP_i x and a (C2) field F(z), the query G(z) = zᵀQz − 2xᵀP_i F(z) is linear in
 //! (P_i, Q) at every fixed z, so sampled constraints G(z_s) ≥ μ|z_s|² are linear; at the
 //! origin G ≈ zᵀ(Q − L(P_i))z with L(P) = E_xᵀPA + AᵀPE_x, A = ∂F/∂z(0).
 
 use nalgebra::DMatrix;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use num_traits::ToPrimitive;
 
+use crate::certify::method::{
+    AfterLimit, Candidate, DesignLog, Feedback, Method, SearchPlan, Session, StorageForm,
+};
+use crate::certify::target::{FieldData, Target};
+use crate::certify::{Certified, Mode};
 use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
 use crate::model::expr::Tape;
 use crate::sound::interval::Interval;
-use crate::sound::query::{Field, QBox};
-
-/// A (C2) field with its linearisation and samples, ready for the SDP.
-#[derive(Clone, Debug)]
-pub struct FieldData {
-    /// ∂F/∂z(0): rows states, columns coordinates.
-    pub jac: DMatrix<f64>,
-    /// Positions of the node's states among the coordinates.
-    pub x_pos: Vec<usize>,
-    /// Sample points z_s and F(z_s).
-    pub samples: Vec<(Vec<f64>, Vec<f64>)>,
-    /// Hessian data for a design aimed at `taylor2` leaves (empty unless requested).
-    pub taylor: Vec<TaylorBox>,
-}
+use crate::sound::query::{box_f64, Field};
+use crate::sound::storage::qmat_f64;
 
 /// The Hessian of the Lie-derivative part of a (C2) query over one box, split by the
 /// entries of P: with g_ab(z) = 2(x_a F_b + x_b F_a) (a < b) and g_aa = 2x_a F_a, the query
@@ -197,74 +194,6 @@ pub fn add_taylor_design(
     Ok(())
 }
 
-/// Box bounds as f64.
-pub fn box_f64(bx: &QBox) -> Vec<[f64; 2]> {
-    use num_traits::ToPrimitive;
-    bx.iter()
-        .map(|[l, h]| [l.to_f64().unwrap_or(0.0), h.to_f64().unwrap_or(0.0)])
-        .collect()
-}
-
-impl FieldData {
-    /// Linearise `field` and sample it: `n_random` uniform points plus the box's corners
-    /// (when few) and the centres of its faces, all deterministic in `seed`.
-    pub fn new(field: &Field, n_random: usize, seed: u64, extra: &[Vec<f64>]) -> FieldData {
-        let n = field.dim();
-        let jv = field.jacobian_at_origin();
-        let jac = DMatrix::from_fn(field.f.len(), n, |r, c| jv[r][c]);
-        let x_pos = field.x_vars.iter().map(|&k| k as usize).collect();
-        let b = box_f64(&field.bx);
-        let mut pts: Vec<Vec<f64>> = Vec::new();
-        if n <= 6 {
-            for mask in 0..(1usize << n) {
-                pts.push(
-                    (0..n)
-                        .map(|j| if mask >> j & 1 == 1 { b[j][1] } else { b[j][0] })
-                        .collect(),
-                );
-            }
-        }
-        for j in 0..n {
-            for side in 0..2 {
-                let mut p = vec![0.0; n];
-                p[j] = b[j][side];
-                pts.push(p);
-            }
-        }
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        for _ in 0..n_random {
-            pts.push(
-                (0..n)
-                    .map(|j| {
-                        if b[j][0] < b[j][1] {
-                            rng.gen_range(b[j][0]..=b[j][1])
-                        } else {
-                            b[j][0]
-                        }
-                    })
-                    .collect(),
-            );
-        }
-        pts.extend(extra.iter().cloned());
-        let tape = Tape::new(&field.pool, &field.f);
-        let samples = pts
-            .into_iter()
-            .filter(|z| z.iter().any(|v| *v != 0.0))
-            .map(|z| {
-                let f = tape.eval_f64(&z);
-                (z, f)
-            })
-            .filter(|(_, f)| f.iter().all(|v| v.is_finite()))
-            .collect();
-        FieldData {
-            jac,
-            x_pos,
-            samples,
-            taylor: Vec::new(),
-        }
-    }
-}
-
 /// The (C2) inequality of one field inside an SDP: Q − L(P) ⪰ μI and the sampled
 /// G(z_s) ≥ μ|z_s|².
 pub fn add_dissipation(
@@ -355,12 +284,413 @@ pub fn sym(m: &DMatrix<f64>) -> DMatrix<f64> {
     (m + m.transpose()) * 0.5
 }
 
-/// A deterministic jitter-free helper: the `k`-th sample seed for a label.
-pub fn seed_for(base: u64, label: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325 ^ base;
-    for b in label.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
+/// A float design of one SDP.
+#[derive(Clone, Debug)]
+pub struct Design {
+    /// P_i per node.
+    pub p: Vec<DMatrix<f64>>,
+    /// Per node: Q_p per piece (exact mode), or the one R_i.
+    pub q: Vec<Vec<DMatrix<f64>>>,
+    /// Bounded mode: τ_k.
+    pub tau: Vec<f64>,
+    /// The network-LMI margin ε.
+    pub eps: f64,
+    /// The design margin μ (the SDP's objective).
+    pub mu: f64,
+}
+
+/// What the design SDP aims for.
+#[derive(Clone, Copy, Debug)]
+pub enum Aim<'a> {
+    /// Largest margin μ: Q − L(P) ⪰ μI at the origin and G(z_s) ≥ μ|z_s|² at the samples.
+    Margin,
+    /// The `taylor2` leaf test on every orthant of every piece's box (the boxes' Hessian
+    /// data per node and piece, [`taylor_boxes`]), with the largest margin relative to the
+    /// piece's Hessian variation ([`add_taylor_design`]). Exact mode only.
+    Taylor(&'a [Vec<Vec<TaylorBox>>]),
+}
+
+/// The taylor2 design data of a target: per node, per piece, the orthants of its box.
+pub fn taylor_data(t: &Target) -> Vec<Vec<Vec<TaylorBox>>> {
+    t.nodes
+        .iter()
+        .map(|n| {
+            n.pieces
+                .iter()
+                .map(|p| taylor_boxes(&p.field, &orthant_boxes(&box_f64(&p.field.bx))))
+                .collect()
+        })
+        .collect()
+}
+
+/// Solve the design SDP of `t`: storage matrices I ⪯ P_i ⪯ 100I, the per-piece (or per-node)
+/// dissipation constraints by `aim`, and the network LMI −Φ − εI ⪰ 0 (bounded mode: the
+/// S-procedure matrix), maximising μ + ε/10 with 10⁻³ ≤ ε ≤ 1. `None` if the solver does not
+/// report a solution.
+pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
+    let problem = t.problem;
+    let n = problem.nodes.len();
+    let ny = problem.n_outputs();
+    let mut sdp = Sdp::new();
+    let mu = AffExpr::from(sdp.var());
+    let eps_v = sdp.var();
+    let eps = AffExpr::from(eps_v);
+    let ps: Vec<SymMat> = (0..n)
+        .map(|i| sdp.sym_matrix(problem.nodes[i].states.len()))
+        .collect();
+    for p in &ps {
+        add_storage_bounds(&mut sdp, p, 100.0)?;
     }
-    h
+    // The taylor2 design bounds the Hessian variation by Σ |P_ab| R_ab: variables
+    // t_ab ≥ |P_ab| off the diagonal (P_aa > 0 itself on it).
+    let mut abs_ps = Vec::new();
+    if let Aim::Taylor(_) = aim {
+        for p in &ps {
+            let d = p.n();
+            let mut a = AffMat::zeros(d, d);
+            for r in 0..d {
+                a.set(r, r, p.as_mat()[(r, r)].clone());
+                for c in r + 1..d {
+                    let tv = AffExpr::from(sdp.var());
+                    let prc = p.as_mat()[(r, c)].clone();
+                    sdp.nonneg(tv.clone() - prc.clone())
+                        .map_err(|e| e.to_string())?;
+                    sdp.nonneg(tv.clone() + prc).map_err(|e| e.to_string())?;
+                    a.set(r, c, tv.clone());
+                    a.set(c, r, tv);
+                }
+            }
+            abs_ps.push(a);
+        }
+    }
+    let mut qs: Vec<Vec<SymMat>> = Vec::new();
+    let mut phi = AffMat::zeros(ny, ny);
+    for i in 0..n {
+        let mut qi = Vec::new();
+        for (k, piece) in t.nodes[i].pieces.iter().enumerate() {
+            let dim = piece.field.dim();
+            let qm = sdp.sym_matrix(dim);
+            match aim {
+                Aim::Margin => {
+                    add_dissipation(&mut sdp, &piece.data, ps[i].as_mat(), qm.as_mat(), &mu)?
+                }
+                Aim::Taylor(tb) => add_taylor_design(
+                    &mut sdp,
+                    &tb[i][k],
+                    ps[i].as_mat(),
+                    &abs_ps[i],
+                    qm.as_mat(),
+                    &mu,
+                )?,
+            }
+            if t.mode == Mode::Exact {
+                let sel = &piece.sel;
+                for a in 0..dim {
+                    for b in 0..dim {
+                        let v = phi[(sel[a], sel[b])].clone() + qm[(a, b)].clone();
+                        phi.set(sel[a], sel[b], v);
+                    }
+                }
+            }
+            qi.push(qm);
+        }
+        qs.push(qi);
+    }
+    let mut taus = Vec::new();
+    match t.mode {
+        Mode::Exact => {
+            let mut a = -phi;
+            for j in 0..ny {
+                let v = a[(j, j)].clone() - eps.clone();
+                a.set(j, j, v);
+            }
+            sdp.psd(&a).map_err(|e| e.to_string())?;
+        }
+        Mode::Linearized | Mode::Bounded => {
+            let mut phi = AffMat::zeros(ny, ny);
+            for i in 0..n {
+                let c = qs[i][0]
+                    .as_mat()
+                    .congruence(&t.maps[i])
+                    .map_err(|e| e.to_string())?;
+                phi = phi.try_add(&c).map_err(|e| e.to_string())?;
+            }
+            if t.mode == Mode::Linearized {
+                let mut a = -phi;
+                for j in 0..ny {
+                    let v = a[(j, j)].clone() - eps.clone();
+                    a.set(j, j, v);
+                }
+                sdp.psd(&a).map_err(|e| e.to_string())?;
+            } else {
+                let kt = problem.couplings.len();
+                let tau: Vec<_> = (0..kt).map(|_| sdp.var()).collect();
+                for &tv in &tau {
+                    sdp.nonneg(AffExpr::from(tv)).map_err(|e| e.to_string())?;
+                }
+                let l = bounded_lmi(
+                    t,
+                    &qs.iter().map(|v| v[0].as_mat().clone()).collect::<Vec<_>>(),
+                    &phi,
+                    &tau.iter().map(|&tv| AffExpr::from(tv)).collect::<Vec<_>>(),
+                    &eps,
+                )?;
+                let mut a = -l;
+                let dim = a.nrows();
+                for j in 0..dim {
+                    let v = a[(j, j)].clone() - AffExpr::constant(1e-7);
+                    a.set(j, j, v);
+                }
+                sdp.psd(&a).map_err(|e| e.to_string())?;
+                taus = tau;
+            }
+        }
+    }
+    sdp.nonneg(eps.clone() - AffExpr::constant(1e-3))
+        .map_err(|e| e.to_string())?;
+    sdp.nonneg(AffExpr::constant(1.0) - eps.clone())
+        .map_err(|e| e.to_string())?;
+    sdp.minimize(-mu.clone() - eps.clone() * 0.1)
+        .map_err(|e| e.to_string())?;
+    let sol = sdp.solve(&solve_options());
+    if std::env::var_os("NETLYAP_DEBUG").is_some() {
+        eprintln!(
+            "sdp ({}) at scale {}: {:?}, mu = {:e}, eps = {:e}",
+            if matches!(aim, Aim::Margin) {
+                "margin"
+            } else {
+                "taylor2"
+            },
+            t.scale,
+            sol.status,
+            sol.value(&mu),
+            sol.value(&eps)
+        );
+    }
+    if !sol.status.is_solved() {
+        return Ok(None);
+    }
+    Ok(Some(Design {
+        p: ps.iter().map(|p| sol.matrix(p.as_mat())).collect(),
+        q: qs
+            .iter()
+            .map(|v| v.iter().map(|m| sol.matrix(m.as_mat())).collect())
+            .collect(),
+        tau: taus
+            .iter()
+            .map(|&tv| sol.value(&AffExpr::from(tv)).max(0.0))
+            .collect(),
+        eps: sol.value(&eps),
+        mu: sol.value(&mu),
+    }))
+}
+
+/// The bounded-mode S-procedure matrix L(R, τ, ε) (certificates/README.md) as an affine
+/// matrix.
+fn bounded_lmi(
+    t: &Target,
+    r: &[AffMat],
+    phi: &AffMat,
+    tau: &[AffExpr],
+    eps: &AffExpr,
+) -> Result<AffMat, String> {
+    let problem = t.problem;
+    let (nu, ny, kt) = (
+        problem.n_inputs(),
+        problem.n_outputs(),
+        problem.couplings.len(),
+    );
+    let m = qmat_f64(t.m.as_ref().ok_or("bounded target without M")?);
+    let mut r11 = AffMat::zeros(nu, nu);
+    let mut r12 = AffMat::zeros(nu, ny);
+    for (i, node) in problem.nodes.iter().enumerate() {
+        let (ni, d) = (node.inputs.len(), node.states.len());
+        let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
+        for a in 0..ni {
+            for b in 0..ni {
+                r11.set(ro + a, ro + b, r[i][(a, b)].clone());
+            }
+            for b in 0..d {
+                r12.set(ro + a, yo + b, r[i][(a, ni + b)].clone());
+            }
+        }
+    }
+    let bm = DMatrix::from_fn(nu, kt, |row, k| {
+        let c = &problem.couplings[k];
+        if problem.input_offset(c.feeds.0) + c.feeds.1 == row {
+            1.0
+        } else {
+            0.0
+        }
+    });
+    let mut tl = phi.clone();
+    for j in 0..ny {
+        let v = tl[(j, j)].clone() + eps.clone();
+        tl.set(j, j, v);
+    }
+    for (k, c) in problem.couplings.iter().enumerate() {
+        let g2 = t.bounds[k].gamma.to_f64().unwrap_or(0.0).powi(2);
+        for a in &c.args {
+            let col = problem.output_offset(a.output.0) + a.output.1;
+            let v = tl[(col, col)].clone() + tau[k].clone() * g2;
+            tl.set(col, col, v);
+        }
+    }
+    let rm = r11
+        .postmul(&m)
+        .map_err(|e| e.to_string())?
+        .try_add(&r12)
+        .map_err(|e| e.to_string())?;
+    let tr = rm.transpose().postmul(&bm).map_err(|e| e.to_string())?;
+    let mut br = r11.congruence(&bm).map_err(|e| e.to_string())?;
+    for k in 0..kt {
+        let v = br[(k, k)].clone() - tau[k].clone();
+        br.set(k, k, v);
+    }
+    AffMat::blocks(&[vec![tl, tr.clone()], vec![tr.transpose(), br]]).map_err(|e| e.to_string())
+}
+
+impl Design {
+    /// As a candidate of the pipeline.
+    pub fn candidate(&self, label: &str) -> Candidate {
+        Candidate {
+            storage: self
+                .p
+                .iter()
+                .map(|p| StorageForm::Quadratic { p: p.clone() })
+                .collect(),
+            supply: self.q.clone(),
+            gains: vec![None; self.p.len()],
+            tau: self.tau.clone(),
+            eps: self.eps,
+            label: label.into(),
+        }
+    }
+}
+
+/// The quadratic method.
+#[derive(Clone, Debug)]
+pub struct Quadratic {
+    /// Random samples per (C2) piece.
+    pub samples: usize,
+    /// The smallest box scale tried.
+    pub min_scale: f64,
+    /// Bisection steps of the box-scale search after the first success.
+    pub scale_steps: usize,
+}
+
+impl Default for Quadratic {
+    fn default() -> Self {
+        Quadratic {
+            samples: 400,
+            min_scale: 1.0 / 1024.0,
+            scale_steps: 5,
+        }
+    }
+}
+
+/// Margin designs per target (the later ones with the counterexamples among the samples).
+const MARGIN_ROUNDS: usize = 3;
+
+impl Method for Quadratic {
+    fn name(&self) -> &str {
+        "quadratic"
+    }
+
+    fn validate(&self, _mode: Mode) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn samples(&self) -> usize {
+        self.samples
+    }
+
+    fn search(&self, _warm: Option<&Certified>) -> Result<SearchPlan, String> {
+        Ok(SearchPlan::Halving {
+            min: self.min_scale,
+            steps: self.scale_steps,
+        })
+    }
+
+    fn begin(
+        &self,
+        target: &Target,
+        _warm: Option<&Certified>,
+        _log: &mut DesignLog,
+    ) -> Result<Box<dyn Session>, String> {
+        Ok(Box::new(QuadraticSession {
+            exact: target.mode == Mode::Exact,
+            state: State::Margin(0),
+        }))
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum State {
+    /// The next proposal is margin design number k.
+    Margin(usize),
+    /// The next proposal is the taylor2-aimed design (exact mode).
+    Taylor,
+    /// Nothing more to propose.
+    Done,
+}
+
+struct QuadraticSession {
+    exact: bool,
+    state: State,
+}
+
+impl QuadraticSession {
+    /// After the margin designs: the taylor2-aimed one in exact mode, else nothing.
+    fn after_margin(&self) -> State {
+        if self.exact {
+            State::Taylor
+        } else {
+            State::Done
+        }
+    }
+}
+
+impl Session for QuadraticSession {
+    fn propose(
+        &mut self,
+        target: &Target,
+        feedback: Option<&Feedback>,
+        _log: &mut DesignLog,
+    ) -> Result<Option<Candidate>, String> {
+        if let Some(fb) = feedback {
+            self.state = match self.state {
+                // A search limit: the pieces are too hard for the prover, and more samples
+                // hardly change that.
+                State::Margin(_) if self.exact && fb.limit_hit => State::Taylor,
+                State::Margin(k) if k + 1 < MARGIN_ROUNDS => State::Margin(k + 1),
+                State::Margin(_) => self.after_margin(),
+                State::Taylor | State::Done => State::Done,
+            };
+        }
+        loop {
+            match self.state {
+                State::Margin(_) => match design(target, Aim::Margin)? {
+                    Some(d) if d.mu > 0.0 => return Ok(Some(d.candidate("quadratic"))),
+                    _ => self.state = self.after_margin(),
+                },
+                State::Taylor => {
+                    self.state = State::Done;
+                    let tb = taylor_data(target);
+                    return Ok(design(target, Aim::Taylor(&tb))?
+                        .filter(|d| d.mu > 0.0)
+                        .map(|d| d.candidate("taylor2")));
+                }
+                State::Done => return Ok(None),
+            }
+        }
+    }
+
+    fn after_limit(&self) -> AfterLimit {
+        if self.exact {
+            AfterLimit::Skip
+        } else {
+            AfterLimit::Prove
+        }
+    }
 }

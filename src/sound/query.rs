@@ -40,6 +40,14 @@ impl Query {
     }
 }
 
+/// A box's bounds in f64 (nearest; for sampling and designs, never for proofs).
+pub fn box_f64(bx: &QBox) -> Vec<[f64; 2]> {
+    use num_traits::ToPrimitive;
+    bx.iter()
+        .map(|[l, h]| [l.to_f64().unwrap_or(0.0), h.to_f64().unwrap_or(0.0)])
+        .collect()
+}
+
 /// X_i = s·D_i.
 pub fn node_box(problem: &Problem, i: usize, scale: &BigRational) -> QBox {
     problem.nodes[i]

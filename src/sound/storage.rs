@@ -6,9 +6,7 @@
 use num_rational::BigRational;
 use num_traits::{ToPrimitive, Zero};
 
-use crate::certify::certificate::StorageCert;
 use crate::model::expr::{Id, Pool};
-use crate::sound::exact::{format_rational, parse_rational};
 
 /// A rational matrix, row-major.
 pub type QMat = Vec<Vec<BigRational>>;
@@ -32,22 +30,11 @@ pub enum Storage {
     },
 }
 
-/// Matrix to wire strings.
-pub fn mat_to_wire(m: &QMat) -> Vec<Vec<String>> {
-    m.iter()
-        .map(|r| r.iter().map(format_rational).collect())
-        .collect()
-}
-
-/// Wire strings to a matrix.
-pub fn mat_from_wire(m: &[Vec<String>]) -> Result<QMat, String> {
-    m.iter()
-        .map(|r| {
-            r.iter()
-                .map(|s| parse_rational(s).map_err(|e| format!("`{s}`: {e}")))
-                .collect()
-        })
-        .collect()
+/// A rational matrix in f64 (nearest; NaN where a value does not fit).
+pub fn qmat_f64(m: &QMat) -> nalgebra::DMatrix<f64> {
+    let r = m.len();
+    let c = m.first().map_or(0, Vec::len);
+    nalgebra::DMatrix::from_fn(r, c, |i, j| m[i][j].to_f64().unwrap_or(f64::NAN))
 }
 
 /// An f64 copy of a rational matrix.
@@ -133,32 +120,6 @@ impl Storage {
                 Storage::Neural { w1, w2, .. } => Some((mat_f64(w1), mat_f64(w2))),
             },
         }
-    }
-
-    /// To the wire form.
-    pub fn to_wire(&self) -> StorageCert {
-        match self {
-            Storage::Quadratic { p } => StorageCert::Quadratic { p: mat_to_wire(p) },
-            Storage::Neural { w1, w2, p } => StorageCert::Neural {
-                w1: mat_to_wire(w1),
-                w2: mat_to_wire(w2),
-                p: mat_to_wire(p),
-            },
-        }
-    }
-
-    /// From the wire form.
-    pub fn from_wire(w: &StorageCert) -> Result<Storage, String> {
-        Ok(match w {
-            StorageCert::Quadratic { p } => Storage::Quadratic {
-                p: mat_from_wire(p)?,
-            },
-            StorageCert::Neural { w1, w2, p } => Storage::Neural {
-                w1: mat_from_wire(w1)?,
-                w2: mat_from_wire(w2)?,
-                p: mat_from_wire(p)?,
-            },
-        })
     }
 }
 

@@ -7,6 +7,10 @@ use std::path::Path;
 
 use nalgebra::DMatrix;
 
+use crate::certify::measure::volume_fraction;
+use crate::certify::method::Method;
+use crate::certify::{Certified, CertifyOptions, Mode};
+use crate::methods::MethodArgs;
 use crate::model::cases;
 use crate::model::matpower;
 use crate::model::network::{self, Coupling, Network};
@@ -50,7 +54,7 @@ type R = Result<(), CliError>;
 /// Write `text` to `output` atomically, or to stdout.
 pub fn emit(output: Option<&Path>, text: &str) -> R {
     match output {
-        Some(p) => simulate::write_atomic(p, text.as_bytes())
+        Some(p) => crate::certify::output::write_atomic(p, text.as_bytes())
             .map_err(|e| CliError::failed(format!("cannot write {}: {e}", p.display()))),
         None => {
             let mut out = std::io::stdout().lock();
@@ -303,6 +307,37 @@ pub fn parse_gains(p: &Problem, args: &[String]) -> Result<network::Gains, CliEr
     Ok(Some(g))
 }
 
+/// Read the gains K_i from a certificate about `problem` (for `simulate --gains-from`).
+pub fn gains_from_certificate(problem: &Problem, path: &Path) -> Result<network::Gains, String> {
+    let f = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{f}: cannot read: {e}"))?;
+    let cert: crate::certify::certificate::Certificate =
+        serde_json::from_str(&text).map_err(|e| format!("{f}:{}:{}: {e}", e.line(), e.column()))?;
+    if cert.nodes.len() != problem.nodes.len() {
+        return Err(format!(
+            "{f}: the certificate has {} nodes, the problem {}",
+            cert.nodes.len(),
+            problem.nodes.len()
+        ));
+    }
+    let mut out = Vec::new();
+    for (n, c) in problem.nodes.iter().zip(&cert.nodes) {
+        let k = crate::certify::certificate::mat_from_wire(&c.gain)
+            .map_err(|e| format!("{f}: node {} gain: {e}", n.name))?;
+        let (r, cols) = (n.secondary.len(), n.outputs.len());
+        if k.len() != r || k.iter().any(|row| row.len() != cols) {
+            return Err(format!("{f}: node {} gain must be {r}x{cols}", n.name));
+        }
+        let flat: Vec<f64> = k
+            .iter()
+            .flatten()
+            .map(|q| num_traits::ToPrimitive::to_f64(q).unwrap_or(0.0))
+            .collect();
+        out.push(DMatrix::from_row_slice(r, cols, &flat));
+    }
+    Ok(Some(out))
+}
+
 /// `netlyap simulate PROBLEM --x0 ... --t-end ...`.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate(
@@ -317,7 +352,7 @@ pub fn simulate(
 ) -> R {
     let p = Problem::from_file(path)?;
     let gains = match gains_from {
-        Some(c) => crate::certify::gains_from_certificate(&p, c).map_err(CliError::input)?,
+        Some(c) => gains_from_certificate(&p, c).map_err(CliError::input)?,
         None => parse_gains(&p, gain)?,
     };
     let net = Network::new(&p, &gains, &Coupling::True).map_err(CliError::failed)?;
@@ -388,97 +423,84 @@ pub struct CertifyArgs {
     pub admm_iters: usize,
 }
 
-/// The method of a run: quadratic (`None`) or a neural one.
-fn parse_method(a: &CertifyArgs) -> Result<Option<crate::methods::neural::Method>, CliError> {
-    let method = match a.method.as_str() {
-        "quadratic" => None,
-        m => Some(crate::methods::neural::Method::parse(m).ok_or_else(|| {
-            CliError::input(format!("--method {m}: expected quadratic, dnl or dncl"))
-        })?),
+/// The method of a run, with the flags that concern it.
+fn method_of(p: &Problem, a: &CertifyArgs) -> Result<Box<dyn Method>, CliError> {
+    let neural = match a.method.as_str() {
+        "quadratic" => false,
+        m if crate::methods::neural::Kind::parse(m).is_some() => true,
+        m => {
+            return Err(CliError::input(format!(
+                "--method {m}: expected quadratic, dnl or dncl"
+            )))
+        }
     };
-    match (method, a.storage.as_deref()) {
-        (None, None | Some("quadratic")) | (Some(_), None | Some("neural")) => Ok(method),
-        (None, Some(s)) => Err(CliError::input(format!(
+    match (neural, a.storage.as_deref()) {
+        (false, None | Some("quadratic")) | (true, None | Some("neural")) => {}
+        (false, Some(s)) => return Err(CliError::input(format!(
             "--storage {s}: --method quadratic takes --storage quadratic (neural storage functions come with --method dnl|dncl)"
         ))),
-        (Some(m), Some(s)) => Err(CliError::input(format!(
+        (true, Some(s)) => return Err(CliError::input(format!(
             "--storage {s}: --method {} learns neural storage functions (--storage neural)",
-            m.name()
+            a.method
         ))),
     }
+    let args = MethodArgs {
+        hidden: a.hidden,
+        outputs: a.outputs,
+        samples: a.samples,
+        epochs: a.epochs,
+        admm_iters: a.admm_iters,
+    };
+    crate::methods::by_name(&a.method, &args, p.n_outputs())
+        .ok_or_else(|| CliError::input(format!("--method {}: unknown", a.method)))
 }
 
-/// One certification run with any method: the certificate, the common report and, for the
-/// neural methods, their report.
-type Run = (
-    crate::certify::certificate::Certificate,
-    crate::certify::Report,
-    Option<crate::methods::neural::NeuralReport>,
-);
-
-fn run_method(
-    p: &Problem,
-    method: Option<crate::methods::neural::Method>,
-    base: crate::certify::CertifyOptions,
-    a: &CertifyArgs,
-) -> Result<Run, String> {
-    match method {
-        None => crate::certify::certify_quadratic(p, &base).map(|(c, r)| (c, r, None)),
-        Some(m) => {
-            let opts = crate::methods::neural::NeuralOptions {
-                base,
-                hidden: a.hidden,
-                outputs: a.outputs,
-                samples: a
-                    .samples
-                    .unwrap_or(if p.n_outputs() > 8 { 4000 } else { 2000 }),
-                epochs: a.epochs,
-                admm_iters: a.admm_iters,
-                ..Default::default()
-            };
-            crate::methods::neural::certify_neural(p, &opts, m)
-                .map(|(c, nr)| (c, nr.report.clone(), Some(nr)))
-        }
+/// Four significant digits, in scientific notation below 0.01.
+pub(crate) fn sig(x: f64) -> String {
+    if x != 0.0 && x.abs() < 0.01 {
+        format!("{x:.3e}")
+    } else {
+        format!("{x:.4}")
     }
 }
 
-/// The summary lines of a neural run.
-fn neural_summary(
-    p: &Problem,
-    cert: &crate::certify::certificate::Certificate,
-    nr: &crate::methods::neural::NeuralReport,
-) -> String {
-    let vol = crate::methods::neural::volume_fraction(p, cert, 200_000).unwrap_or(f64::NAN);
-    let qvol = nr
-        .quadratic_cert
-        .as_ref()
-        .and_then(|q| crate::methods::neural::volume_fraction(p, q, 200_000).ok())
-        .unwrap_or(f64::NAN);
-    let q = &nr.quadratic;
-    format!(
-        "ADMM: {} iterations, residual Σ‖R_i − Z_i‖_F = {:.2e} ({}), counterexample rounds {}; scales tried {:?}\n\
-         time: quadratic warm start {:.2}s, setup {:.2}s, R-updates (training) {:.2}s, Z-updates {:.2}s, fits {:.2}s, proofs {:.2}s\n\
-         region: scale {:.4}, c = {:.6}, inner ball {:.4}, volume {:.4} of the domain; quadratic warm start: scale {:.4}, c = {:.6}, inner ball {:.4}, volume {:.4}",
-        nr.admm_iters,
-        nr.residual,
-        if nr.converged { "converged" } else { "budget spent" },
-        nr.cex_rounds,
-        nr.tried,
-        nr.t_warm,
-        nr.t_setup,
-        nr.t_r,
-        nr.t_z,
-        nr.t_fit,
-        nr.report.t_prove,
-        nr.report.scale,
-        nr.report.level,
-        nr.report.inner_ball,
-        vol,
-        q.scale,
-        q.level,
-        q.inner_ball,
-        qvol
-    )
+/// The summary lines of a run: the method's figures, its stage times and the region, with
+/// the warm start's for comparison.
+fn summary(p: &Problem, c: &Certified) -> String {
+    let r = &c.report;
+    let mut s = String::new();
+    if !r.design.is_empty() {
+        let figs: Vec<String> = r.design.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        s += &format!("design: {}\n", figs.join(", "));
+    }
+    let mut times = Vec::new();
+    if let Some(w) = &c.warm {
+        times.push(format!("warm start {:.2}s", w.report.t_total));
+    }
+    times.extend(r.times.iter().map(|(k, t)| format!("{k} {t:.2}s")));
+    times.push(format!("proofs {:.2}s", r.t_prove));
+    s += &format!("time: {}; scales tried {:?}\n", times.join(", "), r.tried);
+    let region = |c: &Certified| {
+        let vol = volume_fraction(p, &c.cert, 200_000).unwrap_or(f64::NAN);
+        format!(
+            "scale {:.4}, c = {}, inner ball {}, volume {} of the domain",
+            c.report.scale,
+            sig(c.report.level),
+            sig(c.report.inner_ball),
+            sig(vol)
+        )
+    };
+    s += &format!("region: {}", region(c));
+    if let Some(w) = &c.warm {
+        let name = w
+            .cert
+            .meta
+            .get("method")
+            .and_then(|m| m.as_str())
+            .unwrap_or("?");
+        s += &format!("; warm start ({name}): {}", region(w));
+    }
+    s
 }
 
 /// `netlyap certify PROBLEM [--method quadratic|dnl|dncl] [--mode M]`.
@@ -490,20 +512,20 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
             a.mode
         ))
     })?;
-    let method = parse_method(a)?;
-    let base = crate::certify::CertifyOptions {
+    let method = method_of(&p, a)?;
+    let opts = CertifyOptions {
         mode: m,
         seed: a.seed,
         progress: true,
         ..Default::default()
     };
     let t0 = std::time::Instant::now();
-    let (cert, rep, neural) = run_method(&p, method, base, a).map_err(CliError::failed)?;
+    let c = crate::certify::run(&p, &*method, &opts).map_err(CliError::failed)?;
     let out = match output {
         Some(o) => o.to_path_buf(),
         None => {
             let dir = path.parent().unwrap_or(Path::new("."));
-            let suffix = if m == crate::certify::Mode::Exact {
+            let suffix = if m == Mode::Exact {
                 String::new()
             } else {
                 format!("-{}", m.name())
@@ -511,364 +533,18 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
             dir.join(format!("{}{suffix}.cert.json", a.method))
         }
     };
-    let json = cert.to_json();
     // Self-check with the independent checker before anything is written.
-    let t1 = std::time::Instant::now();
-    let verdict = netlyap_check::check_bytes(
-        &p.file,
-        &std::fs::read(path).map_err(|e| CliError::input(e.to_string()))?,
-        "certificate",
-        json.as_bytes(),
-    );
-    if verdict.exit_code() != 0 {
-        return Err(CliError::failed(format!(
-            "not written: the independent checker rejects the certificate: {}{}",
-            verdict.stdout().trim(),
-            verdict.stderr().trim()
-        )));
-    }
-    let t_check = t1.elapsed().as_secs_f64();
-    emit(Some(&out), &json)?;
+    let bytes = std::fs::read(path).map_err(|e| CliError::input(e.to_string()))?;
+    let t_check = crate::certify::output::check_and_write(&p.file, &bytes, &c.cert, &out)
+        .map_err(CliError::failed)?;
     eprintln!("checker: VALID in {t_check:.2}s");
-    if let Some(nr) = &neural {
-        eprintln!("{}", neural_summary(&p, &cert, nr));
-    }
+    eprintln!("{}", summary(&p, &c));
+    let rep = &c.report;
     eprintln!(
         "certified {} ({}, {} mode): scale {} , c = {:.6}, eps = {:.3e}, inner ball {:.4}; leaves c2 {} c3 {} c4 {} c6 {}; methods N/C/T {:?}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
         p.name, a.method, m.name(), rep.scale, rep.level, rep.epsilon, rep.inner_ball,
         rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3, rep.methods,
         rep.t_synth, rep.t_prove, t0.elapsed().as_secs_f64(), out.display()
     );
-    Ok(())
-}
-
-/// What one bench run measured: the report, total and checker seconds, certificate bytes,
-/// the region's volume fraction, and the neural report.
-type BenchOk = (
-    crate::certify::Report,
-    f64,
-    f64,
-    usize,
-    f64,
-    Option<crate::methods::neural::NeuralReport>,
-);
-
-/// Four significant digits, in scientific notation below 0.01.
-fn sig(x: f64) -> String {
-    if x != 0.0 && x.abs() < 0.01 {
-        format!("{x:.3e}")
-    } else {
-        format!("{x:.4}")
-    }
-}
-
-/// One row of `netlyap bench`.
-struct BenchRow {
-    case: String,
-    mode: &'static str,
-    method: String,
-    outcome: Result<BenchOk, String>,
-}
-
-/// `netlyap bench`: certify each case with each method in each mode, replay with the
-/// checker, and write a Markdown table of what was measured (wall times on this machine).
-pub fn bench(cases: &[String], modes: &[String], methods: &[String], output: Option<&Path>) -> R {
-    let mut rows = Vec::new();
-    for case in cases {
-        let text = cases::builtin(case)
-            .ok_or_else(|| CliError::input(format!("unknown case `{case}`")))?;
-        let p = Problem::from_str(&text, case)?;
-        for m in modes {
-            let mode = crate::certify::Mode::parse(m)
-                .ok_or_else(|| CliError::input(format!("unknown mode `{m}`")))?;
-            for method in methods {
-                let a = CertifyArgs {
-                    method: method.clone(),
-                    storage: None,
-                    mode: m.clone(),
-                    seed: 1,
-                    hidden: 6,
-                    outputs: 3,
-                    samples: None,
-                    epochs: 300,
-                    admm_iters: 8,
-                };
-                let meth = parse_method(&a)?;
-                eprintln!("bench: {case} {m} {method} ...");
-                let base = crate::certify::CertifyOptions {
-                    mode,
-                    progress: true,
-                    ..Default::default()
-                };
-                let t0 = std::time::Instant::now();
-                let outcome = run_method(&p, meth, base, &a).and_then(|(cert, rep, nr)| {
-                    let total = t0.elapsed().as_secs_f64();
-                    let json = cert.to_json();
-                    let t1 = std::time::Instant::now();
-                    let v = netlyap_check::check_bytes(
-                        case,
-                        text.as_bytes(),
-                        "certificate",
-                        json.as_bytes(),
-                    );
-                    let tc = t1.elapsed().as_secs_f64();
-                    if v.exit_code() != 0 {
-                        return Err(format!(
-                            "checker: {}{}",
-                            v.stdout().trim(),
-                            v.stderr().trim()
-                        ));
-                    }
-                    let vol = crate::methods::neural::volume_fraction(&p, &cert, 200_000)?;
-                    Ok((rep, total, tc, json.len(), vol, nr))
-                });
-                rows.push(BenchRow {
-                    case: case.clone(),
-                    mode: mode.name(),
-                    method: method.clone(),
-                    outcome,
-                });
-            }
-        }
-    }
-    let mut s = String::from(
-        "| case | mode | method | scale s | c | ε | inner ball | volume | leaves (c2/c3/c4/c6) | ADMM it. | synthesis s | proofs s | total s | checker s | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
-    for r in &rows {
-        match &r.outcome {
-            Ok((rep, total, tc, bytes, vol, nr)) => {
-                s += &format!(
-                    "| {} | {} | {} | {:.4} | {} | {:.2e} | {} | {} | {}/{}/{}/{} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
-                    r.case,
-                    r.mode,
-                    r.method,
-                    rep.scale,
-                    sig(rep.level),
-                    rep.epsilon,
-                    sig(rep.inner_ball),
-                    sig(*vol),
-                    rep.leaves.0,
-                    rep.leaves.1,
-                    rep.leaves.2,
-                    rep.leaves.3,
-                    nr.as_ref().map_or("–".to_string(), |n| n.admm_iters.to_string()),
-                    rep.t_synth,
-                    rep.t_prove,
-                    total,
-                    tc,
-                    bytes / 1000
-                )
-            }
-            Err(e) => {
-                s += &format!(
-                    "| {} | {} | {} | not proved: {} ||||||||||||\n",
-                    r.case,
-                    r.mode,
-                    r.method,
-                    e.replace('|', "/")
-                )
-            }
-        }
-    }
-    emit(output, &s)
-}
-
-/// A certificate's region Ω_c = {x ∈ X : Σ V_i(x_i) ≤ c}, evaluated in f64 (for figures
-/// only; the claim itself is the checker's).
-struct Region {
-    label: String,
-    storages: Vec<crate::sound::storage::StorageF64>,
-    boxes: Vec<Vec<[f64; 2]>>,
-    level: f64,
-}
-
-impl Region {
-    fn load(p: &Problem, path: &Path) -> Result<Region, CliError> {
-        let f = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| CliError::input(format!("{f}: cannot read: {e}")))?;
-        let cert: crate::certify::certificate::Certificate = serde_json::from_str(&text)
-            .map_err(|e| CliError::input(format!("{f}:{}:{}: {e}", e.line(), e.column())))?;
-        let num = |s: &str| -> Result<f64, CliError> {
-            crate::sound::exact::parse_rational(s)
-                .map(|q| num_traits::ToPrimitive::to_f64(&q).unwrap_or(f64::NAN))
-                .map_err(|e| CliError::input(format!("{f}: {e}")))
-        };
-        let scale = num(&cert.scale)?;
-        let level = num(&cert.level)?;
-        let storages = cert
-            .nodes
-            .iter()
-            .map(|n| {
-                crate::sound::storage::Storage::from_wire(&n.storage)
-                    .map(|s| s.to_f64())
-                    .map_err(|e| CliError::input(format!("{f}: {e}")))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let boxes = p
-            .nodes
-            .iter()
-            .map(|n| {
-                n.domain
-                    .iter()
-                    .map(|[l, h]| {
-                        let v = |q: &num_rational::BigRational| {
-                            num_traits::ToPrimitive::to_f64(q).unwrap_or(0.0) * scale
-                        };
-                        [v(l), v(h)]
-                    })
-                    .collect()
-            })
-            .collect();
-        Ok(Region {
-            label: format!(
-                "{} ({})",
-                cert.mode,
-                path.file_name()
-                    .map_or(f.clone(), |n| n.to_string_lossy().into_owned())
-            ),
-            storages,
-            boxes,
-            level,
-        })
-    }
-
-    fn contains(&self, p: &Problem, x: &[f64]) -> bool {
-        let mut v = 0.0;
-        for (i, n) in p.nodes.iter().enumerate() {
-            let off = p.state_offset(i);
-            let xi = &x[off..off + n.states.len()];
-            for (j, b) in self.boxes[i].iter().enumerate() {
-                if xi[j] < b[0] || xi[j] > b[1] {
-                    return false;
-                }
-            }
-            v += self.storages[i].eval(xi);
-        }
-        v <= self.level
-    }
-}
-
-/// `netlyap region PROBLEM CERT... --x NAME --y NAME -o STEM`: the projection of the
-/// certified regions on a plane through the origin (other states 0), with a simulated
-/// trajectory from near the first region's boundary. Writes STEM.svg and STEM.png.
-pub fn region(
-    path: &Path,
-    certs: &[std::path::PathBuf],
-    xname: &str,
-    yname: &str,
-    grid: usize,
-    stem: &Path,
-) -> R {
-    let p = Problem::from_file(path)?;
-    let names = p.state_names();
-    let ix = names.iter().position(|n| n == xname).ok_or_else(|| {
-        CliError::input(format!("--x {xname}: no such state ({})", names.join(", ")))
-    })?;
-    let iy = names
-        .iter()
-        .position(|n| n == yname)
-        .ok_or_else(|| CliError::input(format!("--y {yname}: no such state")))?;
-    if certs.is_empty() {
-        return Err(CliError::input("give at least one certificate"));
-    }
-    let regions = certs
-        .iter()
-        .map(|c| Region::load(&p, c))
-        .collect::<Result<Vec<_>, _>>()?;
-    let n = p.n_states();
-    let dom = |k: usize| {
-        let (node, j) = p
-            .nodes
-            .iter()
-            .enumerate()
-            .flat_map(|(i, nd)| (0..nd.states.len()).map(move |j| (i, j)))
-            .nth(k)
-            .unwrap_or((0, 0));
-        let [l, h] = &p.nodes[node].domain[j];
-        (
-            num_traits::ToPrimitive::to_f64(l).unwrap_or(-1.0),
-            num_traits::ToPrimitive::to_f64(h).unwrap_or(1.0),
-        )
-    };
-    let ((xl, xh), (yl, yh)) = (dom(ix), dom(iy));
-    let g = grid.clamp(10, 1000);
-    let xs: Vec<f64> = (0..g)
-        .map(|k| xl + (xh - xl) * k as f64 / (g - 1) as f64)
-        .collect();
-    let ys: Vec<f64> = (0..g)
-        .map(|k| yl + (yh - yl) * k as f64 / (g - 1) as f64)
-        .collect();
-    let point = |a: f64, b: f64| {
-        let mut x = vec![0.0; n];
-        x[ix] = a;
-        x[iy] = b;
-        x
-    };
-    let inside: Vec<Vec<bool>> = xs
-        .iter()
-        .map(|&a| {
-            ys.iter()
-                .map(|&b| regions[0].contains(&p, &point(a, b)))
-                .collect()
-        })
-        .collect();
-    let grid = crate::tools::plot::RegionGrid {
-        x: xs,
-        y: ys,
-        inside,
-    };
-    // Boundaries by bisection along rays.
-    let mut contours = Vec::new();
-    for r in &regions {
-        let mut poly = Vec::new();
-        for k in 0..=360 {
-            let th = k as f64 * std::f64::consts::PI / 180.0;
-            let (c, s) = (th.cos(), th.sin());
-            let (mut lo, mut hi) = (0.0, 10.0 * (xh - xl).max(yh - yl));
-            for _ in 0..50 {
-                let m = 0.5 * (lo + hi);
-                if r.contains(&p, &point(m * c, m * s)) {
-                    lo = m;
-                } else {
-                    hi = m;
-                }
-            }
-            poly.push((lo * c, lo * s));
-        }
-        contours.push((format!("boundary of Omega_c, {}", r.label), poly));
-    }
-    // A trajectory of the true network from 95% of the first region's boundary at 45°.
-    let net = Network::new(&p, &None, &Coupling::True).map_err(CliError::failed)?;
-    let (bx, by) = contours[0].1[45];
-    let x0 = point(0.95 * bx, 0.95 * by);
-    if let Ok(traj) = simulate::simulate(
-        |_t, x, dx| net.eval(x, dx),
-        &x0,
-        &SimOptions {
-            t_end: 30.0,
-            ..SimOptions::default()
-        },
-    ) {
-        contours.push((
-            "trajectory of the true network".into(),
-            traj.x.iter().map(|x| (x[ix], x[iy])).collect(),
-        ));
-    }
-    let outline = regions[0]
-        .boxes
-        .iter()
-        .flatten()
-        .copied()
-        .collect::<Vec<_>>();
-    let bx_of = |k: usize| outline[k];
-    let outline = Some([bx_of(ix)[0], bx_of(ix)[1], bx_of(iy)[0], bx_of(iy)[1]]);
-    let title = format!(
-        "{}: certified region, projection on ({xname}, {yname}), other states 0",
-        p.name
-    );
-    crate::tools::plot::plot_region(stem, &title, xname, yname, &grid, outline, &contours)
-        .map_err(|e| CliError::failed(format!("cannot plot: {e}")))?;
-    eprintln!("wrote {}.svg and {}.png", stem.display(), stem.display());
     Ok(())
 }

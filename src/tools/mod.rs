@@ -1,5 +1,7 @@
-//! Tools around the pipeline.
+//! The tools around the pipeline: the command line, benchmarks, simulation, figures.
 
+pub mod bench;
 pub mod cli;
 pub mod plot;
+pub mod region;
 pub mod simulate;

@@ -2,7 +2,7 @@
 //!
 //! Every figure is written twice, `<stem>.svg` and `<stem>.png` (800×500 pixels), each one
 //! atomically (temporary file in the same directory, fsync, rename; see
-//! [`crate::tools::simulate::write_atomic`]). The two files are independent: if the PNG fails after
+//! [`crate::certify::output::write_atomic`]). The two files are independent: if the PNG fails after
 //! the SVG was written, the SVG stays.
 //!
 //! Text in the PNG is rendered with the embedded DejaVu Sans font (`assets/DejaVuSans.ttf`,
@@ -18,7 +18,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
-use crate::tools::simulate::{replace_atomically_with, write_atomic, Trajectory};
+use crate::certify::output::{replace_atomically_with, write_atomic};
+use crate::tools::simulate::Trajectory;
 
 /// Figure size in pixels (SVG and PNG).
 pub const FIGURE_SIZE: (u32, u32) = (800, 500);

@@ -7,18 +7,16 @@
 //! Failures are data ([`SimError`]), never panics: bad options, a state or right-hand side that
 //! stops being finite (blow-up), a collapsing step size, too many steps, or stiffness.
 //!
-//! The module also owns the crate's atomic file writer [`write_atomic`] (temporary file in the
-//! same directory, fsync, rename), which [`write_csv`], the plots and the certificates share.
+//! Files are written with the crate's atomic writer ([`crate::certify::output::write_atomic`]).
 
 use std::cell::Cell;
-use std::ffi::OsString;
 use std::fmt;
-use std::fs::{self, File, OpenOptions};
-use std::io::{self, BufWriter, Write};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::io;
+use std::path::Path;
 
 use nalgebra::DVector;
+
+use crate::certify::output::write_atomic_streaming;
 use ode_solvers::dop_shared::IntegrationError;
 use ode_solvers::{Dopri5, OutputType, System};
 
@@ -374,101 +372,8 @@ pub fn simulate<F: Fn(f64, &[f64], &mut [f64])>(
 }
 
 // ---------------------------------------------------------------------------------------------
-// Atomic writes and CSV
+// CSV
 // ---------------------------------------------------------------------------------------------
-
-static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
-
-/// Removes the temporary file on drop unless disarmed (also on panic in the writer).
-struct TempGuard {
-    path: Option<PathBuf>,
-}
-
-impl Drop for TempGuard {
-    fn drop(&mut self) {
-        if let Some(p) = self.path.take() {
-            let _ = fs::remove_file(p);
-        }
-    }
-}
-
-/// Replaces `path` atomically with a file produced by `fill`.
-///
-/// A fresh temporary file `.<name>.tmp-<pid>-<n><suffix>` is created (exclusively) in the
-/// directory of `path`; `fill` receives its path and writes it (it may truncate and rewrite
-/// it); the file is then fsynced and renamed over `path`, and the directory is fsynced (best
-/// effort). On any error (or panic in `fill`) the temporary file is removed and `path` is left
-/// untouched. `suffix` lets writers that choose a format by extension (PNG) see the right one.
-pub(crate) fn replace_atomically_with<E, W>(path: &Path, suffix: &str, fill: W) -> Result<(), E>
-where
-    E: From<io::Error>,
-    W: FnOnce(&Path) -> Result<(), E>,
-{
-    let name = path.file_name().ok_or_else(|| {
-        io::Error::new(
-            io::ErrorKind::InvalidInput,
-            format!("{}: not a file path", path.display()),
-        )
-    })?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-
-    // Reserve a unique temporary name.
-    let mut attempt = 0;
-    let (tmp, file) = loop {
-        let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-        let mut tmp_name = OsString::from(".");
-        tmp_name.push(name);
-        tmp_name.push(format!(".tmp-{}-{n}{suffix}", std::process::id()));
-        let tmp = dir.join(tmp_name);
-        match OpenOptions::new().write(true).create_new(true).open(&tmp) {
-            Ok(f) => break (tmp, f),
-            Err(e) if e.kind() == io::ErrorKind::AlreadyExists && attempt < 100 => attempt += 1,
-            Err(e) => return Err(e.into()),
-        }
-    };
-    drop(file);
-    let mut guard = TempGuard {
-        path: Some(tmp.clone()),
-    };
-
-    fill(&tmp)?;
-    File::open(&tmp)?.sync_all()?;
-    fs::rename(&tmp, path)?;
-    guard.path = None;
-
-    #[cfg(unix)]
-    {
-        // Persist the rename itself; the new file is already in place, so this is best effort.
-        if let Ok(d) = File::open(&dir) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
-}
-
-/// Streams into a temporary file through `write`, then replaces `path` atomically.
-fn write_atomic_streaming<W>(path: &Path, write: W) -> io::Result<()>
-where
-    W: FnOnce(&mut dyn Write) -> io::Result<()>,
-{
-    replace_atomically_with(path, "", |tmp: &Path| -> io::Result<()> {
-        let f = OpenOptions::new().write(true).truncate(true).open(tmp)?;
-        let mut w = BufWriter::new(f);
-        write(&mut w)?;
-        let f = w.into_inner().map_err(|e| e.into_error())?;
-        f.sync_all()
-    })
-}
-
-/// Writes `bytes` to `path` atomically: temporary file in the same directory, fsync, rename
-/// over `path`. Readers see either the old file or the complete new one; on error the
-/// temporary file is removed and `path` is unchanged.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    write_atomic_streaming(path, |w| w.write_all(bytes))
-}
 
 /// Formats `v` so that `str::parse::<f64>` gives back the same bits: Rust's shortest
 /// round-trip `{}` for ordinary magnitudes, its shortest round-trip `{:e}` for very small or
@@ -494,7 +399,7 @@ fn push_csv_field(out: &mut String, s: &str) {
     }
 }
 
-/// Writes `traj` as CSV to `path`, atomically (see [`write_atomic`]).
+/// Writes `traj` as CSV to `path`, atomically (see [`crate::certify::output::write_atomic`]).
 ///
 /// Header `t,<names...>` (names quoted per RFC 4180 if they contain `,`, `"` or newlines),
 /// then one row per output time. Numbers round-trip exactly through `str::parse::<f64>`
@@ -544,7 +449,9 @@ pub fn write_csv(path: &Path, names: &[String], traj: &Trajectory) -> Result<(),
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::certify::output::write_atomic;
     use nalgebra::{DMatrix, Matrix3, Vector3};
+    use std::fs;
 
     fn opts(t_end: f64) -> SimOptions {
         SimOptions {

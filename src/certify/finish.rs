@@ -1,0 +1,311 @@
+//! Stage 7: from a (C2)-proved design to the certificate: the largest level c with (C3),
+//! the (C4) and (C6) proofs of bounded mode, (C1)'s α, the supply rates R_i, the exact
+//! network LMI and its pivots, and the certificate with every tree.
+
+use std::time::Instant;
+
+use num_rational::BigRational;
+use num_traits::{Signed, ToPrimitive};
+
+use super::certificate::*;
+use super::lmi::lmi_matrix;
+use super::method::progress;
+use super::obligations::{c3_queries, c4_queries, c6_queries};
+use super::prove::{describe, leaves, prove_many, tree};
+use super::round::{dyadic_down, Exact};
+use super::target::{node_sel, Target};
+use super::{CertifyOptions, Mode, Report};
+use crate::sound::exact::{
+    check_positive_definite, format_rational, ldlt_pivots, min_degree_order,
+};
+use crate::sound::prover::Verdict;
+use crate::sound::query::{box_f64, node_box, QBox, Query};
+use crate::sound::storage::{qmat_f64, QMat, Storage, StorageF64};
+
+/// Candidate levels c for (C3), largest first: each is at most a bound of min V_i over
+/// every face of X_i (the proofs decide). Quadratic storage: min over the face's hyperplane
+/// of xᵀPx = b²/(P⁻¹)_jj, shaved by 2%. Neural storage (V ≥ xᵀPx): the face minimum sampled
+/// on a grid, shaved by 3%, then the quadratic-part bound.
+fn level_candidates(t: &Target, ex: &Exact) -> Result<Vec<BigRational>, String> {
+    let mut cmin = f64::INFINITY;
+    let mut smin = f64::INFINITY;
+    for i in 0..t.problem.nodes.len() {
+        let p = qmat_f64(ex.storage[i].p());
+        let pinv = p.clone().try_inverse().ok_or("singular P")?;
+        let bx = box_f64(&node_box(t.problem, i, &t.scale));
+        let vf = ex.storage[i].to_f64();
+        for (j, b) in bx.iter().enumerate() {
+            for &bound in b {
+                cmin = cmin.min(bound.powi(2) / pinv[(j, j)]);
+                if matches!(ex.storage[i], Storage::Neural { .. }) {
+                    smin = smin.min(face_min_sampled(&vf, &bx, j, bound));
+                }
+            }
+        }
+    }
+    let mut out = Vec::new();
+    if smin.is_finite() && smin * 0.97 > cmin * 0.98 {
+        out.push(dyadic_down(smin * 0.97, 24));
+    }
+    out.push(dyadic_down(cmin * 0.98, 24));
+    out.retain(|c| c.is_positive());
+    if out.is_empty() {
+        return Err("not proved: the level c would not be positive".into());
+    }
+    Ok(out)
+}
+
+/// min of V over a grid on the face x_j = `at` of the box (at most ~4096 points).
+fn face_min_sampled(v: &StorageF64, bx: &[[f64; 2]], j: usize, at: f64) -> f64 {
+    let d = bx.len();
+    let per = if d <= 1 {
+        1
+    } else {
+        (4096f64.powf(1.0 / (d - 1) as f64) as usize).clamp(2, 257)
+    };
+    let total = per.pow(d.saturating_sub(1) as u32);
+    let mut best = f64::INFINITY;
+    let mut x = vec![0.0; d];
+    for idx in 0..total {
+        let mut r = idx;
+        for k in 0..d {
+            if k == j {
+                x[k] = at;
+                continue;
+            }
+            let c = r % per;
+            r /= per;
+            x[k] = bx[k][0] + (bx[k][1] - bx[k][0]) * c as f64 / (per - 1) as f64;
+        }
+        best = best.min(v.eval(&x));
+    }
+    best
+}
+
+/// The network-part bound of V: |W2 tanh(W1x)|² ≤ (‖W2‖₂‖W1‖₂)²|x|² (|tanh s| ≤ |s|), so
+/// V(x) ≤ (λ_max(P) + this)|x|².
+fn storage_growth(st: &Storage) -> f64 {
+    let lp = qmat_f64(st.p()).symmetric_eigenvalues().max();
+    match st {
+        Storage::Quadratic { .. } => lp,
+        Storage::Neural { w1, w2, .. } => {
+            let norm2 = |m: &QMat| qmat_f64(m).singular_values().max();
+            lp + (norm2(w1) * norm2(w2)).powi(2)
+        }
+    }
+}
+
+/// R_i = Σ_p E_pᵀ Q_p E_p (exact mode), or R_i itself.
+fn supplies(t: &Target, ex: &Exact) -> Vec<QMat> {
+    (0..t.nodes.len())
+        .map(|i| match t.mode {
+            Mode::Exact => {
+                let n = node_sel(t.problem, i).len();
+                let mut r = vec![vec![BigRational::default(); n]; n];
+                for (k, piece) in t.nodes[i].pieces.iter().enumerate() {
+                    let pos = &piece.embed;
+                    for a in 0..pos.len() {
+                        for b in 0..pos.len() {
+                            r[pos[a]][pos[b]] += &ex.q[i][k][a][b];
+                        }
+                    }
+                }
+                r
+            }
+            _ => ex.q[i][0].clone(),
+        })
+        .collect()
+}
+
+fn wbox(b: &QBox) -> WireBox {
+    b.iter()
+        .map(|[l, h]| [format_rational(l), format_rational(h)])
+        .collect()
+}
+
+/// The certificate of a (C2)-proved design, and the report with what was measured.
+pub(crate) fn finish(
+    t: &Target,
+    ex: &Exact,
+    c2v: Vec<Verdict>,
+    opts: &CertifyOptions,
+    mut report: Report,
+    meta: serde_json::Value,
+) -> Result<(Certificate, Report), String> {
+    let problem = t.problem;
+    let n = problem.nodes.len();
+    let candidates = level_candidates(t, ex)?;
+    let c4q = c4_queries(t)?;
+    let c6q = c6_queries(t)?;
+    let t1 = Instant::now();
+    // (C3) with the largest candidate level that proves; then (C4), (C6).
+    let mut chosen = None;
+    for (k, level) in candidates.iter().enumerate() {
+        let c3q = c3_queries(t, ex, level);
+        let pb = progress(c3q.len() as u64, "c3", opts.progress);
+        let v3 = prove_many(&c3q, &opts.prover, &pb);
+        pb.finish_and_clear();
+        match c3q.iter().zip(&v3).find(|(_, v)| !v.is_certified()) {
+            None => {
+                chosen = Some((level.clone(), c3q, v3));
+                break;
+            }
+            Some((qq, vv)) if k + 1 == candidates.len() => {
+                return Err(format!("not proved: {} ({})", qq.label, describe(vv)));
+            }
+            Some(_) => {}
+        }
+    }
+    let (level, c3q, v3) = chosen.ok_or("not proved: no candidate level c")?;
+    let rest: Vec<Query> = c4q.iter().chain(&c6q).cloned().collect();
+    let pb = progress(rest.len() as u64, "c4, c6", opts.progress);
+    let vr = prove_many(&rest, &opts.prover, &pb);
+    pb.finish_and_clear();
+    report.t_prove += t1.elapsed().as_secs_f64();
+    for (qq, vv) in rest.iter().zip(&vr) {
+        if !vv.is_certified() {
+            return Err(format!("not proved: {} ({})", qq.label, describe(vv)));
+        }
+    }
+    let (v4, v6) = vr.split_at(c4q.len());
+    // C1: α = λ_min(P)/2, checked exactly.
+    let mut alphas = Vec::new();
+    for st in &ex.storage {
+        let p = qmat_f64(st.p());
+        let lmin = p.symmetric_eigenvalues().min();
+        let a = dyadic_down(lmin / 2.0, 24);
+        let mut pm = st.p().clone();
+        for (j, row) in pm.iter_mut().enumerate() {
+            row[j] -= &a;
+        }
+        let order: Vec<usize> = (0..pm.len()).collect();
+        if !a.is_positive() || check_positive_definite(&pm, &order).is_err() {
+            return Err("not proved: P − αI is not positive definite".into());
+        }
+        alphas.push(a);
+    }
+    // Supply rates R_i and the exact LMI.
+    let supplies = supplies(t, ex);
+    let a = lmi_matrix(t, &supplies, &ex.tau, &ex.eps)?;
+    let order = min_degree_order(&a);
+    let pivots = ldlt_pivots(&a, &order).map_err(|e| format!("not proved: network LMI: {e:?}"))?;
+    if let Some((k, p)) = pivots.iter().enumerate().find(|(_, p)| !p.is_positive()) {
+        return Err(format!(
+            "not proved: network LMI pivot {k} is {} ≤ 0",
+            format_rational(p)
+        ));
+    }
+    // Assemble: the queries and verdicts are in node order, so each node takes its share.
+    let c2q = super::obligations::c2_queries(t, ex)?;
+    let (mut k2, mut k3, mut k4) = (0, 0, 0);
+    let mut nodes = Vec::new();
+    for i in 0..n {
+        let node = &problem.nodes[i];
+        let mut c2 = Vec::new();
+        for (k, piece) in t.nodes[i].pieces.iter().enumerate() {
+            c2.push(PieceCert {
+                terms: piece
+                    .terms
+                    .iter()
+                    .map(|&t| problem.couplings[t].name.clone())
+                    .collect(),
+                drift: format_rational(&piece.drift),
+                q: mat_to_wire(&ex.q[i][k]),
+                bx: wbox(&c2q[k2].bx),
+                tree: tree(&c2v[k2])?.to_wire(),
+            });
+            k2 += 1;
+        }
+        let mut c3 = Vec::new();
+        for _ in 0..2 * node.states.len() {
+            c3.push(ProofCert {
+                bx: wbox(&c3q[k3].bx),
+                tree: tree(&v3[k3])?.to_wire(),
+            });
+            k3 += 1;
+        }
+        let mut c4 = Vec::new();
+        if t.mode == Mode::Bounded {
+            for _ in 0..2 * node.inputs.len() {
+                c4.push(ProofCert {
+                    bx: wbox(&c4q[k4].bx),
+                    tree: tree(&v4[k4])?.to_wire(),
+                });
+                k4 += 1;
+            }
+        }
+        nodes.push(NodeCert {
+            name: node.name.clone(),
+            storage: StorageCert::from(&ex.storage[i]),
+            alpha: format_rational(&alphas[i]),
+            gain: mat_to_wire(&ex.gains[i]),
+            supply: mat_to_wire(&supplies[i]),
+            input_box: t.nodes[i].input_box.as_ref().map(wbox),
+            c2,
+            c3,
+            c4,
+        });
+    }
+    let linearized = (t.mode == Mode::Linearized).then(|| LinearizedCert {
+        m: mat_to_wire(t.m.as_ref().expect("M in linearized mode")),
+    });
+    let bounded = if t.mode == Mode::Bounded {
+        let mut terms = Vec::new();
+        for (k, c) in problem.couplings.iter().enumerate() {
+            terms.push(BoundedTermCert {
+                name: c.name.clone(),
+                j: t.bounds[k].j.iter().map(format_rational).collect(),
+                gamma: format_rational(&t.bounds[k].gamma),
+                tau: format_rational(&ex.tau[k]),
+                bx: wbox(&c6q[k].bx),
+                tree: tree(&v6[k])?.to_wire(),
+            });
+        }
+        Some(BoundedCert { terms })
+    } else {
+        None
+    };
+    // Report.
+    report.leaves = (leaves(&c2v), leaves(&v3), leaves(v4), leaves(v6));
+    for vv in c2v.iter().chain(&v3).chain(&vr) {
+        if let Verdict::Certified(tr) = vv {
+            let (a, b, c) = tr.method_counts();
+            report.methods.0 += a;
+            report.methods.1 += b;
+            report.methods.2 += c;
+        }
+    }
+    report.scale = t.scale.to_f64().unwrap_or(0.0);
+    report.level = level.to_f64().unwrap_or(0.0);
+    report.epsilon = ex.eps.to_f64().unwrap_or(0.0);
+    let lmax = ex.storage.iter().map(storage_growth).fold(0.0, f64::max);
+    let mut r = (report.level / lmax).sqrt();
+    for i in 0..n {
+        for b in node_box(problem, i, &t.scale) {
+            r = r
+                .min(b[0].abs().to_f64().unwrap_or(0.0))
+                .min(b[1].to_f64().unwrap_or(0.0));
+        }
+    }
+    report.inner_ball = r;
+    let cert = Certificate {
+        format_version: FORMAT_VERSION,
+        problem: ProblemRef {
+            name: problem.name.clone(),
+            sha256: problem.sha256.clone(),
+        },
+        mode: t.mode.name().into(),
+        scale: format_rational(&t.scale),
+        level: format_rational(&level),
+        epsilon: format_rational(&ex.eps),
+        nodes,
+        linearized,
+        bounded,
+        lmi: LmiCert {
+            order,
+            pivots: pivots.iter().map(format_rational).collect(),
+        },
+        meta,
+    };
+    Ok((cert, report))
+}

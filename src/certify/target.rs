@@ -1,0 +1,477 @@
+//! Stage 1 of the pipeline: the target of one attempt. For a mode and a box scale s it fixes
+//! the shape of the proof obligations — per node its (C2) pieces (terms and drift shares),
+//! their fields F_p(z) with linearisation and samples, and in the free-input modes the input
+//! boxes U_i, the rational M and the coupling bounds (J_k, γ_k) — and the network-LMI maps
+//! T_i = [M_i; E_i]. Methods read it; only the pipeline changes it (counterexamples join the
+//! samples of their piece).
+
+use nalgebra::DMatrix;
+use num_bigint::BigInt;
+use num_rational::BigRational;
+use num_traits::{ToPrimitive, Zero};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::method::{seed_for, DriftSplit};
+use super::round::{dyadic, dyadic_down, dyadic_up};
+use super::Mode;
+use crate::model::expr::Tape;
+use crate::model::network;
+use crate::model::problem::Problem;
+use crate::sound::interval::Interval;
+use crate::sound::query::{self, box_f64, node_box, Field, QBox};
+use crate::sound::storage::{qmat_f64, QMat};
+
+/// A (C2) field with its linearisation and samples.
+#[derive(Clone, Debug)]
+pub struct FieldData {
+    /// ∂F/∂z(0): rows states, columns coordinates.
+    pub jac: DMatrix<f64>,
+    /// Positions of the node's states among the coordinates.
+    pub x_pos: Vec<usize>,
+    /// Sample points z_s and F(z_s): the box's corners (when few) and face centres,
+    /// uniform random points, then the counterexamples in the order they were found.
+    pub samples: Vec<(Vec<f64>, Vec<f64>)>,
+}
+
+impl FieldData {
+    /// Linearise `field` and sample it: `n_random` uniform points plus the box's corners
+    /// (when few) and the centres of its faces, all deterministic in `seed`. Points at the
+    /// origin and points where F is not finite are left out.
+    pub fn new(field: &Field, n_random: usize, seed: u64) -> FieldData {
+        let n = field.dim();
+        let jv = field.jacobian_at_origin();
+        let jac = DMatrix::from_fn(field.f.len(), n, |r, c| jv[r][c]);
+        let x_pos = field.x_vars.iter().map(|&k| k as usize).collect();
+        let b = box_f64(&field.bx);
+        let mut pts: Vec<Vec<f64>> = Vec::new();
+        if n <= 6 {
+            for mask in 0..(1usize << n) {
+                pts.push(
+                    (0..n)
+                        .map(|j| if mask >> j & 1 == 1 { b[j][1] } else { b[j][0] })
+                        .collect(),
+                );
+            }
+        }
+        for j in 0..n {
+            for side in 0..2 {
+                let mut p = vec![0.0; n];
+                p[j] = b[j][side];
+                pts.push(p);
+            }
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for _ in 0..n_random {
+            pts.push(
+                (0..n)
+                    .map(|j| {
+                        if b[j][0] < b[j][1] {
+                            rng.gen_range(b[j][0]..=b[j][1])
+                        } else {
+                            b[j][0]
+                        }
+                    })
+                    .collect(),
+            );
+        }
+        let mut fd = FieldData {
+            jac,
+            x_pos,
+            samples: Vec::new(),
+        };
+        fd.extend(field, &pts);
+        fd
+    }
+
+    /// Append the points `pts` (skipping the origin and points where F is not finite).
+    pub fn extend(&mut self, field: &Field, pts: &[Vec<f64>]) {
+        let tape = Tape::new(&field.pool, &field.f);
+        for z in pts {
+            if z.iter().all(|v| *v == 0.0) {
+                continue;
+            }
+            let f = tape.eval_f64(z);
+            if f.iter().all(|v| v.is_finite()) {
+                self.samples.push((z.clone(), f));
+            }
+        }
+    }
+}
+
+/// One (C2) piece of a node.
+#[derive(Clone, Debug)]
+pub struct PieceTarget {
+    /// The coupling terms of the piece (indices into the problem's couplings).
+    pub terms: Vec<usize>,
+    /// Its share w_p of the drift f_i(x, 0, v) (exact mode; 1 otherwise).
+    pub drift: BigRational,
+    /// The field F_p(z) with v = 0, over the piece's coordinates z and its box.
+    pub field: Field,
+    /// Its linearisation and samples.
+    pub data: FieldData,
+    /// Global y positions of z's coordinates (exact mode: z = [u_p; x_i]); in the free-input
+    /// modes the positions of x_i only.
+    pub sel: Vec<usize>,
+    /// Positions of z's coordinates in the node's [u_i; x_i].
+    pub embed: Vec<usize>,
+}
+
+/// One node of a target.
+#[derive(Clone, Debug)]
+pub struct NodeTarget {
+    /// The (C2) pieces (one in the free-input modes).
+    pub pieces: Vec<PieceTarget>,
+    /// Linearized and bounded modes: U_i.
+    pub input_box: Option<QBox>,
+    /// |u_i| + d_i, the size of the supply rate R_i.
+    pub dim: usize,
+}
+
+/// Bounded mode: the bound of one coupling term's nonlinearity.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TermBound {
+    /// J_k, one entry per argument.
+    pub j: Vec<BigRational>,
+    /// γ_k.
+    pub gamma: BigRational,
+}
+
+/// The target of one attempt.
+#[derive(Clone, Debug)]
+pub struct Target<'a> {
+    /// The problem.
+    pub problem: &'a Problem,
+    /// The interconnection mode.
+    pub mode: Mode,
+    /// The box scale s: X_i = s·D_i.
+    pub scale: BigRational,
+    /// Per node.
+    pub nodes: Vec<NodeTarget>,
+    /// Linearized and bounded modes: the rational M of u = My (+ e(y) in bounded mode).
+    pub m: Option<QMat>,
+    /// Bounded mode: per coupling term.
+    pub bounds: Vec<TermBound>,
+    /// Per node: T_i = [M_i; E_i] (rows [u_i; x_i], columns y) in f64, so that
+    /// Φ(R) = Σ_i T_iᵀ R_i T_i.
+    pub maps: Vec<DMatrix<f64>>,
+    /// The run's seed (methods derive their own seeds from it with
+    /// [`super::method::seed_for`]).
+    pub seed: u64,
+    /// Whether progress bars are shown.
+    pub progress: bool,
+}
+
+fn zeros(r: usize, c: usize) -> QMat {
+    vec![vec![BigRational::zero(); c]; r]
+}
+
+fn q(x: i64) -> BigRational {
+    BigRational::from_integer(BigInt::from(x))
+}
+
+/// The (C2) pieces of node `i` in exact mode: first the own piece (the terms reading only
+/// `i`), then one piece per set of other nodes read; the drift shares by `split`.
+pub fn exact_pieces(
+    problem: &Problem,
+    i: usize,
+    split: DriftSplit,
+) -> Vec<(Vec<usize>, BigRational)> {
+    let mut groups: Vec<(Vec<usize>, Vec<usize>)> = vec![(vec![], vec![])];
+    for t in problem.terms_feeding(i) {
+        let others: Vec<usize> = problem.couplings[t]
+            .nodes_read()
+            .into_iter()
+            .filter(|&k| k != i)
+            .collect();
+        match groups.iter_mut().find(|g| g.0 == others) {
+            Some(g) => g.1.push(t),
+            None => groups.push((others, vec![t])),
+        }
+    }
+    let n = groups.len() as i64;
+    groups
+        .into_iter()
+        .enumerate()
+        .map(|(k, (_, terms))| {
+            let w = match split {
+                DriftSplit::OwnPiece if k == 0 => q(1),
+                DriftSplit::OwnPiece => q(0),
+                DriftSplit::Equal => BigRational::new(1.into(), n.into()),
+            };
+            (terms, w)
+        })
+        .collect()
+}
+
+/// Global y positions of the coordinates of an exact-mode piece of node `i`.
+pub fn piece_sel(problem: &Problem, i: usize, terms: &[usize]) -> Vec<usize> {
+    let mut sel = Vec::new();
+    for k in query::piece_neighbours(problem, i, terms) {
+        let off = problem.state_offset(k);
+        sel.extend(off..off + problem.nodes[k].states.len());
+    }
+    let off = problem.state_offset(i);
+    sel.extend(off..off + problem.nodes[i].states.len());
+    sel
+}
+
+/// Global y positions of [u_i; x_i] in exact mode (u_i = the states of N(i)).
+pub fn node_sel(problem: &Problem, i: usize) -> Vec<usize> {
+    let mut sel = Vec::new();
+    for k in problem.neighbours(i) {
+        let off = problem.state_offset(k);
+        sel.extend(off..off + problem.nodes[k].states.len());
+    }
+    let off = problem.state_offset(i);
+    sel.extend(off..off + problem.nodes[i].states.len());
+    sel
+}
+
+fn interval_of(b: &[BigRational; 2]) -> Interval {
+    Interval::new(
+        Interval::from_rational(&b[0]).lo(),
+        Interval::from_rational(&b[1]).hi(),
+    )
+}
+
+/// Upper bound of output `out` of `tape` over `bx` by interval evaluation on a uniform grid
+/// of sub-boxes (`cells` per coordinate).
+fn grid_sup(tape: &Tape, out: usize, bx: &[[f64; 2]], cells: usize) -> f64 {
+    let n = bx.len();
+    let total = cells.pow(n as u32);
+    let mut best = f64::NEG_INFINITY;
+    let mut x = vec![Interval::ZERO; n];
+    for idx in 0..total {
+        let mut r = idx;
+        for j in 0..n {
+            let c = r % cells;
+            r /= cells;
+            let (lo, hi) = (bx[j][0], bx[j][1]);
+            let w = (hi - lo) / cells as f64;
+            let a = if c == 0 { lo } else { lo + w * c as f64 };
+            let b = if c + 1 == cells {
+                hi
+            } else {
+                lo + w * (c + 1) as f64
+            };
+            x[j] = Interval::new(a.next_down().max(lo.min(a)), b.next_up().min(hi.max(b)));
+        }
+        let v = tape.eval_interval(&x)[out];
+        best = best.max(v.hi());
+    }
+    best
+}
+
+/// T_i = [M_i; E_i] for the free-input modes (rows u_i then x_i; columns y).
+fn free_input_map(problem: &Problem, i: usize, m: &DMatrix<f64>) -> DMatrix<f64> {
+    let nu = problem.nodes[i].inputs.len();
+    let d = problem.nodes[i].states.len();
+    let ny = problem.n_outputs();
+    let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
+    DMatrix::from_fn(nu + d, ny, |r, c| {
+        if r < nu {
+            m[(ro + r, c)]
+        } else if c == yo + (r - nu) {
+            1.0
+        } else {
+            0.0
+        }
+    })
+}
+
+/// The 0/1 map y ↦ (y_s)_{s ∈ sel}.
+pub fn selection_map(sel: &[usize], ny: usize) -> DMatrix<f64> {
+    DMatrix::from_fn(sel.len(), ny, |r, c| if sel[r] == c { 1.0 } else { 0.0 })
+}
+
+impl<'a> Target<'a> {
+    /// The target at box scale `scale` in `mode`, with `samples` random samples per piece
+    /// (seeded from `seed` and the piece) and the drift shares by `split`.
+    pub fn new(
+        problem: &'a Problem,
+        mode: Mode,
+        scale: &BigRational,
+        split: DriftSplit,
+        samples: usize,
+        seed: u64,
+        progress: bool,
+    ) -> Result<Target<'a>, String> {
+        let n = problem.nodes.len();
+        let ny = problem.n_outputs();
+        let zero_gain = |i: usize| {
+            zeros(
+                problem.nodes[i].secondary.len(),
+                problem.nodes[i].states.len(),
+            )
+        };
+        let sample_seed = |i: usize, k: usize| seed_for(seed, &format!("{} {i} {k}", problem.name));
+        let mut out = Target {
+            problem,
+            mode,
+            scale: scale.clone(),
+            nodes: Vec::new(),
+            m: None,
+            bounds: Vec::new(),
+            maps: Vec::new(),
+            seed,
+            progress,
+        };
+        if mode == Mode::Exact {
+            for i in 0..n {
+                let sel = node_sel(problem, i);
+                let mut pieces = Vec::new();
+                for (k, (terms, drift)) in exact_pieces(problem, i, split).into_iter().enumerate() {
+                    let field =
+                        query::piece_field(problem, i, &zero_gain(i), &terms, &drift, scale)?;
+                    let data = FieldData::new(&field, samples, sample_seed(i, k));
+                    let psel = piece_sel(problem, i, &terms);
+                    let embed = psel
+                        .iter()
+                        .map(|g| {
+                            sel.iter()
+                                .position(|x| x == g)
+                                .ok_or("a piece coordinate outside its node")
+                        })
+                        .collect::<Result<Vec<_>, _>>()?;
+                    pieces.push(PieceTarget {
+                        terms,
+                        drift,
+                        field,
+                        data,
+                        sel: psel,
+                        embed,
+                    });
+                }
+                out.maps.push(selection_map(&sel, ny));
+                out.nodes.push(NodeTarget {
+                    pieces,
+                    input_box: None,
+                    dim: sel.len(),
+                });
+            }
+            return Ok(out);
+        }
+        let mq = if mode == Mode::Linearized {
+            let m = network::coupling_jacobian(problem);
+            (0..m.nrows())
+                .map(|r| (0..m.ncols()).map(|c| dyadic(m[(r, c)], 40)).collect())
+                .collect()
+        } else {
+            let mut mq = zeros(problem.n_inputs(), problem.n_outputs());
+            for (t, c) in problem.couplings.iter().enumerate() {
+                // J_k: midpoint of the interval Jacobian over W_k; γ_k from a grid bound.
+                let mut pool = problem.pool.clone();
+                let grads: Vec<_> = c
+                    .args
+                    .iter()
+                    .map(|a| pool.deriv(c.phi_args, a.var))
+                    .collect();
+                let tape = Tape::new(&pool, &grads);
+                let nv = problem.vars.len();
+                let mut x = vec![Interval::ZERO; nv];
+                for a in &c.args {
+                    x[a.var as usize] =
+                        interval_of(&node_box(problem, a.output.0, scale)[a.output.1]);
+                }
+                let g = tape.eval_interval(&x);
+                let j: Vec<BigRational> = g.iter().map(|iv| dyadic(iv.mid(), 30)).collect();
+                let row = problem.input_offset(c.feeds.0) + c.feeds.1;
+                for (a, jv) in c.args.iter().zip(&j) {
+                    let col = problem.output_offset(a.output.0) + a.output.1;
+                    mq[row][col] += jv;
+                }
+                let probe = query::c6_term(problem, t, &j, &q(0), scale)?;
+                // sup of Σ(∂φ − J)² = −G with γ = 0.
+                let mut pp = probe.pool.clone();
+                let neg = pp.neg(probe.g);
+                let tp = Tape::new(&pp, &[neg]);
+                let bxf = box_f64(&probe.bx);
+                let cells = if bxf.len() <= 2 { 24 } else { 6 };
+                let sup = grid_sup(&tp, 0, &bxf, cells).max(0.0);
+                let gamma = dyadic_up(sup.sqrt() * 1.02 + 1e-9, 20);
+                out.bounds.push(TermBound { j, gamma });
+            }
+            mq
+        };
+        let mf = qmat_f64(&mq);
+        for i in 0..n {
+            let mut ub = QBox::new();
+            for jn in 0..problem.nodes[i].inputs.len() {
+                let row = problem.input_offset(i) + jn;
+                let (lo, hi) = if mode == Mode::Linearized {
+                    // Exact range of M_row · y over the box.
+                    let (mut lo, mut hi) = (BigRational::zero(), BigRational::zero());
+                    for (k, nd) in problem.nodes.iter().enumerate() {
+                        let bxk = node_box(problem, k, scale);
+                        for o in 0..nd.outputs.len() {
+                            let mv = &mq[row][problem.output_offset(k) + o];
+                            let (a, b) = (mv * &bxk[o][0], mv * &bxk[o][1]);
+                            let (mn, mx) = if a < b { (a, b) } else { (b, a) };
+                            lo += mn;
+                            hi += mx;
+                        }
+                    }
+                    (lo.to_f64().unwrap_or(0.0), hi.to_f64().unwrap_or(0.0))
+                } else {
+                    let up = query::c4_bound(problem, i, jn, true, &q(0), scale)?;
+                    let mut pp = up.pool.clone();
+                    let neg = pp.neg(up.g);
+                    let t = Tape::new(&pp, &[up.g, neg]);
+                    let bxf = box_f64(&up.bx);
+                    let cells = if bxf.len() <= 2 { 24 } else { 5 };
+                    // G = −c for bound 0 (upper query): sup(−G) = sup c; sup(G) = −inf c.
+                    let sup_c = grid_sup(&t, 1, &bxf, cells);
+                    let inf_c = -grid_sup(&t, 0, &bxf, cells);
+                    (inf_c, sup_c)
+                };
+                let w = (hi - lo).abs().max(1e-6);
+                ub.push([
+                    dyadic_down(lo - w / 32.0 - 1e-6, 16),
+                    dyadic_up(hi + w / 32.0 + 1e-6, 16),
+                ]);
+            }
+            let field = query::free_input_field(problem, i, &zero_gain(i), &ub, scale)?;
+            let data = FieldData::new(&field, samples, sample_seed(i, 0));
+            let nu = problem.nodes[i].inputs.len();
+            let d = problem.nodes[i].states.len();
+            let off = problem.output_offset(i);
+            out.maps.push(free_input_map(problem, i, &mf));
+            out.nodes.push(NodeTarget {
+                pieces: vec![PieceTarget {
+                    terms: problem.terms_feeding(i),
+                    drift: q(1),
+                    field,
+                    data,
+                    sel: (off..off + d).collect(),
+                    embed: (0..nu + d).collect(),
+                }],
+                input_box: Some(ub),
+                dim: nu + d,
+            });
+        }
+        out.m = Some(mq);
+        Ok(out)
+    }
+
+    /// The counterexamples join the samples of their piece.
+    pub fn add_counterexamples(&mut self, cex: &[Vec<Vec<Vec<f64>>>]) {
+        for (node, c) in self.nodes.iter_mut().zip(cex) {
+            for (piece, pts) in node.pieces.iter_mut().zip(c) {
+                piece.data.extend(&piece.field, pts);
+            }
+        }
+    }
+
+    /// Exact mode: the field of piece `k` of node `i` with the secondary inputs free,
+    /// F_p(z, v) over z (the piece's coordinates) then v (for methods that train K_i).
+    pub fn field_free_v(&self, i: usize, k: usize) -> Result<Field, String> {
+        let p = &self.nodes[i].pieces[k];
+        query::piece_field_free_v(self.problem, i, &p.terms, &p.drift, &self.scale)
+    }
+
+    /// The number of (C2) pieces over all nodes.
+    pub fn n_pieces(&self) -> usize {
+        self.nodes.iter().map(|n| n.pieces.len()).sum()
+    }
+}
