@@ -116,6 +116,24 @@ enum Cmd {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// Estimate the true basin of attraction inside the domain by simulation, and how much
+    /// of it each certificate covers.
+    Basin {
+        /// The problem file.
+        problem: PathBuf,
+        /// Certificates to measure (repeatable).
+        #[arg(long = "cert")]
+        certs: Vec<PathBuf>,
+        /// Uniform samples of the domain.
+        #[arg(long, default_value_t = 3000)]
+        samples: usize,
+        /// Points sampled inside each certified region.
+        #[arg(long, default_value_t = 200)]
+        inside: usize,
+        /// Seed of the samples.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Simulate the true nonlinear network (adaptive Dopri5) and write CSV.
     Simulate {
         /// The problem file.
@@ -200,6 +218,21 @@ fn main() -> ExitCode {
             output.as_deref(),
         ),
         Cmd::Info { problem } => cli::info(&problem),
+        Cmd::Basin {
+            problem,
+            certs,
+            samples,
+            inside,
+            seed,
+        } => netlyap::tools::basin::command(
+            &problem,
+            &certs,
+            &netlyap::tools::basin::BasinOptions {
+                samples,
+                inside,
+                seed,
+            },
+        ),
         Cmd::Region {
             problem,
             certs,

@@ -43,6 +43,7 @@ fn query(a: i64, b: i64, c: i64, d: (i64, i64), bxs: QBox, strict: bool, taylor2
         strict,
         taylor2,
         names: vec!["x".into(), "y".into()],
+        outside: None,
     }
 }
 
@@ -61,7 +62,7 @@ fn proves_a_true_query_with_the_origin_inside() {
     );
     match prove(&qy, &ProverOptions::default()) {
         Verdict::Certified(t) => {
-            let (_, _, taylor) = t.method_counts();
+            let (_, _, taylor, _) = t.method_counts();
             assert!(
                 taylor >= 1,
                 "the leaves at the origin need taylor2: {:?}",

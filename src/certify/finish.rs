@@ -6,6 +6,8 @@ use std::time::Instant;
 
 use num_rational::BigRational;
 use num_traits::{Signed, ToPrimitive};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use super::certificate::*;
 use super::lmi::lmi_matrix;
@@ -123,18 +125,112 @@ fn wbox(b: &QBox) -> WireBox {
         .collect()
 }
 
-/// The certificate of a (C2)-proved design, and the report with what was measured.
+/// The level c to aim the (C2) proofs at: the largest (C3) candidate
+/// ([`level_candidates`]) and, for a target set E, at most the largest level whose set
+/// {x ∈ ΠX_i : Σ_i V_i ≤ c} stays inside E (estimated on E's boundary along 4096 random
+/// directions and the axes, shaved by 2%): the samples lie in E.
+pub(crate) fn level_target(t: &Target, ex: &Exact) -> Result<BigRational, String> {
+    let face = level_candidates(t, ex)?[0].clone();
+    let Some(e) = &t.within else {
+        return Ok(face);
+    };
+    let problem = t.problem;
+    let n = problem.n_states();
+    let vf: Vec<StorageF64> = ex.storage.iter().map(Storage::to_f64).collect();
+    let boxes: Vec<[f64; 2]> = (0..problem.nodes.len())
+        .flat_map(|i| box_f64(&node_box(problem, i, &t.scale)))
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x006c_6576_656c);
+    let mut dirs: Vec<Vec<f64>> = Vec::new();
+    for j in 0..n {
+        for s in [-1.0, 1.0] {
+            let mut d = vec![0.0; n];
+            d[j] = s;
+            dirs.push(d);
+        }
+    }
+    for _ in 0..4096 {
+        // Gaussian directions by Box–Muller (uniform on the sphere).
+        let d: Vec<f64> = (0..n)
+            .map(|_| {
+                let (u1, u2): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen_range(0.0..1.0));
+                (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+            })
+            .collect();
+        dirs.push(d);
+    }
+    let mut cmin = f64::INFINITY;
+    for d in &dirs {
+        // The boundary of E ∩ ΠX_i along d.
+        let mut q = 0.0;
+        let mut tb = f64::INFINITY;
+        let mut off = 0;
+        for (i, node) in problem.nodes.iter().enumerate() {
+            let di = &d[off..off + node.states.len()];
+            for a in 0..di.len() {
+                for b in 0..di.len() {
+                    q += e.s[i][(a, b)] * di[a] * di[b];
+                }
+            }
+            off += node.states.len();
+        }
+        for (j, &dj) in d.iter().enumerate() {
+            if dj > 0.0 {
+                tb = tb.min(boxes[j][1] / dj);
+            } else if dj < 0.0 {
+                tb = tb.min(boxes[j][0] / dj);
+            }
+        }
+        let te = if q > 0.0 {
+            1.0 / q.sqrt()
+        } else {
+            f64::INFINITY
+        };
+        let tt = te.min(tb);
+        if !tt.is_finite() {
+            continue;
+        }
+        let mut v = 0.0;
+        let mut off = 0;
+        for (i, node) in problem.nodes.iter().enumerate() {
+            let xi: Vec<f64> = d[off..off + node.states.len()]
+                .iter()
+                .map(|x| x * tt)
+                .collect();
+            v += vf[i].eval(&xi);
+            off += node.states.len();
+        }
+        cmin = cmin.min(v);
+    }
+    let fit = dyadic_down(0.98 * cmin, 24);
+    Ok(if fit.is_positive() && fit < face {
+        fit
+    } else {
+        face
+    })
+}
+
+/// The certificate of a (C2)-proved design (proved with `outside` leaves at `level_max`), and
+/// the report with what was measured.
 pub(crate) fn finish(
     t: &Target,
     ex: &Exact,
     c2v: Vec<Verdict>,
+    level_max: &BigRational,
     opts: &CertifyOptions,
     mut report: Report,
     meta: serde_json::Value,
 ) -> Result<(Certificate, Report), String> {
     let problem = t.problem;
     let n = problem.nodes.len();
-    let candidates = level_candidates(t, ex)?;
+    // The (C2) trees hold at every level ≤ level_max (an `outside` leaf at level_max is one
+    // at any smaller c): the largest candidate ≤ level_max that passes (C3).
+    let mut candidates = vec![level_max.clone()];
+    candidates.extend(
+        level_candidates(t, ex)?
+            .into_iter()
+            .filter(|c| c < level_max),
+    );
     let c4q = c4_queries(t)?;
     let c6q = c6_queries(t)?;
     let t1 = Instant::now();
@@ -196,7 +292,7 @@ pub(crate) fn finish(
         ));
     }
     // Assemble: the queries and verdicts are in node order, so each node takes its share.
-    let c2q = super::obligations::c2_queries(t, ex)?;
+    let c2q = super::obligations::c2_queries(t, ex, Some(level_max))?;
     let (mut k2, mut k3, mut k4) = (0, 0, 0);
     let mut nodes = Vec::new();
     for i in 0..n {
@@ -269,10 +365,11 @@ pub(crate) fn finish(
     report.leaves = (leaves(&c2v), leaves(&v3), leaves(v4), leaves(v6));
     for vv in c2v.iter().chain(&v3).chain(&vr) {
         if let Verdict::Certified(tr) = vv {
-            let (a, b, c) = tr.method_counts();
+            let (a, b, c, d) = tr.method_counts();
             report.methods.0 += a;
             report.methods.1 += b;
             report.methods.2 += c;
+            report.methods.3 += d;
         }
     }
     report.scale = t.scale.to_f64().unwrap_or(0.0);

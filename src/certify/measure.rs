@@ -9,7 +9,7 @@ use super::certificate::Certificate;
 use crate::model::problem::Problem;
 use crate::sound::exact::parse_rational;
 use crate::sound::query::{box_f64, node_box};
-use crate::sound::storage::StorageF64;
+use crate::sound::storage::{Storage, StorageF64};
 
 /// The fraction of the problem's whole domain ΠD_i inside a certificate's set
 /// Ω_c = {x ∈ ΠX_i : Σ V_i(x_i) ≤ c}, by Monte Carlo in f64 with a fixed seed (for
@@ -57,6 +57,100 @@ pub fn volume_fraction(
         }
     }
     Ok(inside as f64 / samples.max(1) as f64)
+}
+
+/// The natural logarithm of the volume of Ω_c = {x ∈ ΠX_i : Σ_i V_i(x_i) ≤ c}, X_i = s·D_i:
+/// by Monte Carlo (20 000 points, fixed seed) in the ellipsoid E = {Σ_i x_iᵀP_ix_i ≤ c} ⊇ Ω_c
+/// (V_i ≥ x_iᵀP_ix_i), whose volume is known: log vol(E) + log(share of E's points in Ω_c).
+/// −∞ if no point is inside. For comparing regions, not a claim.
+pub fn log_volume(problem: &Problem, storage: &[Storage], scale: &BigRational, c: f64) -> f64 {
+    use crate::sound::storage::qmat_f64;
+    let n = problem.n_states();
+    if c <= 0.0 || n == 0 {
+        return f64::NEG_INFINITY;
+    }
+    // P = blkdiag(P_i); E = {xᵀPx ≤ c} = {L⁻ᵀ u : |u| ≤ √c} with P = LLᵀ.
+    let mut p = nalgebra::DMatrix::zeros(n, n);
+    let mut off = 0;
+    for (i, st) in storage.iter().enumerate() {
+        let pi = qmat_f64(st.p());
+        let d = problem.nodes[i].states.len();
+        p.view_mut((off, off), (d, d)).copy_from(&pi);
+        off += d;
+    }
+    let Some(chol) = p.clone().cholesky() else {
+        return f64::NEG_INFINITY;
+    };
+    let lt = chol.l().transpose();
+    // log vol of the unit n-ball: (n/2) log π − log Γ(n/2 + 1).
+    let log_ball = 0.5 * n as f64 * std::f64::consts::PI.ln() - ln_gamma(0.5 * n as f64 + 1.0);
+    let log_e = log_ball + 0.5 * n as f64 * c.ln()
+        - chol.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+    let vf: Vec<StorageF64> = storage.iter().map(Storage::to_f64).collect();
+    let boxes: Vec<[f64; 2]> = (0..problem.nodes.len())
+        .flat_map(|i| box_f64(&node_box(problem, i, scale)))
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x6c6f_6776_6f6c);
+    let total = 20_000;
+    let mut inside = 0usize;
+    for _ in 0..total {
+        // Uniform in the unit ball: a Gaussian direction and radius U^(1/n).
+        let g: Vec<f64> = (0..n)
+            .map(|_| {
+                let (u1, u2): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen_range(0.0..1.0));
+                (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+            })
+            .collect();
+        let norm = g.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
+        let r: f64 = rng.gen_range(0.0f64..1.0).powf(1.0 / n as f64) * c.sqrt();
+        let u = nalgebra::DVector::from_iterator(n, g.iter().map(|v| v / norm * r));
+        let Some(x) = lt.clone().solve_upper_triangular(&u) else {
+            return f64::NEG_INFINITY;
+        };
+        if x.iter().zip(&boxes).any(|(v, [l, h])| v < l || v > h) {
+            continue;
+        }
+        let mut v = 0.0;
+        let mut off = 0;
+        for (i, node) in problem.nodes.iter().enumerate() {
+            let d = node.states.len();
+            v += vf[i].eval(&x.as_slice()[off..off + d]);
+            off += d;
+        }
+        if v <= c {
+            inside += 1;
+        }
+    }
+    if inside == 0 {
+        return f64::NEG_INFINITY;
+    }
+    log_e + (inside as f64 / total as f64).ln()
+}
+
+/// ln Γ(x) for x > 0 (Lanczos, g = 7; relative error below 1e-13).
+fn ln_gamma(x: f64) -> f64 {
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        let pi = std::f64::consts::PI;
+        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = C[0];
+    let t = x + 7.5;
+    for (k, c) in C.iter().enumerate().skip(1) {
+        a += c / (x + k as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
 }
 
 #[cfg(test)]

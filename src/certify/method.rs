@@ -102,6 +102,32 @@ pub enum SearchPlan {
         /// Attempts above `start`.
         steps: usize,
     },
+    /// The level search: boxes = the whole domain (s = 1), and target sets
+    /// E = {Σ_i x_iᵀP_ix_i ≤ γc} around the best region Ω_c so far (P_i the quadratic part
+    /// of V_i); after a success (a larger region) γ is `grow` again, after a failure √γ, until
+    /// γ < 1.05 or `steps` attempts.
+    Level {
+        /// Where the first region comes from.
+        start: LevelStart,
+        /// The growth factor γ of the level (the radius grows by √γ).
+        grow: f64,
+        /// Attempts.
+        steps: usize,
+    },
+}
+
+/// The first region of a level search.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LevelStart {
+    /// A box-scale search ([`SearchPlan::Halving`]).
+    Halving {
+        /// The smallest scale tried.
+        min: f64,
+        /// Bisection attempts after the first success.
+        steps: usize,
+    },
+    /// The warm start's region (its certificate's V_i and c), which must prove first.
+    Warm,
 }
 
 /// Whether the pipeline proves the remaining (C2) queries of a candidate once one has hit a

@@ -112,12 +112,12 @@ pub struct Report {
     pub level: f64,
     /// ε.
     pub epsilon: f64,
-    /// Scales tried, with success.
-    pub tried: Vec<(f64, bool)>,
+    /// The regions tried, in order.
+    pub tried: Vec<search::Tried>,
     /// Leaves per condition: (c2, c3, c4, c6).
     pub leaves: (usize, usize, usize, usize),
-    /// Leaf methods over all trees: (natural, centered, taylor2).
-    pub methods: (usize, usize, usize),
+    /// Leaf methods over all trees: (natural, centered, taylor2 and hull-taylor2, outside).
+    pub methods: (usize, usize, usize, usize),
     /// Seconds in the method (targets, designs, training): everything before the proofs.
     pub t_synth: f64,
     /// Seconds in interval proofs.
@@ -192,6 +192,7 @@ pub fn run(
         &proved.target,
         &proved.exact,
         proved.c2,
+        &proved.level,
         opts,
         report,
         serde_json::Value::Object(meta),

@@ -9,8 +9,14 @@ use super::target::Target;
 use super::Mode;
 use crate::sound::query::{self, Query};
 
-/// The (C2) queries, node by node and piece by piece (the order of the certificate).
-pub fn c2_queries(t: &Target, e: &Exact) -> Result<Vec<Query>, String> {
+/// The (C2) queries, node by node and piece by piece (the order of the certificate); with a
+/// level c, the queries allow `outside` leaves at c (the condition is needed on Ω_c only).
+pub fn c2_queries(
+    t: &Target,
+    e: &Exact,
+    level: Option<&BigRational>,
+) -> Result<Vec<Query>, String> {
+    let outside = level.map(|c| (e.storage.as_slice(), c));
     let problem = t.problem;
     let mut qs = Vec::new();
     for (i, node) in t.nodes.iter().enumerate() {
@@ -28,6 +34,7 @@ pub fn c2_queries(t: &Target, e: &Exact) -> Result<Vec<Query>, String> {
                         &p.drift,
                         &e.q[i][k],
                         &t.scale,
+                        outside,
                     )?);
                 }
             }
@@ -41,6 +48,7 @@ pub fn c2_queries(t: &Target, e: &Exact) -> Result<Vec<Query>, String> {
                     .as_ref()
                     .ok_or("free-input target without U_i")?,
                 &t.scale,
+                outside,
             )?),
         }
     }

@@ -1,35 +1,84 @@
 //! Stage 2: the region search, and inside it the counterexample rounds of one attempt.
 //!
-//! An attempt at box scale s: the [`Target`] at s, the method's [`Session`] for it, then
-//! rounds of propose → round → (C2) obligations → prove; a round whose proofs all succeed
-//! ends the attempt, otherwise the counterexamples join the target's samples and go back
-//! to the method as [`Feedback`], until the method has no further candidate.
+//! An attempt at a region (a box scale s and, in the level search, a target set E inside
+//! the boxes): the [`Target`] of that region, the method's [`Session`] for it, then rounds
+//! of propose → round → the level c to aim at → (C2) obligations at c (with `outside`
+//! leaves) → prove; a round whose proofs all succeed ends the attempt, otherwise the
+//! counterexamples join the target's samples and go back to the method as [`Feedback`],
+//! until the method has no further candidate.
+//!
+//! The searches ([`SearchPlan`]): over the box scale (halving from 1, or growing from a warm
+//! start's scale), and the *level search*: boxes = the whole domain, and target sets
+//! E = {Σ_i x_iᵀP_ix_i ≤ γc} grown around the best certified region Ω_c (P_i the quadratic
+//! part of V_i), keeping the region of largest volume.
 
+use std::fmt;
 use std::time::Instant;
 
+use nalgebra::DMatrix;
 use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::{One, ToPrimitive};
 
-use super::method::{progress, AfterLimit, DesignLog, Feedback, Method, SearchPlan, Session};
+use super::finish::level_target;
+use super::measure::log_volume;
+use super::method::{
+    progress, AfterLimit, DesignLog, Feedback, LevelStart, Method, SearchPlan, Session,
+};
 use super::obligations::c2_queries;
 use super::prove::{counterexamples, debug_verdicts, prove_many, prove_until_limit, search_prover};
 use super::round::{round, Exact};
-use super::target::Target;
+use super::target::{Ellipsoid, Target, TargetSpec};
 use super::{Certified, CertifyOptions, Report};
 use crate::model::problem::Problem;
 use crate::sound::prover::Verdict;
+use crate::sound::storage::qmat_f64;
 
-/// An attempt that proved (C2): its target, exact design, (C2) verdicts and the session
-/// that proposed it.
+/// An attempt that proved (C2) at `level`: its target, exact design, (C2) verdicts and the
+/// session that proposed it.
 pub(crate) struct Proved<'a> {
     pub(crate) target: Target<'a>,
     pub(crate) exact: Exact,
     pub(crate) c2: Vec<Verdict>,
+    pub(crate) level: BigRational,
     pub(crate) session: Box<dyn Session>,
 }
 
-/// What a search needs besides the scale.
+impl Proved<'_> {
+    /// The log-volume of the region it aims at, Ω = {x ∈ ΠX_i : Σ_i V_i ≤ level}.
+    fn log_volume(&self) -> f64 {
+        log_volume(
+            self.target.problem,
+            &self.exact.storage,
+            &self.target.scale,
+            self.level.to_f64().unwrap_or(0.0),
+        )
+    }
+}
+
+/// One attempted region, for the report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tried {
+    /// The box scale s.
+    pub scale: f64,
+    /// The target set's growth factor γ over the best region so far (0: the boxes).
+    pub grow: f64,
+    /// Whether (C2) proved.
+    pub proved: bool,
+}
+
+impl fmt::Display for Tried {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mark = if self.proved { "✓" } else { "✗" };
+        if self.grow > 0.0 {
+            write!(f, "level ×{:.3} {mark}", self.grow)
+        } else {
+            write!(f, "scale {:.4} {mark}", self.scale)
+        }
+    }
+}
+
+/// What a search needs besides the region.
 pub(crate) struct Ctx<'a, 'm> {
     pub(crate) problem: &'a Problem,
     pub(crate) method: &'m dyn Method,
@@ -40,27 +89,40 @@ pub(crate) struct Ctx<'a, 'm> {
 }
 
 impl<'a> Ctx<'a, '_> {
-    /// One attempt at scale `s`; `None` if the method runs out of candidates.
-    fn attempt(&mut self, s: &BigRational) -> Result<Option<Proved<'a>>, String> {
-        let r = self.attempt_inner(s);
-        self.report
-            .tried
-            .push((s.to_f64().unwrap_or(0.0), matches!(r, Ok(Some(_)))));
+    /// One attempt at box scale `s` with target set `within` (growth factor `grow` for the
+    /// report); `None` if the method runs out of candidates.
+    fn attempt(
+        &mut self,
+        s: &BigRational,
+        within: Option<Ellipsoid>,
+        grow: f64,
+    ) -> Result<Option<Proved<'a>>, String> {
+        let r = self.attempt_inner(s, within);
+        self.report.tried.push(Tried {
+            scale: s.to_f64().unwrap_or(0.0),
+            grow,
+            proved: matches!(r, Ok(Some(_))),
+        });
         r
     }
 
-    fn attempt_inner(&mut self, s: &BigRational) -> Result<Option<Proved<'a>>, String> {
+    fn attempt_inner(
+        &mut self,
+        s: &BigRational,
+        within: Option<Ellipsoid>,
+    ) -> Result<Option<Proved<'a>>, String> {
         let (problem, opts) = (self.problem, self.opts);
         let t0 = Instant::now();
-        let mut target = Target::new(
-            problem,
-            opts.mode,
-            s,
-            self.method.drift(),
-            self.method.samples(),
-            opts.seed,
-            opts.progress,
-        )?;
+        let spec = TargetSpec {
+            mode: opts.mode,
+            scale: s.clone(),
+            within,
+            split: self.method.drift(),
+            samples: self.method.samples(),
+            seed: opts.seed,
+            progress: opts.progress,
+        };
+        let mut target = Target::new(problem, &spec)?;
         let mut session = self.method.begin(&target, self.warm, &mut self.log)?;
         self.report.t_synth += t0.elapsed().as_secs_f64();
         let po = search_prover(&opts.prover);
@@ -74,9 +136,14 @@ impl<'a> Ctx<'a, '_> {
                 return Ok(None);
             };
             let exact = round(problem, &cand)?;
-            let qs = c2_queries(&target, &exact)?;
+            let level = level_target(&target, &exact)?;
+            let qs = c2_queries(&target, &exact, Some(&level))?;
             let t1 = Instant::now();
-            let label = format!("{} c2 at scale {sf:.4}", cand.label);
+            let label = format!(
+                "{} c2 at scale {sf:.4}, c {:.3e}",
+                cand.label,
+                level.to_f64().unwrap_or(0.0)
+            );
             let pb = progress(qs.len() as u64, &label, opts.progress);
             let verdicts = match session.after_limit() {
                 AfterLimit::Skip => prove_until_limit(&qs, &po, &pb),
@@ -90,6 +157,7 @@ impl<'a> Ctx<'a, '_> {
                     target,
                     exact,
                     c2: verdicts,
+                    level,
                     session,
                 }));
             }
@@ -115,7 +183,7 @@ impl<'a> Ctx<'a, '_> {
         }
     }
 
-    /// Walk the box scale by `plan`; the largest scale that proved.
+    /// Walk the regions by `plan`; the best region that proved.
     pub(crate) fn search(&mut self, plan: &SearchPlan) -> Result<Proved<'a>, String> {
         let two = BigRational::from_integer(BigInt::from(2));
         match plan {
@@ -123,22 +191,22 @@ impl<'a> Ctx<'a, '_> {
                 let mut s = BigRational::one();
                 let mut fail_hi: Option<BigRational> = None;
                 let mut best = loop {
-                    if let Some(p) = self.attempt(&s)? {
+                    if let Some(p) = self.attempt(&s, None, 0.0)? {
                         break (s, p);
                     }
                     fail_hi = Some(s.clone());
                     s = &s / &two;
                     if s.to_f64().unwrap_or(0.0) < *min {
                         return Err(format!(
-                            "not proved: no scale down to {min} could be certified (tried {:?})",
-                            self.report.tried
+                            "not proved: no scale down to {min} could be certified (tried {})",
+                            self.tried()
                         ));
                     }
                 };
                 if let Some(mut hi) = fail_hi {
                     for _ in 0..*steps {
                         let mid = (&best.0 + &hi) / &two;
-                        match self.attempt(&mid)? {
+                        match self.attempt(&mid, None, 0.0)? {
                             Some(p) => best = (mid, p),
                             None => hi = mid,
                         }
@@ -147,11 +215,11 @@ impl<'a> Ctx<'a, '_> {
                 Ok(best.1)
             }
             SearchPlan::Growing { start, steps } => {
-                let Some(first) = self.attempt(start)? else {
+                let Some(first) = self.attempt(start, None, 0.0)? else {
                     return Err(format!(
-                        "not proved: no {} design proved at the warm start's scale {start} (tried {:?})",
+                        "not proved: no {} design proved at the warm start's scale {start} (tried {})",
                         self.method.name(),
-                        self.report.tried
+                        self.tried()
                     ));
                 };
                 let mut best = first;
@@ -162,7 +230,7 @@ impl<'a> Ctx<'a, '_> {
                     if cand <= lo {
                         break;
                     }
-                    match self.attempt(&cand)? {
+                    match self.attempt(&cand, None, 0.0)? {
                         Some(p) => {
                             lo = cand.clone();
                             best = p;
@@ -176,6 +244,97 @@ impl<'a> Ctx<'a, '_> {
                 }
                 Ok(best)
             }
+            SearchPlan::Level { start, grow, steps } => {
+                let one = BigRational::one();
+                let (mut best, mut best_vol, mut reference) = match start {
+                    LevelStart::Halving { min, steps } => {
+                        let p = self.search(&SearchPlan::Halving {
+                            min: *min,
+                            steps: *steps,
+                        })?;
+                        let v = p.log_volume();
+                        let r = Reference::of(&p.exact.storage, &p.level);
+                        (Some(p), v, r)
+                    }
+                    LevelStart::Warm => {
+                        let w = self.warm.ok_or("the level search needs a warm start")?;
+                        let storage = w
+                            .cert
+                            .nodes
+                            .iter()
+                            .map(|n| n.storage.to_storage())
+                            .collect::<Result<Vec<_>, _>>()?;
+                        let level = crate::sound::exact::parse_rational(&w.cert.level)
+                            .map_err(|e| e.to_string())?;
+                        (None, f64::NEG_INFINITY, Reference::of(&storage, &level))
+                    }
+                };
+                // From a warm start the first target is its own region.
+                let mut g = if best.is_none() { 1.0 } else { *grow };
+                for _ in 0..*steps {
+                    let within = reference.grown(g);
+                    let r = self.attempt(&one, Some(within), g)?;
+                    if std::env::var_os("NETLYAP_DEBUG").is_some() {
+                        eprintln!(
+                            "level search: ×{g:.3}: {:?} against {best_vol:.4}",
+                            r.as_ref().map(|p| (p.log_volume(), p.level.to_f64()))
+                        );
+                    }
+                    match r {
+                        Some(p) if p.log_volume() > best_vol + 1e-6 => {
+                            best_vol = p.log_volume();
+                            reference = Reference::of(&p.exact.storage, &p.level);
+                            best = Some(p);
+                            g = *grow;
+                        }
+                        _ if best.is_none() => {
+                            return Err(format!(
+                            "not proved: no {} design proved on its warm start's region (tried {})",
+                            self.method.name(),
+                            self.tried()
+                        ))
+                        }
+                        _ => {
+                            g = g.sqrt();
+                            if g < 1.05 {
+                                break;
+                            }
+                        }
+                    }
+                }
+                best.ok_or_else(|| "not proved: the level search ended without a region".into())
+            }
+        }
+    }
+
+    /// The regions tried so far, in words.
+    fn tried(&self) -> String {
+        let t: Vec<String> = self.report.tried.iter().map(|t| t.to_string()).collect();
+        t.join(", ")
+    }
+}
+
+/// The region a level search grows from: the quadratic parts P_i of the storage functions
+/// and the level c (Ω_c ⊆ {Σ_i x_iᵀP_ix_i ≤ c}, since V_i ≥ x_iᵀP_ix_i).
+struct Reference {
+    p: Vec<DMatrix<f64>>,
+    c: f64,
+}
+
+impl Reference {
+    fn of(storage: &[crate::sound::storage::Storage], level: &BigRational) -> Reference {
+        Reference {
+            p: storage.iter().map(|s| qmat_f64(s.p())).collect(),
+            c: level.to_f64().unwrap_or(0.0),
+        }
+    }
+
+    /// E = {Σ_i x_iᵀP_ix_i ≤ γc} with ratio γ (at least 1.5): the region aimed at contains
+    /// the reference ellipsoid {Σ_i x_iᵀP_ix_i ≤ c}.
+    fn grown(&self, gamma: f64) -> Ellipsoid {
+        Ellipsoid {
+            s: self.p.iter().map(|p| p / (gamma * self.c)).collect(),
+            ratio: gamma.max(1.5),
         }
     }
 }

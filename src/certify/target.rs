@@ -32,53 +32,142 @@ pub struct FieldData {
     /// Sample points z_s and F(z_s): the box's corners (when few) and face centres,
     /// uniform random points, then the counterexamples in the order they were found.
     pub samples: Vec<(Vec<f64>, Vec<f64>)>,
+    /// The box the random samples were drawn from: the query box, or the bounding box of
+    /// the target set inside it.
+    pub bbox: Vec<[f64; 2]>,
+}
+
+/// A target set E = {x : Σ_i x_iᵀ S_i x_i ≤ 1} (S_i ≻ 0, one per node): where a method is
+/// asked to make the condition hold (its samples lie in E ∩ the boxes). The region it aims
+/// at lies between E/√ρ and E, ρ = `ratio` (for quadratic storage: S_i ⪯ P_i ⪯ ρS_i).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ellipsoid {
+    /// S_i per node.
+    pub s: Vec<DMatrix<f64>>,
+    /// ρ ≥ 1.
+    pub ratio: f64,
+}
+
+impl Ellipsoid {
+    /// Σ_i x_iᵀ S_i x_i over the nodes `nodes` (node index, coordinates in z) at z.
+    pub fn value(&self, nodes: &[(usize, Vec<u32>)], z: &[f64]) -> f64 {
+        let mut v = 0.0;
+        for (k, vars) in nodes {
+            let s = &self.s[*k];
+            for (a, &va) in vars.iter().enumerate() {
+                for (b, &vb) in vars.iter().enumerate() {
+                    v += s[(a, b)] * z[va as usize] * z[vb as usize];
+                }
+            }
+        }
+        v
+    }
 }
 
 impl FieldData {
     /// Linearise `field` and sample it: `n_random` uniform points plus the box's corners
     /// (when few) and the centres of its faces, all deterministic in `seed`. Points at the
-    /// origin and points where F is not finite are left out.
-    pub fn new(field: &Field, n_random: usize, seed: u64) -> FieldData {
+    /// origin and points where F is not finite are left out. With `within`, the points lie
+    /// in the target set instead: uniform in E ∩ box (by rejection from E's bounding box),
+    /// and the ends of E's axes in place of corners and face centres.
+    pub fn new(field: &Field, n_random: usize, seed: u64, within: Option<&Ellipsoid>) -> FieldData {
         let n = field.dim();
         let jv = field.jacobian_at_origin();
         let jac = DMatrix::from_fn(field.f.len(), n, |r, c| jv[r][c]);
         let x_pos = field.x_vars.iter().map(|&k| k as usize).collect();
         let b = box_f64(&field.bx);
         let mut pts: Vec<Vec<f64>> = Vec::new();
-        if n <= 6 {
-            for mask in 0..(1usize << n) {
-                pts.push(
-                    (0..n)
-                        .map(|j| if mask >> j & 1 == 1 { b[j][1] } else { b[j][0] })
-                        .collect(),
-                );
-            }
-        }
-        for j in 0..n {
-            for side in 0..2 {
-                let mut p = vec![0.0; n];
-                p[j] = b[j][side];
-                pts.push(p);
-            }
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        for _ in 0..n_random {
-            pts.push(
-                (0..n)
-                    .map(|j| {
-                        if b[j][0] < b[j][1] {
-                            rng.gen_range(b[j][0]..=b[j][1])
-                        } else {
-                            b[j][0]
+        let mut bbox = b.clone();
+        match within {
+            None => {
+                if n <= 6 {
+                    for mask in 0..(1usize << n) {
+                        pts.push(
+                            (0..n)
+                                .map(|j| if mask >> j & 1 == 1 { b[j][1] } else { b[j][0] })
+                                .collect(),
+                        );
+                    }
+                }
+                for j in 0..n {
+                    for side in 0..2 {
+                        let mut p = vec![0.0; n];
+                        p[j] = b[j][side];
+                        pts.push(p);
+                    }
+                }
+                for _ in 0..n_random {
+                    pts.push(
+                        (0..n)
+                            .map(|j| {
+                                if b[j][0] < b[j][1] {
+                                    rng.gen_range(b[j][0]..=b[j][1])
+                                } else {
+                                    b[j][0]
+                                }
+                            })
+                            .collect(),
+                    );
+                }
+            }
+            Some(e) => {
+                // E's bounding box on the coordinates of its nodes: |z_j| ≤ √((S_k⁻¹)_jj).
+                let mut bb = b.clone();
+                let mut in_e = vec![false; n];
+                for (k, vars) in &field.nodes {
+                    let inv = e.s[*k].clone().try_inverse();
+                    for (a, &v) in vars.iter().enumerate() {
+                        let h = inv
+                            .as_ref()
+                            .map_or(f64::INFINITY, |m| m[(a, a)].max(0.0).sqrt());
+                        let j = v as usize;
+                        bb[j] = [b[j][0].max(-h), b[j][1].min(h)];
+                        in_e[j] = true;
+                        // The ends of the axis inside the box.
+                        let t = 1.0 / e.s[*k][(a, a)].max(1e-300).sqrt();
+                        for end in [b[j][0].max(-t), b[j][1].min(t)] {
+                            let mut p = vec![0.0; n];
+                            p[j] = end;
+                            pts.push(p);
                         }
-                    })
-                    .collect(),
-            );
+                    }
+                }
+                for j in 0..n {
+                    if !in_e[j] {
+                        for side in 0..2 {
+                            let mut p = vec![0.0; n];
+                            p[j] = b[j][side];
+                            pts.push(p);
+                        }
+                    }
+                }
+                bbox = bb.clone();
+                let mut found = 0;
+                let mut tries = 0;
+                while found < n_random && tries < 200 * n_random.max(1) {
+                    tries += 1;
+                    let z: Vec<f64> = (0..n)
+                        .map(|j| {
+                            if bb[j][0] < bb[j][1] {
+                                rng.gen_range(bb[j][0]..=bb[j][1])
+                            } else {
+                                bb[j][0]
+                            }
+                        })
+                        .collect();
+                    if e.value(&field.nodes, &z) <= 1.0 {
+                        pts.push(z);
+                        found += 1;
+                    }
+                }
+            }
         }
         let mut fd = FieldData {
             jac,
             x_pos,
             samples: Vec::new(),
+            bbox,
         };
         fd.extend(field, &pts);
         fd
@@ -155,6 +244,8 @@ pub struct Target<'a> {
     /// Per node: T_i = [M_i; E_i] (rows [u_i; x_i], columns y) in f64, so that
     /// Φ(R) = Σ_i T_iᵀ R_i T_i.
     pub maps: Vec<DMatrix<f64>>,
+    /// The target set the samples lie in (`None`: the boxes).
+    pub within: Option<Ellipsoid>,
     /// The run's seed (methods derive their own seeds from it with
     /// [`super::method::seed_for`]).
     pub seed: u64,
@@ -285,18 +376,39 @@ pub fn selection_map(sel: &[usize], ny: usize) -> DMatrix<f64> {
     DMatrix::from_fn(sel.len(), ny, |r, c| if sel[r] == c { 1.0 } else { 0.0 })
 }
 
+/// What fixes a target besides the problem.
+#[derive(Clone, Debug)]
+pub struct TargetSpec {
+    /// The interconnection mode.
+    pub mode: Mode,
+    /// The box scale s (X_i = s·D_i).
+    pub scale: BigRational,
+    /// The target set inside the boxes (`None`: the boxes themselves).
+    pub within: Option<Ellipsoid>,
+    /// How the drift is spread over a node's pieces.
+    pub split: DriftSplit,
+    /// Random samples per piece.
+    pub samples: usize,
+    /// The run's seed.
+    pub seed: u64,
+    /// Show progress bars.
+    pub progress: bool,
+}
+
 impl<'a> Target<'a> {
-    /// The target at box scale `scale` in `mode`, with `samples` random samples per piece
-    /// (seeded from `seed` and the piece) and the drift shares by `split`.
-    pub fn new(
-        problem: &'a Problem,
-        mode: Mode,
-        scale: &BigRational,
-        split: DriftSplit,
-        samples: usize,
-        seed: u64,
-        progress: bool,
-    ) -> Result<Target<'a>, String> {
+    /// The target of `spec`: samples per piece seeded from the seed and the piece.
+    pub fn new(problem: &'a Problem, spec: &TargetSpec) -> Result<Target<'a>, String> {
+        let TargetSpec {
+            mode,
+            scale,
+            split,
+            samples,
+            seed,
+            progress,
+            ..
+        } = spec;
+        let (mode, split, samples, seed, progress) = (*mode, *split, *samples, *seed, *progress);
+        let within = spec.within.as_ref();
         let n = problem.nodes.len();
         let ny = problem.n_outputs();
         let zero_gain = |i: usize| {
@@ -314,6 +426,7 @@ impl<'a> Target<'a> {
             m: None,
             bounds: Vec::new(),
             maps: Vec::new(),
+            within: spec.within.clone(),
             seed,
             progress,
         };
@@ -324,7 +437,7 @@ impl<'a> Target<'a> {
                 for (k, (terms, drift)) in exact_pieces(problem, i, split).into_iter().enumerate() {
                     let field =
                         query::piece_field(problem, i, &zero_gain(i), &terms, &drift, scale)?;
-                    let data = FieldData::new(&field, samples, sample_seed(i, k));
+                    let data = FieldData::new(&field, samples, sample_seed(i, k), within);
                     let psel = piece_sel(problem, i, &terms);
                     let embed = psel
                         .iter()
@@ -432,7 +545,7 @@ impl<'a> Target<'a> {
                 ]);
             }
             let field = query::free_input_field(problem, i, &zero_gain(i), &ub, scale)?;
-            let data = FieldData::new(&field, samples, sample_seed(i, 0));
+            let data = FieldData::new(&field, samples, sample_seed(i, 0), within);
             let nu = problem.nodes[i].inputs.len();
             let d = problem.nodes[i].states.len();
             let off = problem.output_offset(i);

@@ -34,8 +34,8 @@ use super::learn::{
 use super::quadratic::{self, Aim, Quadratic};
 use crate::certify::certificate::mat_from_wire;
 use crate::certify::method::{
-    progress, seed_for, Candidate, DesignLog, DriftSplit, Feedback, Method, SearchPlan, Session,
-    StorageForm,
+    progress, seed_for, Candidate, DesignLog, DriftSplit, Feedback, LevelStart, Method, SearchPlan,
+    Session, StorageForm,
 };
 use crate::certify::target::Target;
 use crate::certify::{Certified, Mode};
@@ -220,8 +220,10 @@ impl Method for Neural {
 
     fn search(&self, warm: Option<&Certified>) -> Result<SearchPlan, String> {
         let w = warm.ok_or("the neural methods need their warm start")?;
-        Ok(SearchPlan::Growing {
-            start: parse_rational(&w.cert.scale).map_err(|e| e.to_string())?,
+        let _ = parse_rational(&w.cert.scale).map_err(|e| e.to_string())?;
+        Ok(SearchPlan::Level {
+            start: LevelStart::Warm,
+            grow: 4.0,
             steps: self.grow_steps,
         })
     }

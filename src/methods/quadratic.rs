@@ -15,9 +15,10 @@ use nalgebra::DMatrix;
 use num_traits::ToPrimitive;
 
 use crate::certify::method::{
-    AfterLimit, Candidate, DesignLog, Feedback, Method, SearchPlan, Session, StorageForm,
+    AfterLimit, Candidate, DesignLog, Feedback, LevelStart, Method, SearchPlan, Session,
+    StorageForm,
 };
-use crate::certify::target::{FieldData, Target};
+use crate::certify::target::{Ellipsoid, FieldData, Target};
 use crate::certify::{Certified, Mode};
 use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
 use crate::model::expr::Tape;
@@ -194,14 +195,24 @@ pub fn add_taylor_design(
     Ok(())
 }
 
+/// The margin of the sampled dissipation inequalities.
+#[derive(Clone, Copy, Debug)]
+pub enum Margin<'a> {
+    /// μ|z|², μ a variable (maximised).
+    Abs(&'a AffExpr),
+    /// μ·zᵀWz for a fixed rate μ, W = the storage matrices of the piece's nodes on their
+    /// coordinates (so the margin is μ·Σ_K V_k: scale-free).
+    Rel(f64, &'a AffMat),
+}
+
 /// The (C2) inequality of one field inside an SDP: Q − L(P) ⪰ μI and the sampled
-/// G(z_s) ≥ μ|z_s|².
+/// G(z_s) ≥ μ|z_s|² (or with μW and μ·z_sᵀWz_s for [`Margin::Rel`]).
 pub fn add_dissipation(
     sdp: &mut Sdp,
     fd: &FieldData,
     p: &AffMat,
     q: &AffMat,
-    mu: &AffExpr,
+    margin: Margin,
 ) -> Result<(), String> {
     let n = q.nrows();
     let d = fd.x_pos.len();
@@ -231,9 +242,14 @@ pub fn add_dissipation(
         }
     }
     let mut m = q.try_sub(&lin).map_err(|e| e.to_string())?;
-    for a in 0..n {
-        let v = m[(a, a)].clone() - mu.clone();
-        m.set(a, a, v);
+    match margin {
+        Margin::Abs(mu) => {
+            for a in 0..n {
+                let v = m[(a, a)].clone() - mu.clone();
+                m.set(a, a, v);
+            }
+        }
+        Margin::Rel(r, w) => m = m.try_sub(&w.scale(r)).map_err(|e| e.to_string())?,
     }
     sdp.psd(&m).map_err(|e| e.to_string())?;
     for (z, f) in &fd.samples {
@@ -254,9 +270,44 @@ pub fn add_dissipation(
                 }
             }
         }
-        let nz: f64 = z.iter().map(|v| v * v).sum();
-        e -= mu.clone() * nz;
+        match margin {
+            Margin::Abs(mu) => {
+                let nz: f64 = z.iter().map(|v| v * v).sum();
+                e -= mu.clone() * nz;
+            }
+            Margin::Rel(r, w) => {
+                for a in 0..n {
+                    for b in 0..n {
+                        let c = r * z[a] * z[b];
+                        if c != 0.0 {
+                            e -= w[(a, b)].clone() * c;
+                        }
+                    }
+                }
+            }
+        }
         sdp.nonneg(e).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// (C3) at level 1 with 2% to spare, as LMIs: for each state j with face bound
+/// b_j = min(−lo_j, hi_j), [[P, e_j], [e_jᵀ, b_j²/1.02]] ⪰ 0 ⟺ (P⁻¹)_jj ≤ b_j²/1.02 ⟺
+/// min over the faces x_j = ±b_j of xᵀPx ≥ 1.02 (Schur complement).
+fn add_face_bounds(sdp: &mut Sdp, p: &SymMat, bx: &[[f64; 2]]) -> Result<(), String> {
+    let d = p.n();
+    for (j, [lo, hi]) in bx.iter().enumerate() {
+        let b = (-lo).min(*hi);
+        let col = DMatrix::from_fn(d, 1, |r, _| if r == j { 1.0 } else { 0.0 });
+        let m = AffMat::blocks(&[
+            vec![p.as_mat().clone(), AffMat::from_constant(&col)],
+            vec![
+                AffMat::from_constant(&col.transpose()),
+                AffMat::from_constant(&DMatrix::from_element(1, 1, b * b / 1.02)),
+            ],
+        ])
+        .map_err(|e| e.to_string())?;
+        sdp.psd(&m).map_err(|e| e.to_string())?;
     }
     Ok(())
 }
@@ -317,7 +368,7 @@ pub fn taylor_data(t: &Target) -> Vec<Vec<Vec<TaylorBox>>> {
         .map(|n| {
             n.pieces
                 .iter()
-                .map(|p| taylor_boxes(&p.field, &orthant_boxes(&box_f64(&p.field.bx))))
+                .map(|p| taylor_boxes(&p.field, &orthant_boxes(&p.data.bbox)))
                 .collect()
         })
         .collect()
@@ -327,7 +378,53 @@ pub fn taylor_data(t: &Target) -> Vec<Vec<Vec<TaylorBox>>> {
 /// dissipation constraints by `aim`, and the network LMI −Φ − εI ⪰ 0 (bounded mode: the
 /// S-procedure matrix), maximising μ + ε/10 with 10⁻³ ≤ ε ≤ 1. `None` if the solver does not
 /// report a solution.
+///
+/// For a target set E = {Σ x_iᵀS_ix_i ≤ 1} with ratio ρ (the level search) the storage
+/// matrices are normalised by E instead, S_i ⪯ P_i ⪯ ρS_i: then {Σ V_i ≤ 1} lies between E/√ρ
+/// and E (where the samples lie), so the region at level 1 contains E/√ρ; and (C3) holds at
+/// level 1 with 2% to spare: min over each face x_j = ±b_j of x_iᵀP_ix_i is
+/// b_j²/(P_i⁻¹)_jj ≥ 1.02, the LMI [[P_i, e_j], [e_jᵀ, b_j²/1.02]] ⪰ 0.
 pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
+    design_with(t, aim, None)
+}
+
+/// The region design of a target set (the level search): first [`design`] with ρ = 100 (the
+/// largest absolute margin μ*, storage matrices P*); then, with the decay-rate margin
+/// r = μ*/(2λ_max(P*)) — G(z_s) ≥ r·Σ_K V_k(z_s), which P*, Q* meet, scaled, with room to
+/// spare, and which no scaling of P changes — the storage matrices as small as E allows:
+/// minimise Σ_i tr(S_i⁻¹P_i)/d_i (≥ 1 each, = 1 iff P_i = S_i), the first-order step of
+/// maximising the region's volume (∝ Π det P_i^{−1/2}). The second design if it solves,
+/// else the first. Without a target set, or in a taylor2-aimed design, just [`design`].
+pub fn region_design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
+    let Some(e) = &t.within else {
+        return design(t, aim);
+    };
+    if !matches!(aim, Aim::Margin) {
+        return design(t, aim);
+    }
+    let wide = Target {
+        within: Some(Ellipsoid {
+            s: e.s.clone(),
+            ratio: 100.0,
+        }),
+        ..t.clone()
+    };
+    let Some(first) = design_with(&wide, aim, None)? else {
+        return Ok(None);
+    };
+    if first.mu <= 0.0 {
+        return Ok(Some(first));
+    }
+    let lmax = first
+        .p
+        .iter()
+        .map(|p| p.symmetric_eigenvalues().max())
+        .fold(0.0, f64::max);
+    let r = first.mu / (2.0 * lmax.max(1e-300));
+    Ok(Some(design_with(&wide, aim, Some(r))?.unwrap_or(first)))
+}
+
+fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Design>, String> {
     let problem = t.problem;
     let n = problem.nodes.len();
     let ny = problem.n_outputs();
@@ -338,8 +435,29 @@ pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
     let ps: Vec<SymMat> = (0..n)
         .map(|i| sdp.sym_matrix(problem.nodes[i].states.len()))
         .collect();
-    for p in &ps {
-        add_storage_bounds(&mut sdp, p, 100.0)?;
+    match &t.within {
+        None => {
+            for p in &ps {
+                add_storage_bounds(&mut sdp, p, 100.0)?;
+            }
+        }
+        Some(e) => {
+            for (i, p) in ps.iter().enumerate() {
+                let s = AffMat::from_constant(&e.s[i]);
+                let lower = p.as_mat().try_sub(&s).map_err(|e| e.to_string())?;
+                sdp.psd(&lower).map_err(|e| e.to_string())?;
+                let upper = s
+                    .scale(e.ratio)
+                    .try_sub(p.as_mat())
+                    .map_err(|e| e.to_string())?;
+                sdp.psd(&upper).map_err(|e| e.to_string())?;
+                add_face_bounds(
+                    &mut sdp,
+                    p,
+                    &box_f64(&crate::sound::query::node_box(problem, i, &t.scale)),
+                )?;
+            }
+        }
     }
     // The taylor2 design bounds the Hessian variation by Σ |P_ab| R_ab: variables
     // t_ab ≥ |P_ab| off the diagonal (P_aa > 0 itself on it).
@@ -371,9 +489,36 @@ pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
             let dim = piece.field.dim();
             let qm = sdp.sym_matrix(dim);
             match aim {
-                Aim::Margin => {
-                    add_dissipation(&mut sdp, &piece.data, ps[i].as_mat(), qm.as_mat(), &mu)?
-                }
+                Aim::Margin => match relative {
+                    None => add_dissipation(
+                        &mut sdp,
+                        &piece.data,
+                        ps[i].as_mat(),
+                        qm.as_mat(),
+                        Margin::Abs(&mu),
+                    )?,
+                    Some(r) => {
+                        let mut w = AffMat::zeros(dim, dim);
+                        for (k, vars) in &piece.field.nodes {
+                            for (a, &va) in vars.iter().enumerate() {
+                                for (b, &vb) in vars.iter().enumerate() {
+                                    w.set(
+                                        va as usize,
+                                        vb as usize,
+                                        ps[*k].as_mat()[(a, b)].clone(),
+                                    );
+                                }
+                            }
+                        }
+                        add_dissipation(
+                            &mut sdp,
+                            &piece.data,
+                            ps[i].as_mat(),
+                            qm.as_mat(),
+                            Margin::Rel(r, &w),
+                        )?
+                    }
+                },
                 Aim::Taylor(tb) => add_taylor_design(
                     &mut sdp,
                     &tb[i][k],
@@ -450,8 +595,28 @@ pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
         .map_err(|e| e.to_string())?;
     sdp.nonneg(AffExpr::constant(1.0) - eps.clone())
         .map_err(|e| e.to_string())?;
-    sdp.minimize(-mu.clone() - eps.clone() * 0.1)
-        .map_err(|e| e.to_string())?;
+    match (relative, &t.within) {
+        (Some(_), Some(e)) => {
+            let mut obj = -eps.clone() * 0.1;
+            for (i, p) in ps.iter().enumerate() {
+                let d = p.n();
+                let w = e.s[i].clone().try_inverse().ok_or("singular target set")?;
+                for a in 0..d {
+                    for b in 0..d {
+                        let c = w[(b, a)] / d as f64;
+                        if c != 0.0 {
+                            obj += p.as_mat()[(a, b)].clone() * c;
+                        }
+                    }
+                }
+            }
+            sdp.nonneg(mu.clone()).map_err(|e| e.to_string())?;
+            sdp.minimize(obj).map_err(|e| e.to_string())?;
+        }
+        _ => sdp
+            .minimize(-mu.clone() - eps.clone() * 0.1)
+            .map_err(|e| e.to_string())?,
+    }
     let sol = sdp.solve(&solve_options());
     if std::env::var_os("NETLYAP_DEBUG").is_some() {
         eprintln!(
@@ -481,7 +646,7 @@ pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
             .map(|&tv| sol.value(&AffExpr::from(tv)).max(0.0))
             .collect(),
         eps: sol.value(&eps),
-        mu: sol.value(&mu),
+        mu: relative.unwrap_or_else(|| sol.value(&mu)),
     }))
 }
 
@@ -577,6 +742,8 @@ pub struct Quadratic {
     pub min_scale: f64,
     /// Bisection steps of the box-scale search after the first success.
     pub scale_steps: usize,
+    /// Attempts of the level search after the box-scale search (0: none).
+    pub level_steps: usize,
 }
 
 impl Default for Quadratic {
@@ -585,6 +752,7 @@ impl Default for Quadratic {
             samples: 400,
             min_scale: 1.0 / 1024.0,
             scale_steps: 5,
+            level_steps: 8,
         }
     }
 }
@@ -606,9 +774,20 @@ impl Method for Quadratic {
     }
 
     fn search(&self, _warm: Option<&Certified>) -> Result<SearchPlan, String> {
-        Ok(SearchPlan::Halving {
+        let halving = LevelStart::Halving {
             min: self.min_scale,
             steps: self.scale_steps,
+        };
+        Ok(match self.level_steps {
+            0 => SearchPlan::Halving {
+                min: self.min_scale,
+                steps: self.scale_steps,
+            },
+            steps => SearchPlan::Level {
+                start: halving,
+                grow: 4.0,
+                steps,
+            },
         })
     }
 
@@ -670,7 +849,7 @@ impl Session for QuadraticSession {
         }
         loop {
             match self.state {
-                State::Margin(_) => match design(target, Aim::Margin)? {
+                State::Margin(_) => match region_design(target, Aim::Margin)? {
                     Some(d) if d.mu > 0.0 => return Ok(Some(d.candidate("quadratic"))),
                     _ => self.state = self.after_margin(),
                 },

@@ -26,6 +26,9 @@ pub enum Method {
     Taylor2,
     /// taylor2 with the Hessian enclosed over hull(leaf ∪ {0}), on any leaf.
     HullTaylor2,
+    /// The leaf lies outside the set the condition is needed on: S > c on it
+    /// ([`crate::sound::query::Outside`]).
+    Outside,
 }
 
 /// One preorder entry of a proof tree.
@@ -60,6 +63,7 @@ impl Tree {
                 Entry::Leaf(Method::Centered) => "C".into(),
                 Entry::Leaf(Method::Taylor2) => "T".into(),
                 Entry::Leaf(Method::HullTaylor2) => "H".into(),
+                Entry::Leaf(Method::Outside) => "O".into(),
             })
             .collect()
     }
@@ -72,14 +76,15 @@ impl Tree {
             .count()
     }
 
-    /// Leaves per method: (natural, centered, taylor2).
-    pub fn method_counts(&self) -> (usize, usize, usize) {
-        let mut c = (0, 0, 0);
+    /// Leaves per method: (natural, centered, taylor2 and hull-taylor2, outside).
+    pub fn method_counts(&self) -> (usize, usize, usize, usize) {
+        let mut c = (0, 0, 0, 0);
         for e in &self.entries {
             match e {
                 Entry::Leaf(Method::Natural) => c.0 += 1,
                 Entry::Leaf(Method::Centered) => c.1 += 1,
                 Entry::Leaf(Method::Taylor2) | Entry::Leaf(Method::HullTaylor2) => c.2 += 1,
+                Entry::Leaf(Method::Outside) => c.3 += 1,
                 Entry::Split { .. } => {}
             }
         }
@@ -149,6 +154,8 @@ pub struct Compiled<'q> {
     g: Tape,
     g_grad: Tape,
     hess: Option<Tape>,
+    /// `outside`: S's tape and an upper bound of c in f64.
+    outside: Option<(Tape, f64)>,
     root_width: Vec<f64>,
 }
 
@@ -172,6 +179,12 @@ impl<'q> Compiled<'q> {
             }
             Tape::new(&pool, &ids)
         });
+        let outside = q.outside.as_ref().map(|o| {
+            (
+                Tape::new(&pool, &[o.s]),
+                Interval::from_rational(&o.level).hi(),
+            )
+        });
         let root_width =
             q.bx.iter()
                 .map(|[lo, hi]| (hi - lo).to_f64().unwrap_or(1.0).max(0.0))
@@ -182,6 +195,7 @@ impl<'q> Compiled<'q> {
             g,
             g_grad,
             hess,
+            outside,
             root_width,
         }
     }
@@ -192,6 +206,9 @@ fn to_iv(b: &[BigRational; 2]) -> Interval {
     let hi = Interval::from_rational(&b[1]).hi();
     Interval::new(lo, hi)
 }
+
+/// The relative margin an `outside` leaf keeps over the level: S > c(1 + 2⁻⁴⁰) on the leaf.
+const OUTSIDE_MARGIN: f64 = 1.0 / 1_099_511_627_776.0;
 
 fn accept(lo: f64, hi: f64, strict: bool, slack: f64) -> bool {
     let need = slack * (hi - lo).max(0.0);
@@ -315,6 +332,15 @@ impl Search<'_, '_> {
         }
         let x: Vec<Interval> = bx.iter().map(to_iv).collect();
         let strict = self.c.q.strict;
+        if let Some((tape, level)) = &self.c.outside {
+            tape.eval_interval_into(&x, &mut self.work, &mut self.out);
+            // A relative margin of 2⁻⁴⁰ over c, so that a checker with other roundings
+            // agrees on the strict test.
+            if self.out[0].lo() > level * (1.0 + OUTSIDE_MARGIN) {
+                self.leaf(Method::Outside);
+                return;
+            }
+        }
         let g = self.natural(&x);
         if accept(g.lo(), g.hi(), strict, self.opts.slack) {
             self.leaf(Method::Natural);
@@ -347,7 +373,15 @@ impl Search<'_, '_> {
         let m: Vec<f64> = x.iter().map(|i| i.mid()).collect();
         let mi: Vec<Interval> = m.iter().map(|&v| Interval::point(v)).collect();
         let gm = self.natural(&mi);
-        if gm.hi() < 0.0 || (strict && gm.hi() <= 0.0) {
+        let needed_at_m = match &self.c.outside {
+            // A midpoint outside the set the condition is needed on refutes nothing.
+            Some((tape, level)) => {
+                tape.eval_interval_into(&mi, &mut self.work, &mut self.out);
+                self.out[0].lo() <= *level
+            }
+            None => true,
+        };
+        if needed_at_m && (gm.hi() < 0.0 || (strict && gm.hi() <= 0.0)) {
             self.refuted = Some((m, gm));
             self.stop = true;
             return;

@@ -31,6 +31,20 @@ pub struct Query {
     pub taylor2: bool,
     /// Coordinate names.
     pub names: Vec<String>,
+    /// `outside` leaves: where S > c on a leaf, the query need not hold there.
+    pub outside: Option<Outside>,
+}
+
+/// The data of `outside` leaves (certificates/README.md, "O"): S(z) = Σ_{k∈K} V_k(x_k) over
+/// the nodes K all of whose states are coordinates of the query, and the level c. Inside
+/// Ω_c = {x : Σ_i V_i(x_i) ≤ c} every partial sum is ≤ c (V_i ≥ 0), so a leaf on which
+/// S > c holds everywhere contains no point of Ω_c, and the condition is not needed there.
+#[derive(Clone, Debug)]
+pub struct Outside {
+    /// S, in the query's pool.
+    pub s: Id,
+    /// c.
+    pub level: BigRational,
 }
 
 impl Query {
@@ -187,6 +201,9 @@ pub struct Field {
     pub bx: QBox,
     /// Coordinate names.
     pub names: Vec<String>,
+    /// The nodes all of whose states are coordinates, with those coordinates (in state
+    /// order): the nodes K of an `outside` test.
+    pub nodes: Vec<(usize, Vec<u32>)>,
 }
 
 impl Field {
@@ -211,8 +228,15 @@ impl Field {
         v.chunks(n).map(|c| c.to_vec()).collect()
     }
 
-    /// The query G = zᵀQz − ∇V(x)·F(z).
-    pub fn c2_query(&self, label: String, storage: &Storage, q: &QMat) -> Result<Query, String> {
+    /// The query G = zᵀQz − ∇V(x)·F(z); with `outside` = (the storage functions of all
+    /// nodes, c), the data of `outside` leaves at level c.
+    pub fn c2_query(
+        &self,
+        label: String,
+        storage: &Storage,
+        q: &QMat,
+        outside: Option<(&[Storage], &BigRational)>,
+    ) -> Result<Query, String> {
         let n = self.dim();
         if q.len() != n || q.iter().any(|r| r.len() != n) {
             return Err(format!("{label}: Q must be {n}x{n}"));
@@ -222,6 +246,13 @@ impl Field {
         let qf = quad_form(&mut pool, q, &z);
         let ml = minus_lie(&mut pool, storage, &self.x_vars, &self.f);
         let g = pool.add(qf, ml);
+        let outside = outside.map(|(all, level)| {
+            let s = self.partial_sum(&mut pool, all);
+            Outside {
+                s,
+                level: level.clone(),
+            }
+        });
         Ok(Query {
             label,
             pool,
@@ -230,7 +261,21 @@ impl Field {
             strict: false,
             taylor2: true,
             names: self.names.clone(),
+            outside,
         })
+    }
+
+    /// Σ_{k∈K} V_k(x_k) over the field's nodes K, in `pool`.
+    fn partial_sum(&self, pool: &mut Pool, all: &[Storage]) -> Id {
+        let terms: Vec<Id> = self
+            .nodes
+            .iter()
+            .map(|(k, vars)| {
+                let x: Vec<Id> = vars.iter().map(|&v| pool.var(v)).collect();
+                all[*k].value_expr(pool, &x)
+            })
+            .collect();
+        pool.sum(&terms)
     }
 }
 
@@ -295,13 +340,17 @@ fn piece_field_with(
     let mut bx = QBox::new();
     let mut names = Vec::new();
     let mut next = 0u32;
+    let mut nodes = Vec::new();
     for &k in &np {
+        let mut vars = Vec::new();
         for (j, &s) in problem.nodes[k].states.iter().enumerate() {
             states.insert(s, pool.var(next));
             names.push(problem.vars[s as usize].name.clone());
             bx.push(node_box(problem, k, scale)[j].clone());
+            vars.push(next);
             next += 1;
         }
+        nodes.push((k, vars));
     }
     let mut x_vars = Vec::new();
     for (j, &s) in problem.nodes[i].states.iter().enumerate() {
@@ -327,12 +376,14 @@ fn piece_field_with(
             pool.add(wf0, d)
         })
         .collect();
+    nodes.push((i, x_vars.clone()));
     Ok(Field {
         pool,
         f,
         x_vars,
         bx,
         names,
+        nodes,
     })
 }
 
@@ -373,12 +424,14 @@ pub fn free_input_field(
     let f = dynamics(problem, i, &mut pool, &states, &u, &v);
     let mut bx = input_box.clone();
     bx.extend(node_box(problem, i, scale));
+    let nodes = vec![(i, x_vars.clone())];
     Ok(Field {
         pool,
         f,
         x_vars,
         bx,
         names,
+        nodes,
     })
 }
 
@@ -394,15 +447,18 @@ pub fn c2_exact_piece(
     drift: &BigRational,
     q: &QMat,
     scale: &BigRational,
+    outside: Option<(&[Storage], &BigRational)>,
 ) -> Result<Query, String> {
     let field = piece_field(problem, i, gain, terms, drift, scale)?;
     field.c2_query(
         format!("node {} c2[{piece}]", problem.nodes[i].name),
         storage,
         q,
+        outside,
     )
 }
 
+#[allow(clippy::too_many_arguments)]
 /// The (C2) query of node `i` with free inputs u ∈ U (linearized and bounded modes):
 /// G = [u; x]ᵀR[u; x] − ∇V·f_i(x, u, Kx).
 pub fn c2_free_input(
@@ -413,9 +469,15 @@ pub fn c2_free_input(
     r: &QMat,
     input_box: &QBox,
     scale: &BigRational,
+    outside: Option<(&[Storage], &BigRational)>,
 ) -> Result<Query, String> {
     let field = free_input_field(problem, i, gain, input_box, scale)?;
-    field.c2_query(format!("node {} c2[0]", problem.nodes[i].name), storage, r)
+    field.c2_query(
+        format!("node {} c2[0]", problem.nodes[i].name),
+        storage,
+        r,
+        outside,
+    )
 }
 
 /// The (C3) query of node `i`, state `j`, lower (`upper = false`) or upper face:
@@ -456,6 +518,7 @@ pub fn c3_face(
         strict: true,
         taylor2: false,
         names,
+        outside: None,
     }
 }
 
@@ -513,6 +576,7 @@ pub fn c4_bound(
         strict: false,
         taylor2: false,
         names,
+        outside: None,
     })
 }
 
@@ -571,5 +635,6 @@ pub fn c6_term(
         strict: false,
         taylor2: false,
         names,
+        outside: None,
     })
 }

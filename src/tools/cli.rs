@@ -541,7 +541,7 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     eprintln!("{}", summary(&p, &c));
     let rep = &c.report;
     eprintln!(
-        "certified {} ({}, {} mode): scale {} , c = {:.6}, eps = {:.3e}, inner ball {:.4}; leaves c2 {} c3 {} c4 {} c6 {}; methods N/C/T {:?}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
+        "certified {} ({}, {} mode): scale {} , c = {:.6}, eps = {:.3e}, inner ball {:.4}; leaves c2 {} c3 {} c4 {} c6 {}; leaf methods N/C/T/O {:?}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
         p.name, a.method, m.name(), rep.scale, rep.level, rep.epsilon, rep.inner_ball,
         rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3, rep.methods,
         rep.t_synth, rep.t_prove, t0.elapsed().as_secs_f64(), out.display()
