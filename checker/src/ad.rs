@@ -169,9 +169,11 @@ impl Ad {
         let d1 = (Iv::ONE - t.sqr()).clamp(0.0, 1.0);
         self.chain(t, || d1, || Iv::point(-2.0) * t * d1)
     }
-    /// uⁿ: f' = n uⁿ⁻¹, f'' = n(n−1) uⁿ⁻² (n = 0: the constant 1).
+    /// uⁿ: f' = n uⁿ⁻¹, f'' = n(n−1) uⁿ⁻² (n = 0: the constant 1 where u is defined, and
+    /// undefined, every component NaN, if u may be undefined somewhere on the box).
     pub fn powi(&self, n: i64) -> Ad {
         match n {
+            0 if self.v.is_nan() => self.scale(Iv::NAN),
             0 => Ad::cst(Iv::ONE),
             1 => self.clone(),
             2 => self.sqr(),

@@ -37,7 +37,7 @@ pub enum Method {
 #[derive(Clone, Debug)]
 pub enum Token {
     /// `S j p`.
-    Split(usize, Q),
+    Split(usize, Box<Q>),
     /// A leaf.
     Leaf(Method),
 }
@@ -157,14 +157,15 @@ pub struct Cert {
     pub pivots: Vec<Q>,
 }
 
-fn num(s: &str, at: &str) -> Result<Q, String> {
-    parse_q(s).map_err(|e| format!("{at}: {e}"))
+fn num(s: WNum, at: &str) -> Result<Q, String> {
+    s.0.map_err(|e| format!("{at}: {e}"))
 }
-fn mat(m: &WMat, at: &str) -> Result<Mat, String> {
-    m.iter().enumerate().map(|(i, r)| r.iter().enumerate().map(|(j, x)| num(x, &format!("{at}[{i}][{j}]"))).collect()).collect()
+fn mat(m: WMat, at: &str) -> Result<Mat, String> {
+    let row = |(i, r): (usize, Vec<WNum>)| r.into_iter().enumerate().map(|(j, x)| num(x, &format!("{at}[{i}][{j}]"))).collect();
+    m.into_iter().enumerate().map(row).collect()
 }
-fn qbox(b: &WBox, at: &str) -> Result<QBox, String> {
-    b.iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
+fn qbox(b: WBox, at: &str) -> Result<QBox, String> {
+    b.into_iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
 }
 
 /// Parses one tree entry: `S j p`, `N`, `C`, `T` or `H`.
@@ -180,20 +181,22 @@ pub fn interp_token(t: &str) -> Result<Token, String> {
     match parts.as_slice() {
         ["S", j, p] if !j.is_empty() && j.len() <= 9 && j.bytes().all(|b| b.is_ascii_digit()) => {
             let j = j.parse::<usize>().map_err(|e| e.to_string())?;
-            Ok(Token::Split(j, parse_q(p)?))
+            Ok(Token::Split(j, Box::new(parse_q(p)?)))
         }
         _ => Err(format!("bad tree entry {:?} (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")", t.chars().take(60).collect::<String>())),
     }
 }
 
-fn proof(b: &WBox, tree: &[String], at: &str) -> Result<Proof, String> {
-    let tree =
-        tree.iter().enumerate().map(|(i, t)| interp_token(t).map_err(|e| format!("{at}.tree[{i}]: {e}"))).collect::<Result<_, _>>()?;
-    Ok(Proof { bx: qbox(b, &format!("{at}.box"))?, tree })
+fn proof(b: WBox, tree: WTree, at: &str) -> Result<Proof, String> {
+    if let Some((i, e)) = tree.bad {
+        return Err(format!("{at}.tree[{i}]: {e}"));
+    }
+    Ok(Proof { bx: qbox(b, &format!("{at}.box"))?, tree: tree.toks })
 }
 
-/// Wire → domain. Errors name the JSON field.
-pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
+/// Wire → domain (consuming the wire form, so no number is held twice). Errors name the
+/// JSON field.
+pub fn interp_cert(w: WCert) -> Result<Cert, String> {
     if w.format_version != 1 {
         return Err(format!("format_version: expected 1, got {}", w.format_version));
     }
@@ -208,11 +211,12 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
         m => return Err(format!("mode: unknown mode {m:?} (expected exact, linearized or bounded)")),
     };
     let mut nodes = Vec::new();
-    for (i, n) in w.nodes.iter().enumerate() {
+    for (i, n) in w.nodes.into_iter().enumerate() {
+        let n = n.0;
         let at = format!("nodes[{i}]");
-        let s = &n.storage;
-        let p = mat(&s.p, &format!("{at}.storage.P"))?;
-        let storage = match (s.kind.as_str(), &s.w1, &s.w2) {
+        let s = n.storage.0;
+        let p = mat(s.p, &format!("{at}.storage.P"))?;
+        let storage = match (s.kind.as_str(), s.w1, s.w2) {
             ("quadratic", None, None) => Storage::Quadratic { p },
             ("neural", Some(w1), Some(w2)) => {
                 Storage::Neural { w1: mat(w1, &format!("{at}.storage.W1"))?, w2: mat(w2, &format!("{at}.storage.W2"))?, p }
@@ -222,50 +226,50 @@ pub fn interp_cert(w: &WCert) -> Result<Cert, String> {
             }
             (k, _, _) => return Err(format!("{at}.storage.type: unknown type {k:?}")),
         };
-        let piece = |k: usize, pc: &WPiece| {
-            let a = format!("{at}.c2[{k}]");
-            let (drift, q) = (num(&pc.drift, &format!("{a}.drift"))?, mat(&pc.q, &format!("{a}.Q"))?);
-            Ok(Piece { terms: pc.terms.clone(), drift, q, proof: proof(&pc.bx, &pc.tree, &a)? })
+        let piece = |k: usize, pc: Obj<WPiece>| {
+            let (pc, a) = (pc.0, format!("{at}.c2[{k}]"));
+            let (drift, q) = (num(pc.drift, &format!("{a}.drift"))?, mat(pc.q, &format!("{a}.Q"))?);
+            Ok(Piece { terms: pc.terms, drift, q, proof: proof(pc.bx, pc.tree, &a)? })
         };
-        let c2 = n.c2.iter().enumerate().map(|(k, pc)| piece(k, pc)).collect::<Result<_, String>>()?;
-        let proofs = |v: &[Obj<WProof>], f: &str| {
-            v.iter().enumerate().map(|(k, p)| proof(&p.bx, &p.tree, &format!("{at}.{f}[{k}]"))).collect::<Result<Vec<_>, _>>()
+        let c2 = n.c2.into_iter().enumerate().map(|(k, pc)| piece(k, pc)).collect::<Result<_, String>>()?;
+        let proofs = |v: Vec<Obj<WProof>>, f: &str| {
+            v.into_iter().enumerate().map(|(k, p)| proof(p.0.bx, p.0.tree, &format!("{at}.{f}[{k}]"))).collect::<Result<Vec<_>, _>>()
         };
         nodes.push(NodeCert {
-            name: n.name.clone(),
+            name: n.name,
             storage,
-            alpha: num(&n.alpha, &format!("{at}.alpha"))?,
-            gain: mat(&n.gain, &format!("{at}.gain"))?,
-            supply: mat(&n.supply, &format!("{at}.supply"))?,
-            input_box: n.input_box.as_ref().map(|b| qbox(b, &format!("{at}.input_box"))).transpose()?,
+            alpha: num(n.alpha, &format!("{at}.alpha"))?,
+            gain: mat(n.gain, &format!("{at}.gain"))?,
+            supply: mat(n.supply, &format!("{at}.supply"))?,
+            input_box: n.input_box.map(|b| qbox(b, &format!("{at}.input_box"))).transpose()?,
             c2,
-            c3: proofs(&n.c3, "c3")?,
-            c4: proofs(&n.c4, "c4")?,
+            c3: proofs(n.c3, "c3")?,
+            c4: proofs(n.c4, "c4")?,
         });
     }
-    let term = |k: usize, t: &WTermBound| {
-        let a = format!("bounded.terms[{k}]");
+    let term = |k: usize, t: Obj<WTermBound>| {
+        let (t, a) = (t.0, format!("bounded.terms[{k}]"));
         Ok(TermBound {
-            name: t.name.clone(),
-            j: t.j.iter().enumerate().map(|(j, x)| num(x, &format!("{a}.J[{j}]"))).collect::<Result<_, _>>()?,
-            gamma: num(&t.gamma, &format!("{a}.gamma"))?,
-            tau: num(&t.tau, &format!("{a}.tau"))?,
-            proof: proof(&t.bx, &t.tree, &a)?,
+            name: t.name,
+            j: t.j.into_iter().enumerate().map(|(j, x)| num(x, &format!("{a}.J[{j}]"))).collect::<Result<_, _>>()?,
+            gamma: num(t.gamma, &format!("{a}.gamma"))?,
+            tau: num(t.tau, &format!("{a}.tau"))?,
+            proof: proof(t.bx, t.tree, &a)?,
         })
     };
     let bounded =
-        w.bounded.as_ref().map(|b| b.terms.iter().enumerate().map(|(k, t)| term(k, t)).collect::<Result<_, String>>()).transpose()?;
+        w.bounded.map(|b| b.0.terms.into_iter().enumerate().map(|(k, t)| term(k, t)).collect::<Result<_, String>>()).transpose()?;
     Ok(Cert {
-        problem_name: w.problem.name.clone(),
-        sha256: h.clone(),
+        problem_name: w.problem.0.name,
+        sha256: w.problem.0.sha256,
         mode,
-        scale: num(&w.scale, "scale")?,
-        level: num(&w.level, "level")?,
-        epsilon: num(&w.epsilon, "epsilon")?,
+        scale: num(w.scale, "scale")?,
+        level: num(w.level, "level")?,
+        epsilon: num(w.epsilon, "epsilon")?,
         nodes,
-        lin_m: w.linearized.as_ref().map(|l| mat(&l.m, "linearized.M")).transpose()?,
+        lin_m: w.linearized.map(|l| mat(l.0.m, "linearized.M")).transpose()?,
         bounded,
-        order: w.lmi.order.clone(),
-        pivots: w.lmi.pivots.iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,
+        order: w.lmi.0.order,
+        pivots: w.lmi.0.pivots.into_iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,
     })
 }

@@ -7,8 +7,8 @@ use crate::ad::Ad;
 use crate::cert::{Cert, Mat, Mode, NodeCert, Proof, QBox};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
-use crate::linalg::{check_shape, check_symmetric, ldlt_pivots, positive_definite};
-use crate::num::{f64_to_q, Q};
+use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite};
+use crate::num::{f64_to_q, qcmp, qeq, show, sized, Q};
 use crate::problem::Problem;
 use crate::query::{Drift, Inputs, QuadForm, Query, StorageIv, TermEval};
 use crate::tree::{prove_leaf, replay, Rules};
@@ -27,6 +27,17 @@ fn neg(m: Mat) -> Mat {
 }
 fn fmt_box(b: &[(Q, Q)]) -> String {
     b.iter().map(|(l, h)| format!("[{l}, {h}]")).collect::<Vec<_>>().join(" x ")
+}
+fn fmt_row(r: &[Q]) -> String {
+    format!("[{}]", r.iter().map(Q::to_string).collect::<Vec<_>>().join(", "))
+}
+/// x += v within the size limit of [`crate::num::MAX_BITS`].
+fn acc(x: &mut Q, v: Q) -> Result<(), String> {
+    *x = sized(&*x + v)?;
+    Ok(())
+}
+fn mat_eq(a: &Mat, b: &Mat) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(r, s)| r.len() == s.len() && r.iter().zip(s).all(|(x, y)| qeq(x, y)))
 }
 
 /// Derived network data shared by the checks.
@@ -48,7 +59,7 @@ pub struct Net<'a> {
 }
 
 impl<'a> Net<'a> {
-    fn new(p: &'a Problem, c: &'a Cert) -> Net<'a> {
+    fn new(p: &'a Problem, c: &'a Cert) -> Result<Net<'a>, String> {
         let (mut yoff, mut uoff, mut ny, mut nu) = (Vec::new(), Vec::new(), 0, 0);
         for n in &p.nodes {
             yoff.push(ny);
@@ -56,12 +67,13 @@ impl<'a> Net<'a> {
             ny += n.states.len();
             nu += n.inputs.len();
         }
-        let xbox = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| (l * &c.scale, h * &c.scale)).collect()).collect();
+        let sc = |b: &Q| sized(b * &c.scale).map_err(|e| format!("scale: s*D_i: {e}"));
+        let xbox = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| Ok((sc(l)?, sc(h)?))).collect()).collect::<Result<_, String>>()?;
         let mut feeds = vec![Vec::new(); p.nodes.len()];
         for (k, t) in p.terms.iter().enumerate() {
             feeds[t.node].push(k);
         }
-        Net { p, c, yoff, uoff, ny, nu, xbox, feeds }
+        Ok(Net { p, c, yoff, uoff, ny, nu, xbox, feeds })
     }
 
     /// Nodes other than i read by these terms, increasing.
@@ -85,7 +97,7 @@ fn check_box(got: &QBox, want: &QBox, w: &str) -> Result<(), String> {
         return Err(format!("{w} box: {} variables, expected {} (the query box)", got.len(), want.len()));
     }
     for (j, (g, e)) in got.iter().zip(want).enumerate() {
-        if g != e {
+        if !(qeq(&g.0, &e.0) && qeq(&g.1, &e.1)) {
             return Err(format!(
                 "{w} box: variable {j} is [{}, {}], expected [{}, {}] (the query box must be covered exactly)",
                 g.0, g.1, e.0, e.1
@@ -131,7 +143,7 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
             return Err(format!("node {}: certification requires y = x (output j must be exactly state j)", nd.name));
         }
     }
-    let net = Net::new(p, c);
+    let net = Net::new(p, c)?;
     if let Some(m) = &c.lin_m {
         check_shape(m, net.nu, net.ny, "linearized.M")?;
     }
@@ -174,9 +186,7 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
     for (j, row) in shifted.iter_mut().enumerate() {
         row[j] -= &nc.alpha;
     }
-    if let Err((k, v)) = positive_definite(&shifted) {
-        return Err(format!("{w} alpha: P - alpha*I is not positive definite (C1): LDLT pivot {k} = {v} <= 0"));
-    }
+    positive_definite(&shifted).map_err(|e| format!("{w} alpha: P - alpha*I {e}"))?;
     check_shape(&nc.gain, nd.secondary.len(), d, &format!("{w} gain"))?;
     let feeds = &net.feeds[i];
     let nb = net.nbrs(i, feeds);
@@ -193,8 +203,9 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
             if b.len() != nd.inputs.len() {
                 return Err(format!("{w} input_box: {} entries, the node has {} inputs", b.len(), nd.inputs.len()));
             }
-            if let Some(j) = b.iter().position(|(l, h)| l > h) {
-                return Err(format!("{w} input_box[{j}]: lo > hi"));
+            // 0 ∈ U_ij (u = 0 at the equilibrium; T and H leaves use G(0) = 0 at a point of the box).
+            if let Some(j) = b.iter().position(|(l, h)| l.is_positive() || h.is_negative() || !qcmp(l, h).is_lt()) {
+                return Err(format!("{w} input_box[{j}]: [{}, {}] must satisfy lo <= 0 <= hi and lo < hi", b[j].0, b[j].1));
             }
             b.clone()
         }
@@ -252,7 +263,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         if pc.drift.is_negative() {
             return Err(format!("{w} c2[{k}] drift: {} must be >= 0", pc.drift));
         }
-        sum += &pc.drift;
+        acc(&mut sum, pc.drift.clone()).map_err(|e| format!("{w} c2: the drifts' sum: {e}"))?;
         used.push(ts);
     }
     if let Some(&t) = feeds.iter().find(|t| !all.contains(t)) {
@@ -267,7 +278,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
             return Err(format!("{w} c2: this mode takes exactly one piece"));
         }
         let pc = &nc.c2[0];
-        if pc.q != nc.supply {
+        if !mat_eq(&pc.q, &nc.supply) {
             return Err(format!("{w} c2[0] Q: must equal the supply matrix R_i in this mode"));
         }
         let want: QBox = ubox.iter().chain(&net.xbox[i]).cloned().collect();
@@ -306,7 +317,8 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         emap.extend(nu..nu + d);
         for (a, ra) in pc.q.iter().enumerate() {
             for (b, v) in ra.iter().enumerate() {
-                rsum[emap[a]][emap[b]] += v;
+                acc(&mut rsum[emap[a]][emap[b]], v.clone())
+                    .map_err(|e| format!("{w} supply: the sum of the pieces' E_p^T Q_p E_p: {e}"))?;
             }
         }
         let want: QBox = np.iter().flat_map(|&kk| net.xbox[kk].clone()).chain(net.xbox[i].clone()).collect();
@@ -326,7 +338,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         };
         pieces.push((Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift }, wk));
     }
-    if rsum != nc.supply {
+    if !mat_eq(&rsum, &nc.supply) {
         return Err(format!("{w} supply: R_i is not exactly the sum of the pieces' E_p^T Q_p E_p"));
     }
     for ((qy, wk), pc) in pieces.iter().zip(&nc.c2) {
@@ -344,16 +356,18 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
     for (j, u) in ubox.iter().enumerate() {
         let row = &m[net.uoff[i] + j];
         let (mut lo, mut hi) = (Q::zero(), Q::zero());
-        for (mk, (a, b)) in row.iter().zip(&ys) {
-            let (x, y) = (mk * a, mk * b);
-            let (x, y) = if x <= y { (x, y) } else { (y, x) };
-            lo += x;
-            hi += y;
+        let input = &net.p.nodes[i].inputs[j];
+        for (mk, (a, b)) in row.iter().zip(&ys).filter(|(mk, _)| !mk.is_zero()) {
+            let (x, y) = if mk.is_positive() { (mk * a, mk * b) } else { (mk * b, mk * a) };
+            acc(&mut lo, x).and_then(|_| acc(&mut hi, y)).map_err(|e| format!("{w} c4: input {input}: the range of M y: {e}"))?;
         }
-        if lo < u.0 || hi > u.1 {
+        if qcmp(&lo, &u.0).is_lt() || qcmp(&hi, &u.1).is_gt() {
             return Err(format!(
-                "{w} c4: input {}: M y ranges over [{lo}, {hi}], not inside input_box [{}, {}] (C4)",
-                net.p.nodes[i].inputs[j], u.0, u.1
+                "{w} c4: input {input}: M y ranges over [{}, {}], not inside input_box [{}, {}] (C4)",
+                show(&lo),
+                show(&hi),
+                u.0,
+                u.1
             ));
         }
     }
@@ -414,7 +428,7 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
             let (Some(lo), Some(hi)) = (f64_to_q(jv.lo), f64_to_q(jv.hi)) else {
                 return Err(format!("linearized.M[{r}][{k}]: the Jacobian of the coupling at the origin has no finite enclosure"));
             };
-            if lo < mv - &tol || hi > mv + &tol {
+            if qcmp(&lo, &(mv - &tol)).is_lt() || qcmp(&hi, &(mv + &tol)).is_gt() {
                 return Err(format!("linearized.M[{r}][{k}]: {mv} is not within 1e-9 of dc/dy(0), enclosed in [{}, {}]", jv.lo, jv.hi));
             }
         }
@@ -452,50 +466,45 @@ fn check_sector(net: &Net) -> Result<(), String> {
 }
 
 /// Φ += Sᵀ R S.
-fn add_congruence(phi: &mut Mat, s: &Mat, r: &Mat) {
+fn add_congruence(phi: &mut Mat, s: &Mat, r: &Mat) -> Result<(), String> {
     let cols = phi.len();
     let mut t = zeros(s.len(), cols);
     for (a, ra) in r.iter().enumerate() {
-        for (b, rab) in ra.iter().enumerate() {
-            if rab.is_zero() {
-                continue;
-            }
-            for (col, sv) in s[b].iter().enumerate() {
-                if !sv.is_zero() {
-                    t[a][col] += rab * sv;
-                }
+        for (b, rab) in ra.iter().enumerate().filter(|(_, x)| !x.is_zero()) {
+            for (col, sv) in s[b].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
+                acc(&mut t[a][col], rab * sv)?;
             }
         }
     }
     for (a, sa) in s.iter().enumerate() {
-        for (c1, sv) in sa.iter().enumerate() {
-            if sv.is_zero() {
-                continue;
-            }
-            for (c2, tv) in t[a].iter().enumerate() {
-                if !tv.is_zero() {
-                    phi[c1][c2] += sv * tv;
-                }
+        for (c1, sv) in sa.iter().enumerate().filter(|(_, x)| !x.is_zero()) {
+            for (c2, tv) in t[a].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
+                acc(&mut phi[c1][c2], sv * tv)?;
             }
         }
     }
+    Ok(())
 }
 
-/// The matrix A whose positive definiteness is the network LMI, built exactly in ℚ.
-pub fn lmi_matrix(net: &Net) -> Mat {
+/// The matrix A whose positive definiteness is the network LMI, built exactly in ℚ; every
+/// entry and partial sum within [`crate::num::MAX_BITS`].
+pub fn lmi_matrix(net: &Net) -> Result<Mat, String> {
     let (p, c) = (net.p, net.c);
     let ny = net.ny;
     // u = M y (exact: the 0/1 selection of the neighbours' outputs per node).
     let mut mrows: Vec<Mat> = Vec::new();
-    let bounded_m = c.bounded.as_ref().map(|b| {
-        let mut m = zeros(net.nu, ny);
-        for (tb, t) in b.iter().zip(&p.terms) {
-            for (jk, a) in tb.j.iter().zip(&t.args) {
-                m[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output] += jk;
+    let bounded_m = match &c.bounded {
+        Some(b) => {
+            let mut m = zeros(net.nu, ny);
+            for (tb, t) in b.iter().zip(&p.terms) {
+                for (jk, a) in tb.j.iter().zip(&t.args) {
+                    acc(&mut m[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output], jk.clone())?;
+                }
             }
+            Some(m)
         }
-        m
-    });
+        None => None,
+    };
     for (i, nd) in p.nodes.iter().enumerate() {
         let rows: Mat = match (c.mode, &c.lin_m, &bounded_m) {
             (Mode::Exact, _, _) => {
@@ -510,14 +519,14 @@ pub fn lmi_matrix(net: &Net) -> Mat {
     for (i, nd) in p.nodes.iter().enumerate() {
         let mut s = mrows[i].clone();
         s.extend((0..nd.states.len()).map(|o| unit(ny, net.yoff[i] + o)));
-        add_congruence(&mut phi, &s, &c.nodes[i].supply);
+        add_congruence(&mut phi, &s, &c.nodes[i].supply)?;
     }
     let (Some(b), Some(m)) = (&c.bounded, &bounded_m) else {
         // A = −(Φ + εI).
         for (j, row) in phi.iter_mut().enumerate() {
-            row[j] += &c.epsilon;
+            acc(&mut row[j], c.epsilon.clone())?;
         }
-        return neg(phi);
+        return Ok(neg(phi));
     };
     // Bounded: L = [[Φ + εI + Σ τγ² CᵀC, Nᵀ B], [Bᵀ N, Bᵀ R¹¹ B − T]], N = R¹¹M + R¹², A = −L.
     let kt = p.terms.len();
@@ -537,24 +546,22 @@ pub fn lmi_matrix(net: &Net) -> Mat {
     }
     for (a, na) in nmat.iter_mut().enumerate() {
         for (col, v) in na.iter_mut().enumerate() {
-            for (bb, r) in r11[a].iter().enumerate() {
-                if !r.is_zero() {
-                    *v += r * &m[bb][col];
-                }
+            for (bb, r) in r11[a].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
+                acc(v, r * &m[bb][col])?;
             }
         }
     }
     let mut l = zeros(ny + kt, ny + kt);
     for (j, row) in phi.iter().enumerate() {
         l[j][..ny].clone_from_slice(row);
-        l[j][j] += &c.epsilon;
+        acc(&mut l[j][j], c.epsilon.clone())?;
     }
     let inp: Vec<usize> = p.terms.iter().map(|t| net.uoff[t.node] + t.input).collect();
     for (k, (tb, t)) in b.iter().zip(&p.terms).enumerate() {
-        let tg = &tb.tau * &tb.gamma * &tb.gamma;
+        let tg = sized(&tb.tau * &tb.gamma * &tb.gamma)?;
         for a in &t.args {
             let y = net.yoff[a.node] + a.output;
-            l[y][y] += &tg;
+            acc(&mut l[y][y], tg.clone())?;
         }
         for y in 0..ny {
             l[y][ny + k] = nmat[inp[k]][y].clone();
@@ -563,14 +570,16 @@ pub fn lmi_matrix(net: &Net) -> Mat {
         for (kk, &ik) in inp.iter().enumerate() {
             l[ny + k][ny + kk] = r11[inp[k]][ik].clone();
         }
-        l[ny + k][ny + k] -= &tb.tau;
+        acc(&mut l[ny + k][ny + k], -&tb.tau)?;
     }
-    neg(l)
+    Ok(neg(l))
 }
 
+/// (C5): the LDLᵀ of A[order, order], each pivot compared with the recorded one as soon as
+/// it is computed.
 fn check_lmi(net: &Net) -> Result<(), String> {
     let c = net.c;
-    let a = lmi_matrix(net);
+    let a = lmi_matrix(net).map_err(|e| format!("lmi: the network LMI matrix: {e}"))?;
     let n = a.len();
     let mut seen = vec![false; n];
     let mut order = Vec::with_capacity(n);
@@ -589,20 +598,22 @@ fn check_lmi(net: &Net) -> Result<(), String> {
     if c.pivots.len() != n {
         return Err(format!("lmi pivots: {} entries, expected {n}", c.pivots.len()));
     }
-    for (k, (d, rec)) in ldlt_pivots(&a, &order).iter().zip(&c.pivots).enumerate() {
+    let reduced = |d: &Q| show(&Q::new(d.numer().clone(), d.denom().clone()));
+    ldlt(&a, &order, &mut |k, d| {
         if !d.is_positive() {
-            return Err(format!("lmi: pivot {k} is {d}, not > 0: the network LMI does not hold in this order"));
+            return Err(format!("lmi: pivot {k} is {}, not > 0: the network LMI does not hold in this order", reduced(d)));
         }
-        if d != rec {
-            return Err(format!("lmi pivots[{k}]: recorded {rec}, recomputed {d}"));
+        match qeq(d, &c.pivots[k]) {
+            true => Ok(()),
+            false => Err(format!("lmi pivots[{k}]: recorded {}, recomputed {}", c.pivots[k], reduced(d))),
         }
-    }
-    Ok(())
+    })
+    .map_err(|e| if e.starts_with("lmi") { e } else { format!("lmi: the network LMI matrix {e}") })
 }
 
 /// The claim, in words, of a certificate that checked.
 pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
-    let net = Net::new(p, c);
+    let xbox: Vec<QBox> = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| (l * &c.scale, h * &c.scale)).collect()).collect();
     let mut s = format!("problem: {} (sha256 {sha})\n", p.name);
     s += match c.mode {
         Mode::Exact => "mode: exact -- about the true nonlinear network, every coupling term exactly as in the problem file\n",
@@ -613,13 +624,39 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
     let vs = p.nodes.iter().map(|n| format!("V_{0}(x_{0})", n.name)).collect::<Vec<_>>().join(" + ");
     s += &format!("claim: the origin of that network is asymptotically stable, and the set\n  Omega_c = {{ x in {xs} : {vs} <= c }}\n  lies in its region of attraction, where V_i are the storage functions in the certificate,\n");
     s += &format!("  c = {}, network margin epsilon = {}, scale s = {} of the problem's domains, and\n", c.level, c.epsilon, c.scale);
-    let gains = c.nodes.iter().any(|n| n.gain.iter().flatten().any(|k| !k.is_zero()));
-    s += if gains {
-        "  with the secondary inputs closed by the certificate's gains, v_i = K_i y_i (the network certified includes that controller),\n"
+    let zero = |m: &[Vec<Q>]| m.iter().flatten().all(Q::is_zero);
+    if c.nodes.iter().all(|n| zero(&n.gain)) {
+        s += "  with every secondary input v_i = K_i y_i = 0 (all gains in the certificate are zero),\n";
     } else {
-        "  with every secondary input v_i = K_i y_i = 0 (all gains in the certificate are zero),\n"
-    };
-    for (nd, b) in p.nodes.iter().zip(&net.xbox) {
+        s += "  with the secondary inputs closed by the certificate's gains v_i = K_i y_i, exactly (the network certified includes that controller):\n";
+        for (nd, nc) in p.nodes.iter().zip(&c.nodes) {
+            let (v, y) = (nd.secondary.join(", "), nd.outputs.join(", "));
+            let rows = nc.gain.iter().map(|r| fmt_row(r)).collect::<Vec<_>>().join(", ");
+            s += &match (nd.secondary.is_empty(), zero(&nc.gain)) {
+                (true, _) => format!("    K_{}: none (no secondary inputs)\n", nd.name),
+                (_, true) => format!("    K_{} = 0 ({v} = 0)\n", nd.name),
+                _ => format!("    K_{} = [{rows}] (rows {v}; columns {y})\n", nd.name),
+            };
+        }
+    }
+    if let Some(m) = &c.lin_m {
+        let ys: Vec<&String> = p.nodes.iter().flat_map(|n| &n.outputs).collect();
+        let us: Vec<String> = p.nodes.iter().flat_map(|n| n.inputs.iter().map(move |u| format!("{}.{u}", n.name))).collect();
+        s += &format!(
+            "  with the certificate's coupling u = M y, exactly, row by row (columns y = ({})):\n",
+            ys.iter().map(|y| y.as_str()).collect::<Vec<_>>().join(", ")
+        );
+        for (u, r) in us.iter().zip(m) {
+            s += &format!("    {u} = {}\n", fmt_row(r));
+        }
+        let zr: Vec<&str> = us.iter().zip(m).filter(|(_, r)| zero(std::slice::from_ref(r))).map(|(u, _)| u.as_str()).collect();
+        if zero(m) {
+            s += "  M is 0: the certified model has no coupling at all\n";
+        } else if !zr.is_empty() {
+            s += &format!("  rows of M for inputs {} are 0: those inputs are uncoupled in the certified model\n", zr.join(", "));
+        }
+    }
+    for (nd, b) in p.nodes.iter().zip(&xbox) {
         s += &format!("  X_{} = {} for ({})\n", nd.name, fmt_box(b), nd.states.join(", "));
     }
     s

@@ -4,7 +4,7 @@
 
 use crate::ad::Ad;
 use crate::ival::{consts, Iv};
-use crate::num::{parse_decimal, Q};
+use crate::num::{bits, parse_decimal, sized, MAX_BITS, MAX_NUMBER_LEN, Q};
 use num_traits::{One, Signed, Zero};
 
 /// Deepest nesting of parentheses, unary minus and function calls.
@@ -244,6 +244,9 @@ impl Parser<'_> {
                 }
             }
             let txt = &self.src[start..self.i];
+            if txt.len() > MAX_NUMBER_LEN {
+                return Err(ParseError { pos: start, msg: format!("number longer than {MAX_NUMBER_LEN} characters (the limit)") });
+            }
             return match parse_decimal(txt) {
                 Ok(q) => {
                     let iv = Iv::from_q(&q);
@@ -313,11 +316,14 @@ fn exact_sqrt(q: &Q) -> Option<Q> {
 
 /// Exact evaluation (docs/problem-format.md, Validation 3): rationals stay exact;
 /// sin(0) = tanh(0) = 0, cos(0) = exp(0) = 1, √ of a rational square is exact, a product
-/// with an exact 0 factor is 0; anything else becomes an enclosure. Errors: a division
-/// by 0 (or by a value not established to be non-zero), √ of a negative number, 0^(−n).
+/// with an exact 0 factor is 0 and u⁰ = 1 — both only for a u that is itself defined, since
+/// every operand is evaluated first and an undefined one is an error; anything else becomes
+/// an enclosure. Errors: a division by 0 (or by a value not established to be non-zero), √
+/// of a number not established to be ≥ 0, 0^(−n), any other undefined value, and a rational
+/// beyond [`MAX_BITS`] bits.
 pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Result<XVal, String> {
     use XVal::{Q as X, R};
-    Ok(match e {
+    let v = match e {
         Expr::Num(b) => X(b.0.clone()),
         Expr::Pi => R(consts().pi),
         Expr::Param(k) => params.get(*k).cloned().ok_or("parameter out of range")?,
@@ -330,7 +336,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
             let (x, y) = (eval_exact(a, params, var)?, eval_exact(b, params, var)?);
             let add = matches!(e, Expr::Add(..));
             match (&x, &y) {
-                (X(p), X(q)) => X(if add { p + q } else { p - q }),
+                (X(p), X(q)) => X(sized(if add { p + q } else { p - q })?),
                 _ => R(if add { x.iv() + y.iv() } else { x.iv() - y.iv() }),
             }
         }
@@ -338,7 +344,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
             let (x, y) = (eval_exact(a, params, var)?, eval_exact(b, params, var)?);
             match (&x, &y) {
                 _ if x.is_zero() || y.is_zero() => X(Q::zero()),
-                (X(p), X(q)) => X(p * q),
+                (X(p), X(q)) => X(sized(p * q)?),
                 _ => R(x.iv() * y.iv()),
             }
         }
@@ -352,7 +358,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
                 XVal::R(i) => !i.is_nan() && !i.contains_zero(),
             };
             match (&x, &y) {
-                (X(p), X(q)) => X(p / q),
+                (X(p), X(q)) => X(sized(p / q)?),
                 _ if !nonzero(&y) => return Err("cannot establish that a divisor is non-zero".into()),
                 _ if x.is_zero() => X(Q::zero()),
                 _ => R(x.iv() / y.iv()),
@@ -362,8 +368,8 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
             _ if *n == 0 => X(Q::one()),
             X(q) if q.is_zero() && *n < 0 => return Err("0 raised to a negative power".into()),
             X(q) => {
-                if q.numer().bits().max(q.denom().bits()) * n.unsigned_abs() > 200_000 {
-                    return Err("number too large".into());
+                if bits(&q).saturating_mul(n.unsigned_abs()) > MAX_BITS {
+                    return Err(format!("a number of more than {MAX_BITS} bits would arise (the limit)"));
                 }
                 let p = num_traits::pow(q, n.unsigned_abs() as usize);
                 X(if *n < 0 { p.recip() } else { p })
@@ -376,6 +382,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
                 (Func::Sin | Func::Tanh, _) if x.is_zero() => X(Q::zero()),
                 (Func::Cos | Func::Exp, _) if x.is_zero() => X(Q::one()),
                 (Func::Sqrt, X(q)) if q.is_negative() => return Err("square root of a negative number".into()),
+                (Func::Sqrt, R(i)) if i.lo < 0.0 => return Err("square root of a number not established to be >= 0".into()),
                 (Func::Sqrt, X(q)) => match exact_sqrt(q) {
                     Some(r) => X(r),
                     None => R(x.iv().sqrt()),
@@ -392,7 +399,11 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
                 }
             }
         }
-    })
+    };
+    match v {
+        R(i) if i.is_nan() => Err("the value is undefined (no enclosure)".into()),
+        v => Ok(v),
+    }
 }
 
 /// Values of the variables of one evaluation (missing ones are undefined).

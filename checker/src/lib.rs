@@ -106,10 +106,12 @@ pub fn check_bytes(problem_name: &str, problem: &[u8], cert_name: &str, cert: &[
         }
         Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),
     };
-    if let Some(at) = serde_json::from_slice(cert).ok().and_then(|v| wire::null_at(&v, "")) {
-        return Outcome::Malformed(format!("{cert_name}: {at}: null is not a value (leave an absent field out)"));
+    if wire::may_hold_null(cert) {
+        if let Some(at) = serde_json::from_slice(cert).ok().and_then(|v| wire::null_at(&v, "")) {
+            return Outcome::Malformed(format!("{cert_name}: {at}: null is not a value (leave an absent field out)"));
+        }
     }
-    let c = match cert::interp_cert(&wire) {
+    let c = match cert::interp_cert(wire.0) {
         Ok(c) => c,
         Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),
     };

@@ -8,7 +8,7 @@
 //! stay zero (no fill) are skipped, so a tree-structured matrix costs O(n · nnz).
 
 use crate::cert::Mat;
-use crate::num::Q;
+use crate::num::{qeq, Q};
 use num_bigint::BigInt;
 use num_integer::Integer;
 use num_traits::{One, Signed, Zero};
@@ -30,7 +30,7 @@ pub fn check_symmetric(m: &Mat, n: usize, what: &str) -> Result<(), String> {
     #[allow(clippy::needless_range_loop)]
     for i in 0..n {
         for j in 0..i {
-            if m[i][j] != m[j][i] {
+            if !qeq(&m[i][j], &m[j][i]) {
                 return Err(format!("{what}: not symmetric: entry [{i}][{j}] = {} but [{j}][{i}] = {}", m[i][j], m[j][i]));
             }
         }
@@ -38,9 +38,21 @@ pub fn check_symmetric(m: &Mat, n: usize, what: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// The LDLᵀ pivots D_0, D_1, … of A[order, order] (A symmetric, `order` a permutation of
-/// valid indices), up to and including the first pivot ≤ 0, where elimination stops.
-pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
+/// Largest size, in bits, of the integer matrix B = L·A' of an exact LDLᵀ: of L, and of
+/// its Hadamard bound H = Σ_i ⌈log2 ‖B_i‖₂⌉ (rows B_i, each counted as at least 1). Every
+/// number the elimination forms is a minor of B or a product of two, so it has at most 2H + 1
+/// bits, and an LDLᵀ of dimension n costs at most n³/3 multiplications and exact divisions of
+/// such numbers.
+pub const MAX_LDLT_BITS: u64 = 32_768;
+
+fn too_big(what: &str, b: u64) -> String {
+    format!("cannot be decided: its exact LDLT needs {what} of {b} bits, beyond the limit of {MAX_LDLT_BITS} bits")
+}
+
+/// LDLᵀ of A[order, order] (A symmetric, `order` a permutation of valid indices), without
+/// pivoting: calls `each(k, D_k)` as soon as pivot k is known and stops at its first error
+/// or after the first pivot ≤ 0. D_k is passed unreduced (a positive denominator).
+pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
     let n = order.len();
     let at = |i: usize, j: usize| &a[order[i]][order[j]];
     let mut l = BigInt::one();
@@ -49,18 +61,33 @@ pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
             let d = at(i, j).denom();
             if !d.is_one() {
                 l = l.lcm(d);
+                if l.bits() > MAX_LDLT_BITS {
+                    return Err(too_big("a common denominator", l.bits()));
+                }
             }
         }
     }
-    // Lower triangle of the integer matrix L·A'.
+    // Lower triangle of the integer matrix L·A', then its Hadamard bound.
     let mut b: Vec<Vec<BigInt>> = (0..n).map(|i| (0..=i).map(|j| at(i, j).numer() * (&l / at(i, j).denom())).collect()).collect();
+    let mut row = vec![0u64; n];
+    for i in 0..n {
+        for j in 0..=i {
+            let e = b[i][j].bits();
+            row[i] = row[i].max(e);
+            row[j] = row[j].max(e);
+        }
+    }
+    let half_log_n = u64::from(usize::BITS - n.leading_zeros()) / 2 + 1;
+    let h: u64 = row.iter().map(|r| r + half_log_n).sum();
+    if h > MAX_LDLT_BITS {
+        return Err(too_big("a Hadamard bound", h));
+    }
     let mut prev = BigInt::one();
-    let mut piv = Vec::with_capacity(n);
     for k in 0..n {
         let p = b[k][k].clone();
-        piv.push(Q::new(p.clone(), &prev * &l));
+        each(k, &Q::new_raw(p.clone(), &prev * &l))?;
         if !p.is_positive() {
-            return piv;
+            return Ok(());
         }
         let col: Vec<BigInt> = (k + 1..n).map(|i| b[i][k].clone()).collect();
         for i in k + 1..n {
@@ -79,23 +106,33 @@ pub fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
         }
         prev = p;
     }
-    piv
+    Ok(())
 }
 
-/// True if every LDLᵀ pivot of A (natural order) is > 0, i.e. A ≻ 0; else the first
-/// failing pivot index and value.
-pub fn positive_definite(a: &Mat) -> Result<(), (usize, Q)> {
+/// A ≻ 0 (every LDLᵀ pivot in natural order > 0), else `LDLT pivot k = D_k <= 0` or the
+/// size-limit error of [`ldlt`].
+pub fn positive_definite(a: &Mat) -> Result<(), String> {
     let order: Vec<usize> = (0..a.len()).collect();
-    match ldlt_pivots(a, &order).into_iter().enumerate().find(|(_, d)| !d.is_positive()) {
-        Some(kd) => Err(kd),
-        None => Ok(()),
-    }
+    ldlt(a, &order, &mut |k, d| match d.is_positive() {
+        true => Ok(()),
+        false => Err(format!("is not positive definite (C1): LDLT pivot {k} = {} <= 0", Q::new(d.numer().clone(), d.denom().clone()))),
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
+        let mut v = Vec::new();
+        ldlt(a, order, &mut |_, d| {
+            v.push(Q::new(d.numer().clone(), d.denom().clone()));
+            Ok(())
+        })
+        .unwrap();
+        v
+    }
 
     /// det by rational Gaussian elimination with row swaps — an independent oracle.
     fn det(m: &[Vec<Q>]) -> Q {
@@ -158,6 +195,15 @@ mod tests {
         assert_eq!(check_symmetric(&m, 2, "M").unwrap_err(), "M: not symmetric: entry [1][0] = 3 but [0][1] = 2");
         assert!(check_shape(&m, 2, 3, "M").is_err());
         assert_eq!(positive_definite(&vec![vec![q(2), q(1)], vec![q(1), q(2)]]), Ok(()));
-        assert_eq!(positive_definite(&vec![vec![q(1), q(2)], vec![q(2), q(1)]]), Err((1, q(-3))));
+        assert_eq!(
+            positive_definite(&vec![vec![q(1), q(2)], vec![q(2), q(1)]]).unwrap_err(),
+            "is not positive definite (C1): LDLT pivot 1 = -3 <= 0"
+        );
+        // The size limits: a common denominator, then a Hadamard bound, beyond MAX_LDLT_BITS.
+        let big = |k: u32| Q::new(1.into(), BigInt::from(3).pow(k) * 2 + 1);
+        let m = vec![vec![big(11_000), q(0)], vec![q(0), big(11_001)]];
+        assert!(positive_definite(&m).unwrap_err().starts_with("cannot be decided: its exact LDLT needs a common denominator of "));
+        let m = vec![vec![Q::from_integer(BigInt::from(3).pow(21_000)), q(0)], vec![q(0), q(1)]];
+        assert!(positive_definite(&m).unwrap_err().starts_with("cannot be decided: its exact LDLT needs a Hadamard bound of "));
     }
 }

@@ -5,9 +5,53 @@
 use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::{One, Signed, ToPrimitive, Zero};
+use std::cmp::Ordering;
 
 /// The exact rational type used throughout the checker.
 pub type Q = BigRational;
+
+/// Largest size, in bits (numerator plus denominator), of a rational the checker computes
+/// from other numbers: a problem parameter, domain bound or exact origin value, a bound of
+/// X_i = s·D_i, and every sum or product of certificate numbers (the LMI matrix, Σ_p E_pᵀQ_pE_p,
+/// the drifts' sum, the linearized (C4) ranges). One operation on such numbers costs at most a
+/// few milliseconds; a number read from a certificate has at most [`MAX_NUMBER_LEN`]
+/// characters (< 6 700 bits) anyway.
+pub const MAX_BITS: u64 = 16_384;
+
+/// Size of q in bits: numerator plus denominator.
+pub fn bits(q: &Q) -> u64 {
+    q.numer().bits() + q.denom().bits()
+}
+
+/// q, or the error naming [`MAX_BITS`] if q is larger.
+pub fn sized(q: Q) -> Result<Q, String> {
+    match bits(&q) {
+        b if b > MAX_BITS => Err(format!("a number of {b} bits arises, beyond the limit of {MAX_BITS} bits")),
+        _ => Ok(q),
+    }
+}
+
+/// The order of a and b by cross-multiplication (denominators are positive). Used for every
+/// comparison of certificate numbers: `num-rational`'s own `cmp` expands continued fractions
+/// recursively, which on two close 2000-character fractions takes ~20 ms and thousands of
+/// stack frames (a stack overflow for longer ones).
+pub fn qcmp(a: &Q, b: &Q) -> Ordering {
+    (a.numer() * b.denom()).cmp(&(b.numer() * a.denom()))
+}
+
+/// a = b exactly (see [`qcmp`]).
+pub fn qeq(a: &Q, b: &Q) -> bool {
+    qcmp(a, b).is_eq()
+}
+
+/// q for a message: in full up to 80 characters, else its first and last digits and its length.
+pub fn show(q: &Q) -> String {
+    let s = q.to_string();
+    match s.len() {
+        n if n > 80 => format!("{}...{} ({n} characters)", &s[..40], &s[n - 20..]),
+        _ => s,
+    }
+}
 
 /// Longest accepted number string, in bytes (a round-tripping f64 needs < 30; a dyadic
 /// `p/q` with q = 2^1074 needs < 700).
@@ -150,7 +194,7 @@ pub fn q_down(q: &Q) -> f64 {
     if c == f64::NEG_INFINITY {
         return c;
     }
-    while f64_to_q(c).is_some_and(|cq| &cq > q) {
+    while f64_to_q(c).is_some_and(|cq| qcmp(&cq, q).is_gt()) {
         c = c.next_down();
         if c.is_infinite() {
             return c;
@@ -159,7 +203,7 @@ pub fn q_down(q: &Q) -> f64 {
     loop {
         let n = c.next_up();
         match f64_to_q(n) {
-            Some(nq) if &nq <= q => c = n,
+            Some(nq) if qcmp(&nq, q).is_le() => c = n,
             _ => break,
         }
     }

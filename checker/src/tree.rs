@@ -1,54 +1,87 @@
-//! Replay of a preorder proof tree over exact rational boxes, and the three leaf methods.
+//! Replay of a preorder proof tree over exact rational boxes, and the leaf methods.
 //!
-//! One pass over the array with an explicit stack of pending boxes: each entry consumes
-//! the box on top; a split `S j p` (lo_j < p < hi_j, exactly) replaces it by its two
-//! halves, left on top. The array must consume exactly the root box: an entry with no
-//! box left is trailing, boxes left at the end are missing subtrees. Since the halves of a
-//! split partition its box, the leaves cover the root box exactly. Each split point is
-//! converted to f64 once, outward, so every leaf also has an enclosing f64 box.
+//! One pass over the array keeps one current box, whose bounds borrow the root box and the
+//! split points (nothing is cloned), and a stack with one frame per open split: the variable,
+//! the split point and the bound the split replaced (and its f64). `S j p` (lo_j < p < hi_j,
+//! exactly) narrows the box to its left half and pushes a frame; when a subtree ends, the
+//! innermost frame whose left half is done turns the box into its right half, and frames
+//! whose right half is done restore their bound and pop. So memory is O(depth) words beyond
+//! the certificate itself, and each entry costs O(1) amortised plus the f64 conversion of p.
+//! The array must be exactly one complete tree: an entry after the root's subtree ended is
+//! trailing, open subtrees at the end are missing. Since the halves of a split partition
+//! its box, the leaves cover the root box exactly. Each split point is converted to f64 once,
+//! outward, so every leaf also has an enclosing f64 box.
 
 use crate::cert::{Method, QBox, Token};
 use crate::ival::Iv;
-use crate::linalg::ldlt_pivots;
-use crate::num::{f64_to_q, q_down, q_up, Q};
+use crate::linalg::ldlt;
+use crate::num::{f64_to_q, q_down, q_up, qcmp, Q};
 use crate::problem::Problem;
 use crate::query::Query;
 use num_traits::{Signed, Zero};
 
 /// The leaf callback: (preorder index, method, exact box, enclosing f64 box).
-pub type LeafFn<'a> = dyn FnMut(usize, Method, &QBox, &[Iv]) -> Result<(), String> + 'a;
+pub type LeafFn<'a> = dyn FnMut(usize, Method, &[(&Q, &Q)], &[Iv]) -> Result<(), String> + 'a;
+
+/// An open split: variable, split point (and its f64 bounds), the bound it replaced (the
+/// upper one while the left half is replayed, then the lower one), and which half is current.
+struct Frame<'a> {
+    j: usize,
+    p: &'a Q,
+    pd: f64,
+    old: &'a Q,
+    fold: f64,
+    right: bool,
+}
 
 /// Replays `tokens` over `root`, calling `leaf(index, method, exact box, f64 box)` on
 /// every leaf. Errors are `tree[i]: …`, `tree: …` or whatever `leaf` returns.
 pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<(), String> {
-    let froot: Vec<Iv> = root.iter().map(|(l, h)| Iv::new(q_down(l), q_up(h))).collect();
-    let mut stack: Vec<(QBox, Vec<Iv>)> = vec![(root.clone(), froot)];
+    let mut qb: Vec<(&Q, &Q)> = root.iter().map(|(l, h)| (l, h)).collect();
+    let mut fb: Vec<Iv> = root.iter().map(|(l, h)| Iv::new(q_down(l), q_up(h))).collect();
+    let mut stack: Vec<Frame> = Vec::new();
+    let mut done = false;
     for (i, tok) in tokens.iter().enumerate() {
-        let Some((mut qb, mut fb)) = stack.pop() else {
+        if done {
             return Err(format!("tree[{i}]: entry after the end of the complete tree"));
-        };
+        }
         match tok {
             Token::Split(j, p) => {
-                let Some((lo, hi)) = qb.get(*j) else {
+                let Some(&(lo, hi)) = qb.get(*j) else {
                     return Err(format!("tree[{i}]: split variable {j} out of range (the box has {} variables)", qb.len()));
                 };
-                if !(lo < p && p < hi) {
+                if !(qcmp(lo, p).is_lt() && qcmp(p, hi).is_lt()) {
                     return Err(format!("tree[{i}]: split point {p} is not strictly inside [{lo}, {hi}] of variable {j}"));
                 }
-                let (pd, pu) = (q_down(p), q_up(p));
-                let mut right = (qb.clone(), fb.clone());
-                right.0[*j].0 = p.clone();
-                right.1[*j] = Iv::new(pd, right.1[*j].hi);
-                qb[*j].1 = p.clone();
-                fb[*j] = Iv::new(fb[*j].lo, pu);
-                stack.push(right);
-                stack.push((qb, fb));
+                stack.push(Frame { j: *j, p, pd: q_down(p), old: hi, fold: fb[*j].hi, right: false });
+                qb[*j].1 = p;
+                fb[*j] = Iv::new(fb[*j].lo, q_up(p));
             }
-            Token::Leaf(m) => leaf(i, *m, &qb, &fb)?,
+            Token::Leaf(m) => {
+                leaf(i, *m, &qb, &fb)?;
+                loop {
+                    let Some(f) = stack.last_mut() else {
+                        done = true;
+                        break;
+                    };
+                    let j = f.j;
+                    if f.right {
+                        (qb[j].0, fb[j].lo) = (f.old, f.fold);
+                        stack.pop();
+                        continue;
+                    }
+                    // The left half is done: restore hi_j, keep lo_j, and replay [p, hi_j].
+                    (qb[j].1, fb[j].hi) = (f.old, f.fold);
+                    (f.old, f.fold, f.right) = (qb[j].0, fb[j].lo, true);
+                    (qb[j].0, fb[j].lo) = (f.p, f.pd);
+                    break;
+                }
+            }
         }
     }
-    if !stack.is_empty() {
-        return Err(format!("tree: incomplete, {} subtree(s) missing after the last entry (a gap in the cover)", stack.len()));
+    if !done {
+        let missing = 1 + stack.iter().filter(|f| !f.right).count();
+        return Err(format!("tree: incomplete, {missing} subtree(s) missing after the last entry (a gap in the cover)"));
     }
     Ok(())
 }
@@ -77,8 +110,10 @@ fn verdict(i: usize, what: &str, lo: f64, strict: bool) -> Result<(), String> {
 /// point of L; by the mean value theorem along segments in the convex L); `T` (only if
 /// `taylor`, only on leaves containing the origin, where G(0) = 0, ∇G(0) = 0) Hc − δI ≻ 0
 /// for the Hessian enclosure H = Hc ± Δ, δ = max_j Σ_k Δ_jk; `H` the same with H enclosed
-/// over hull(L ∪ {0}) on any c2 leaf. Strict: lower bound > 0.
-pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &QBox, fb: &[Iv], rules: Rules) -> Result<(), String> {
+/// over hull(L ∪ {0}) on any c2 leaf. Strict: lower bound > 0. G must be defined on the
+/// whole leaf (for `T`/`H` on the hull): an undefined value (NaN) proves nothing, even where
+/// the method would not need it (the centered form's G(L), the Taylor forms' G and ∇G).
+pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], fb: &[Iv], rules: Rules) -> Result<(), String> {
     let Rules { strict, taylor } = rules;
     match m {
         Method::Natural => verdict(i, "natural", q.eval(p, fb, 0).v.lo, strict),
@@ -87,7 +122,7 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &QBox, fb: &[
             let gm = q.eval(p, &mid, 0).v;
             let gr = q.eval(p, fb, 1);
             let acc = fb.iter().zip(&mid).enumerate().fold(gm, |s, (j, (b, c))| s + gr.grad(j) * (*b - *c));
-            verdict(i, "centered", acc.lo, strict)
+            verdict(i, "centered", if gr.v.is_nan() { f64::NAN } else { acc.lo }, strict)
         }
         Method::Taylor2 | Method::HullTaylor2 => {
             if !taylor {
@@ -100,6 +135,9 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &QBox, fb: &[
             // H: the segment from 0 to any z in L lies in the box hull(L, 0), so enclose the Hessian there.
             let hull: Vec<Iv> = fb.iter().map(|b| Iv::new(b.lo.min(0.0), b.hi.max(0.0))).collect();
             let h = q.eval(p, &hull, 2);
+            if h.v.is_nan() || h.g.iter().any(|g| g.is_nan()) {
+                return Err(format!("leaf {i}: taylor2: G is undefined on the leaf (no enclosure)"));
+            }
             let n = fb.len();
             let two = Q::from_integer(2.into());
             let mut hc = vec![vec![Q::zero(); n]; n];
@@ -122,7 +160,7 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &QBox, fb: &[
                 }
             }
             for r in rows {
-                if r > delta {
+                if qcmp(&r, &delta).is_gt() {
                     delta = r;
                 }
             }
@@ -130,14 +168,11 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &QBox, fb: &[
                 row[j] -= &delta;
             }
             let order: Vec<usize> = (0..n).collect();
-            match ldlt_pivots(&hc, &order).iter().enumerate().find(|(_, d)| !d.is_positive()) {
-                Some((k, d)) => Err(format!(
-                    "leaf {i}: taylor2: Hc - delta*I is not positive definite (pivot {k} = {:.3e} <= 0, delta = {:.3e})",
-                    crate::num::q_down(d),
-                    q_down(&delta)
-                )),
-                None => Ok(()),
-            }
+            ldlt(&hc, &order, &mut |k, d| match d.is_positive() {
+                true => Ok(()),
+                false => Err(format!("is not positive definite (pivot {k} = {:.3e} <= 0, delta = {:.3e})", q_down(d), q_down(&delta))),
+            })
+            .map_err(|e| format!("leaf {i}: taylor2: Hc - delta*I {e}"))
         }
     }
 }

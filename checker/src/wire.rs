@@ -2,12 +2,78 @@
 //! two rules derived serde does not enforce. Every number is a JSON string; unknown fields
 //! are rejected everywhere except `meta`; every struct is read through [`Obj`] (an object,
 //! never an array of its values), and no field is ever null ([`null_at`]).
-//! [`crate::cert`] turns these into exact domain types.
+//! Numbers and tree entries are parsed as they are read ([`WNum`], [`WTree`]): no string of
+//! the certificate is kept, so memory stays a small multiple of the certificate's size. A
+//! syntax error in one is kept and reported, with its path, by [`crate::cert`], which turns
+//! these into exact domain types.
 
-use serde::de::{value::MapAccessDeserializer, Deserializer, MapAccess, Visitor};
+use crate::cert::{interp_token, Token};
+use crate::num::{parse_q, Q};
+use serde::de::{value::MapAccessDeserializer, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde::Deserialize;
 use serde_json::Value;
 use std::{fmt, marker::PhantomData};
+
+/// A JSON string parsed by `f` as it is read (expecting "a string", like `String`).
+fn parse_str<'de, D: Deserializer<'de>, T>(d: D, f: fn(&str) -> T) -> Result<T, D::Error> {
+    struct V<T>(fn(&str) -> T);
+    impl<T> Visitor<'_> for V<T> {
+        type Value = T;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("a string")
+        }
+        fn visit_str<E>(self, s: &str) -> Result<T, E> {
+            Ok((self.0)(s))
+        }
+    }
+    d.deserialize_str(V(f))
+}
+
+/// An exact number (a JSON string), or why its text is not one.
+pub struct WNum(pub Result<Q, String>);
+
+impl<'de> Deserialize<'de> for WNum {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        parse_str(d, parse_q).map(WNum)
+    }
+}
+
+/// A proof tree: its entries, and the first entry that is not one (index, why).
+pub struct WTree {
+    /// The entries read.
+    pub toks: Vec<Token>,
+    /// The first bad entry.
+    pub bad: Option<(usize, String)>,
+}
+
+impl<'de> Deserialize<'de> for WTree {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Tok(Result<Token, String>);
+        impl<'de> Deserialize<'de> for Tok {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                parse_str(d, interp_token).map(Tok)
+            }
+        }
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = WTree;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a sequence")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<WTree, A::Error> {
+                let mut t = WTree { toks: Vec::new(), bad: None };
+                while let Some(Tok(r)) = a.next_element()? {
+                    match r {
+                        Ok(tok) => t.toks.push(tok),
+                        Err(e) => _ = t.bad.get_or_insert((t.toks.len(), e)),
+                    }
+                }
+                Ok(t)
+            }
+        }
+        d.deserialize_seq(V)
+    }
+}
 
 /// A struct read only from an object (`TABLE`: a TOML table): serde's derived `Deserialize`
 /// also takes the struct's values as an array in field order, which no format here allows.
@@ -50,10 +116,26 @@ pub fn null_at(v: &Value, at: &str) -> Option<String> {
     }
 }
 
-/// A matrix: rows of exact-number strings.
-pub type WMat = Vec<Vec<String>>;
-/// A box: `[lo, hi]` pairs of exact-number strings.
-pub type WBox = Vec<(String, String)>;
+/// A matrix: rows of exact numbers.
+pub type WMat = Vec<Vec<WNum>>;
+/// A box: `[lo, hi]` pairs of exact numbers.
+pub type WBox = Vec<(WNum, WNum)>;
+
+/// True unless the JSON text certainly holds no `null` outside strings (then no [`null_at`]
+/// walk, which needs the whole document as a `Value`, is needed).
+pub fn may_hold_null(json: &[u8]) -> bool {
+    let (mut in_str, mut esc) = (false, false);
+    json.iter().enumerate().any(|(i, &b)| {
+        match (in_str, esc, b) {
+            (true, true, _) => esc = false,
+            (true, false, b'\\') => esc = true,
+            (_, false, b'"') => in_str = !in_str,
+            (false, _, b'n') => return json[i..].starts_with(b"null"),
+            _ => {}
+        }
+        false
+    })
+}
 
 /// The top-level certificate object.
 #[derive(Deserialize)]
@@ -66,11 +148,11 @@ pub struct WCert {
     /// `exact`, `linearized` or `bounded`.
     pub mode: String,
     /// s.
-    pub scale: String,
+    pub scale: WNum,
     /// c.
-    pub level: String,
+    pub level: WNum,
     /// ε.
-    pub epsilon: String,
+    pub epsilon: WNum,
     /// One entry per problem node.
     pub nodes: Vec<Obj<WNode>>,
     /// Present iff mode is bounded.
@@ -120,7 +202,7 @@ pub struct WNode {
     /// V_i.
     pub storage: Obj<WStorage>,
     /// α_i.
-    pub alpha: String,
+    pub alpha: WNum,
     /// K_i.
     pub gain: WMat,
     /// R_i.
@@ -142,7 +224,7 @@ pub struct WPiece {
     /// Coupling-term names.
     pub terms: Vec<String>,
     /// w_p.
-    pub drift: String,
+    pub drift: WNum,
     /// Q_p.
     #[serde(rename = "Q")]
     pub q: WMat,
@@ -150,7 +232,7 @@ pub struct WPiece {
     #[serde(rename = "box")]
     pub bx: WBox,
     /// Preorder proof tree.
-    pub tree: Vec<String>,
+    pub tree: WTree,
 }
 
 /// A query box with its proof tree.
@@ -161,7 +243,7 @@ pub struct WProof {
     #[serde(rename = "box")]
     pub bx: WBox,
     /// Preorder proof tree.
-    pub tree: Vec<String>,
+    pub tree: WTree,
 }
 
 /// `bounded`.
@@ -180,16 +262,16 @@ pub struct WTermBound {
     pub name: String,
     /// J_k, one per argument.
     #[serde(rename = "J")]
-    pub j: Vec<String>,
+    pub j: Vec<WNum>,
     /// γ_k.
-    pub gamma: String,
+    pub gamma: WNum,
     /// τ_k.
-    pub tau: String,
+    pub tau: WNum,
     /// W_k.
     #[serde(rename = "box")]
     pub bx: WBox,
     /// Preorder proof tree.
-    pub tree: Vec<String>,
+    pub tree: WTree,
 }
 
 /// `linearized`.
@@ -208,5 +290,5 @@ pub struct WLmi {
     /// Pivot order (indices).
     pub order: Vec<u64>,
     /// LDLᵀ pivots, in order.
-    pub pivots: Vec<String>,
+    pub pivots: Vec<WNum>,
 }
