@@ -8,12 +8,12 @@ use crate::cert::{Cert, Mat, Mode, NodeCert, Proof, QBox};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
 use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite};
-use crate::num::{f64_to_q, qcmp, qeq, show, sized, Q};
+use crate::num::{f64_to_q, qcmp, qeq, show, Work, MAX_WORK, Q};
 use crate::problem::Problem;
 use crate::query::{Drift, Inputs, QuadForm, Query, StorageIv, TermEval};
 use crate::tree::{prove_leaf, replay, Rules};
 use num_traits::{One, Signed, Zero};
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap};
 
 fn zeros(r: usize, c: usize) -> Mat {
     vec![vec![Q::zero(); c]; r]
@@ -31,10 +31,22 @@ fn fmt_box(b: &[(Q, Q)]) -> String {
 fn fmt_row(r: &[Q]) -> String {
     format!("[{}]", r.iter().map(Q::to_string).collect::<Vec<_>>().join(", "))
 }
-/// x += v within the size limit of [`crate::num::MAX_BITS`].
-fn acc(x: &mut Q, v: Q) -> Result<(), String> {
-    *x = sized(&*x + v)?;
+/// Largest number of variables of a query box (every (C2)–(C6) query), and of the network
+/// the checker certifies: its states, its primary and secondary inputs, the dimension of the
+/// network LMI, and the widths of a neural storage. They bound the memory of a leaf's
+/// Hessian (64³ intervals) and of the LMI's dense matrices.
+pub const MAX_QUERY_DIM: usize = 64;
+/// See [`MAX_QUERY_DIM`].
+pub const MAX_NET_DIM: usize = 256;
+
+/// x += v, metered by `w` and within [`crate::num::MAX_BITS`].
+fn acc(w: &Work, x: &mut Q, v: Q) -> Result<(), String> {
+    *x = w.op(x, &v, |a, b| a + b)?;
     Ok(())
+}
+/// a·b, metered by `w` and within [`crate::num::MAX_BITS`].
+fn mul(w: &Work, a: &Q, b: &Q) -> Result<Q, String> {
+    w.op(a, b, |a, b| a * b)
 }
 fn mat_eq(a: &Mat, b: &Mat) -> bool {
     a.len() == b.len() && a.iter().zip(b).all(|(r, s)| r.len() == s.len() && r.iter().zip(s).all(|(x, y)| qeq(x, y)))
@@ -56,24 +68,36 @@ pub struct Net<'a> {
     pub xbox: Vec<QBox>,
     /// Terms feeding each node.
     feeds: Vec<Vec<usize>>,
+    /// The meter of the exact arithmetic on certificate numbers.
+    work: Work,
+    /// Coupling-term index by name.
+    term_ix: HashMap<&'a str, usize>,
 }
 
 impl<'a> Net<'a> {
     fn new(p: &'a Problem, c: &'a Cert) -> Result<Net<'a>, String> {
-        let (mut yoff, mut uoff, mut ny, mut nu) = (Vec::new(), Vec::new(), 0, 0);
+        let (mut yoff, mut uoff, mut ny, mut nu, mut nv) = (Vec::new(), Vec::new(), 0, 0, 0);
         for n in &p.nodes {
             yoff.push(ny);
             uoff.push(nu);
             ny += n.states.len();
             nu += n.inputs.len();
+            nv += n.secondary.len();
         }
-        let sc = |b: &Q| sized(b * &c.scale).map_err(|e| format!("scale: s*D_i: {e}"));
+        let k = if c.mode == Mode::Bounded { p.terms.len() } else { 0 };
+        let sizes = [(ny, "states"), (nu, "primary inputs"), (nv, "secondary inputs"), (ny + k, "LMI dimensions")];
+        if let Some((n, what)) = sizes.into_iter().find(|x| x.0 > MAX_NET_DIM) {
+            return Err(format!("nodes: the network has {n} {what}, beyond the limit of {MAX_NET_DIM}"));
+        }
+        let work = Work::new(MAX_WORK);
+        let sc = |b: &Q| mul(&work, b, &c.scale).map_err(|e| format!("scale: s*D_i: {e}"));
         let xbox = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| Ok((sc(l)?, sc(h)?))).collect()).collect::<Result<_, String>>()?;
         let mut feeds = vec![Vec::new(); p.nodes.len()];
         for (k, t) in p.terms.iter().enumerate() {
             feeds[t.node].push(k);
         }
-        Ok(Net { p, c, yoff, uoff, ny, nu, xbox, feeds })
+        let term_ix = p.terms.iter().enumerate().map(|(k, t)| (t.name.as_str(), k)).collect();
+        Ok(Net { p, c, yoff, uoff, ny, nu, xbox, feeds, work, term_ix })
     }
 
     /// Nodes other than i read by these terms, increasing.
@@ -93,6 +117,9 @@ impl<'a> Net<'a> {
 }
 
 fn check_box(got: &QBox, want: &QBox, w: &str) -> Result<(), String> {
+    if want.len() > MAX_QUERY_DIM {
+        return Err(format!("{w} box: the query has {} variables, beyond the limit of {MAX_QUERY_DIM}", want.len()));
+    }
     if got.len() != want.len() {
         return Err(format!("{w} box: {} variables, expected {} (the query box)", got.len(), want.len()));
     }
@@ -176,6 +203,9 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
         if w1.is_empty() || w2.is_empty() {
             return Err(format!("{w} storage: W1 and W2 need at least one row"));
         }
+        if w1.len().max(w2.len()) > MAX_NET_DIM {
+            return Err(format!("{w} storage: W1 and W2 have {} and {} rows, beyond the limit of {MAX_NET_DIM}", w1.len(), w2.len()));
+        }
         check_shape(w1, w1.len(), d, &format!("{w} storage.W1"))?;
         check_shape(w2, w2.len(), w1.len(), &format!("{w} storage.W2"))?;
     }
@@ -249,7 +279,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
     for (k, pc) in nc.c2.iter().enumerate() {
         let mut ts = Vec::new();
         for name in &pc.terms {
-            let Some(t) = p.terms.iter().position(|t| &t.name == name) else {
+            let Some(&t) = net.term_ix.get(name.as_str()) else {
                 return Err(format!("{w} c2[{k}] terms: unknown coupling term {name:?}"));
             };
             if p.terms[t].node != i {
@@ -263,7 +293,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         if pc.drift.is_negative() {
             return Err(format!("{w} c2[{k}] drift: {} must be >= 0", pc.drift));
         }
-        acc(&mut sum, pc.drift.clone()).map_err(|e| format!("{w} c2: the drifts' sum: {e}"))?;
+        acc(&net.work, &mut sum, pc.drift.clone()).map_err(|e| format!("{w} c2: the drifts' sum: {e}"))?;
         used.push(ts);
     }
     if let Some(&t) = feeds.iter().find(|t| !all.contains(t)) {
@@ -317,7 +347,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         emap.extend(nu..nu + d);
         for (a, ra) in pc.q.iter().enumerate() {
             for (b, v) in ra.iter().enumerate() {
-                acc(&mut rsum[emap[a]][emap[b]], v.clone())
+                acc(&net.work, &mut rsum[emap[a]][emap[b]], v.clone())
                     .map_err(|e| format!("{w} supply: the sum of the pieces' E_p^T Q_p E_p: {e}"))?;
             }
         }
@@ -358,8 +388,10 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
         let (mut lo, mut hi) = (Q::zero(), Q::zero());
         let input = &net.p.nodes[i].inputs[j];
         for (mk, (a, b)) in row.iter().zip(&ys).filter(|(mk, _)| !mk.is_zero()) {
-            let (x, y) = if mk.is_positive() { (mk * a, mk * b) } else { (mk * b, mk * a) };
-            acc(&mut lo, x).and_then(|_| acc(&mut hi, y)).map_err(|e| format!("{w} c4: input {input}: the range of M y: {e}"))?;
+            let (a, b) = if mk.is_positive() { (a, b) } else { (b, a) };
+            let wk = &net.work;
+            (mul(wk, mk, a).and_then(|x| acc(wk, &mut lo, x)).and_then(|_| mul(wk, mk, b)).and_then(|y| acc(wk, &mut hi, y)))
+                .map_err(|e| format!("{w} c4: input {input}: the range of M y: {e}"))?;
         }
         if qcmp(&lo, &u.0).is_lt() || qcmp(&hi, &u.1).is_gt() {
             return Err(format!(
@@ -417,6 +449,9 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
         let n = t.args.len();
         let args: Vec<Ad> = t.args.iter().enumerate().map(|(j, a)| Ad::var(a.at, j, n, 1)).collect();
         let f = eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &args });
+        if f.v.is_nan() {
+            return Err(format!("linearized.M: the coupling term {} is undefined at its set point", t.name));
+        }
         for (j, a) in t.args.iter().enumerate() {
             let e = &mut jac[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output];
             *e = *e + f.grad(j);
@@ -428,7 +463,8 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
             let (Some(lo), Some(hi)) = (f64_to_q(jv.lo), f64_to_q(jv.hi)) else {
                 return Err(format!("linearized.M[{r}][{k}]: the Jacobian of the coupling at the origin has no finite enclosure"));
             };
-            if qcmp(&lo, &(mv - &tol)).is_lt() || qcmp(&hi, &(mv + &tol)).is_gt() {
+            // lo ≥ M − tol and hi ≤ M + tol, with the sums on the short side.
+            if qcmp(&(lo + &tol), mv).is_lt() || qcmp(&(hi - &tol), mv).is_gt() {
                 return Err(format!("linearized.M[{r}][{k}]: {mv} is not within 1e-9 of dc/dy(0), enclosed in [{}, {}]", jv.lo, jv.hi));
             }
         }
@@ -458,7 +494,7 @@ fn check_sector(net: &Net) -> Result<(), String> {
         let qy = Query::Sector {
             term: TermEval::new(p, k, (0..t.args.len()).collect()),
             j: tb.j.iter().map(Iv::from_q).collect(),
-            gamma2: Iv::from_q(&(&tb.gamma * &tb.gamma)),
+            gamma2: Iv::from_q(&mul(&net.work, &tb.gamma, &tb.gamma).map_err(|e| format!("{w}: gamma^2: {e}"))?),
         };
         net.prove(&qy, &tb.proof, &w, Rules { strict: false, taylor: false })?;
     }
@@ -466,20 +502,20 @@ fn check_sector(net: &Net) -> Result<(), String> {
 }
 
 /// Φ += Sᵀ R S.
-fn add_congruence(phi: &mut Mat, s: &Mat, r: &Mat) -> Result<(), String> {
+fn add_congruence(w: &Work, phi: &mut Mat, s: &Mat, r: &Mat) -> Result<(), String> {
     let cols = phi.len();
     let mut t = zeros(s.len(), cols);
     for (a, ra) in r.iter().enumerate() {
         for (b, rab) in ra.iter().enumerate().filter(|(_, x)| !x.is_zero()) {
             for (col, sv) in s[b].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-                acc(&mut t[a][col], rab * sv)?;
+                acc(w, &mut t[a][col], mul(w, rab, sv)?)?;
             }
         }
     }
     for (a, sa) in s.iter().enumerate() {
         for (c1, sv) in sa.iter().enumerate().filter(|(_, x)| !x.is_zero()) {
             for (c2, tv) in t[a].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-                acc(&mut phi[c1][c2], sv * tv)?;
+                acc(w, &mut phi[c1][c2], mul(w, sv, tv)?)?;
             }
         }
     }
@@ -490,41 +526,36 @@ fn add_congruence(phi: &mut Mat, s: &Mat, r: &Mat) -> Result<(), String> {
 /// entry and partial sum within [`crate::num::MAX_BITS`].
 pub fn lmi_matrix(net: &Net) -> Result<Mat, String> {
     let (p, c) = (net.p, net.c);
-    let ny = net.ny;
-    // u = M y (exact: the 0/1 selection of the neighbours' outputs per node).
-    let mut mrows: Vec<Mat> = Vec::new();
+    let (ny, w) = (net.ny, &net.work);
     let bounded_m = match &c.bounded {
         Some(b) => {
             let mut m = zeros(net.nu, ny);
             for (tb, t) in b.iter().zip(&p.terms) {
                 for (jk, a) in tb.j.iter().zip(&t.args) {
-                    acc(&mut m[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output], jk.clone())?;
+                    acc(w, &mut m[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output], jk.clone())?;
                 }
             }
             Some(m)
         }
         None => None,
     };
+    let mut phi = zeros(ny, ny);
     for (i, nd) in p.nodes.iter().enumerate() {
-        let rows: Mat = match (c.mode, &c.lin_m, &bounded_m) {
+        // [M_i; E_i], one node at a time; u = M y (exact: the 0/1 selection of the neighbours' outputs).
+        let mut s: Mat = match (c.mode, &c.lin_m, &bounded_m) {
             (Mode::Exact, _, _) => {
                 net.nbrs(i, &net.feeds[i]).iter().flat_map(|&k| (0..net.dim(k)).map(move |o| unit(ny, net.yoff[k] + o))).collect()
             }
             (_, Some(m), _) | (_, None, Some(m)) => m[net.uoff[i]..net.uoff[i] + nd.inputs.len()].to_vec(),
             _ => Vec::new(),
         };
-        mrows.push(rows);
-    }
-    let mut phi = zeros(ny, ny);
-    for (i, nd) in p.nodes.iter().enumerate() {
-        let mut s = mrows[i].clone();
         s.extend((0..nd.states.len()).map(|o| unit(ny, net.yoff[i] + o)));
-        add_congruence(&mut phi, &s, &c.nodes[i].supply)?;
+        add_congruence(w, &mut phi, &s, &c.nodes[i].supply)?;
     }
     let (Some(b), Some(m)) = (&c.bounded, &bounded_m) else {
         // A = −(Φ + εI).
         for (j, row) in phi.iter_mut().enumerate() {
-            acc(&mut row[j], c.epsilon.clone())?;
+            acc(w, &mut row[j], c.epsilon.clone())?;
         }
         return Ok(neg(phi));
     };
@@ -547,21 +578,21 @@ pub fn lmi_matrix(net: &Net) -> Result<Mat, String> {
     for (a, na) in nmat.iter_mut().enumerate() {
         for (col, v) in na.iter_mut().enumerate() {
             for (bb, r) in r11[a].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-                acc(v, r * &m[bb][col])?;
+                acc(w, v, mul(w, r, &m[bb][col])?)?;
             }
         }
     }
     let mut l = zeros(ny + kt, ny + kt);
     for (j, row) in phi.iter().enumerate() {
         l[j][..ny].clone_from_slice(row);
-        acc(&mut l[j][j], c.epsilon.clone())?;
+        acc(w, &mut l[j][j], c.epsilon.clone())?;
     }
     let inp: Vec<usize> = p.terms.iter().map(|t| net.uoff[t.node] + t.input).collect();
     for (k, (tb, t)) in b.iter().zip(&p.terms).enumerate() {
-        let tg = sized(&tb.tau * &tb.gamma * &tb.gamma)?;
+        let tg = mul(w, &mul(w, &tb.tau, &tb.gamma)?, &tb.gamma)?;
         for a in &t.args {
             let y = net.yoff[a.node] + a.output;
-            acc(&mut l[y][y], tg.clone())?;
+            acc(w, &mut l[y][y], tg.clone())?;
         }
         for y in 0..ny {
             l[y][ny + k] = nmat[inp[k]][y].clone();
@@ -570,7 +601,7 @@ pub fn lmi_matrix(net: &Net) -> Result<Mat, String> {
         for (kk, &ik) in inp.iter().enumerate() {
             l[ny + k][ny + kk] = r11[inp[k]][ik].clone();
         }
-        acc(&mut l[ny + k][ny + k], -&tb.tau)?;
+        acc(w, &mut l[ny + k][ny + k], -&tb.tau)?;
     }
     Ok(neg(l))
 }
@@ -618,7 +649,7 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
     s += match c.mode {
         Mode::Exact => "mode: exact -- about the true nonlinear network, every coupling term exactly as in the problem file\n",
         Mode::Bounded => "mode: bounded -- about the true nonlinear network (coupling c(y) = M y + e(y), e bounded by certified sector bounds)\n",
-        Mode::Linearized => "mode: linearized -- ONLY about the network with linearised coupling u = M y (M from the certificate), NOT the true nonlinear network\n",
+        Mode::Linearized => "mode: linearized -- ONLY about the network with linearised coupling u = M y (M from the certificate, printed below), NOT the true nonlinear network\n",
     };
     let xs = p.nodes.iter().map(|n| format!("X_{}", n.name)).collect::<Vec<_>>().join(" x ");
     let vs = p.nodes.iter().map(|n| format!("V_{0}(x_{0})", n.name)).collect::<Vec<_>>().join(" + ");

@@ -4,7 +4,7 @@
 
 use crate::ad::Ad;
 use crate::ival::{consts, Iv};
-use crate::num::{bits, parse_decimal, sized, MAX_BITS, MAX_NUMBER_LEN, Q};
+use crate::num::{bits, parse_decimal, Work, MAX_BITS, MAX_NUMBER_LEN, Q};
 use num_traits::{One, Signed, Zero};
 
 /// Deepest nesting of parentheses, unary minus and function calls.
@@ -319,37 +319,37 @@ fn exact_sqrt(q: &Q) -> Option<Q> {
 /// with an exact 0 factor is 0 and u⁰ = 1 — both only for a u that is itself defined, since
 /// every operand is evaluated first and an undefined one is an error; anything else becomes
 /// an enclosure. Errors: a division by 0 (or by a value not established to be non-zero), √
-/// of a number not established to be ≥ 0, 0^(−n), any other undefined value, and a rational
-/// beyond [`MAX_BITS`] bits.
-pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Result<XVal, String> {
+/// of a number not established to be ≥ 0, 0^(−n), any other undefined value, a rational
+/// beyond [`MAX_BITS`] bits, and exact work beyond the meter `w`'s limit.
+pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal, w: &Work) -> Result<XVal, String> {
     use XVal::{Q as X, R};
     let v = match e {
         Expr::Num(b) => X(b.0.clone()),
         Expr::Pi => R(consts().pi),
         Expr::Param(k) => params.get(*k).cloned().ok_or("parameter out of range")?,
         Expr::Var(v) => var(*v),
-        Expr::Neg(a) => match eval_exact(a, params, var)? {
+        Expr::Neg(a) => match eval_exact(a, params, var, w)? {
             X(q) => X(-q),
             R(i) => R(-i),
         },
         Expr::Add(a, b) | Expr::Sub(a, b) => {
-            let (x, y) = (eval_exact(a, params, var)?, eval_exact(b, params, var)?);
+            let (x, y) = (eval_exact(a, params, var, w)?, eval_exact(b, params, var, w)?);
             let add = matches!(e, Expr::Add(..));
             match (&x, &y) {
-                (X(p), X(q)) => X(sized(if add { p + q } else { p - q })?),
+                (X(p), X(q)) => X(w.op(p, q, |p, q| if add { p + q } else { p - q })?),
                 _ => R(if add { x.iv() + y.iv() } else { x.iv() - y.iv() }),
             }
         }
         Expr::Mul(a, b) => {
-            let (x, y) = (eval_exact(a, params, var)?, eval_exact(b, params, var)?);
+            let (x, y) = (eval_exact(a, params, var, w)?, eval_exact(b, params, var, w)?);
             match (&x, &y) {
                 _ if x.is_zero() || y.is_zero() => X(Q::zero()),
-                (X(p), X(q)) => X(sized(p * q)?),
+                (X(p), X(q)) => X(w.op(p, q, |p, q| p * q)?),
                 _ => R(x.iv() * y.iv()),
             }
         }
         Expr::Div(a, b) => {
-            let (x, y) = (eval_exact(a, params, var)?, eval_exact(b, params, var)?);
+            let (x, y) = (eval_exact(a, params, var, w)?, eval_exact(b, params, var, w)?);
             if y.is_zero() {
                 return Err("division by zero".into());
             }
@@ -358,32 +358,36 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal) -> Resul
                 XVal::R(i) => !i.is_nan() && !i.contains_zero(),
             };
             match (&x, &y) {
-                (X(p), X(q)) => X(sized(p / q)?),
+                (X(p), X(q)) => X(w.op(p, q, |p, q| p / q)?),
                 _ if !nonzero(&y) => return Err("cannot establish that a divisor is non-zero".into()),
                 _ if x.is_zero() => X(Q::zero()),
                 _ => R(x.iv() / y.iv()),
             }
         }
-        Expr::Pow(a, n) => match eval_exact(a, params, var)? {
+        Expr::Pow(a, n) => match eval_exact(a, params, var, w)? {
             _ if *n == 0 => X(Q::one()),
             X(q) if q.is_zero() && *n < 0 => return Err("0 raised to a negative power".into()),
             X(q) => {
-                if bits(&q).saturating_mul(n.unsigned_abs()) > MAX_BITS {
+                let b = bits(&q).saturating_mul(n.unsigned_abs());
+                if b > MAX_BITS {
                     return Err(format!("a number of more than {MAX_BITS} bits would arise (the limit)"));
                 }
-                let p = num_traits::pow(q, n.unsigned_abs() as usize);
+                w.charge(2 * (b / 64 + 16).pow(2))?;
+                // q is in lowest terms, so are its powers: no gcd needed.
+                let k = n.unsigned_abs() as u32;
+                let p = Q::new_raw(q.numer().pow(k), q.denom().pow(k));
                 X(if *n < 0 { p.recip() } else { p })
             }
             R(i) => R(i.powi(*n)),
         },
         Expr::Func(f, a) => {
-            let x = eval_exact(a, params, var)?;
+            let x = eval_exact(a, params, var, w)?;
             match (f, &x) {
                 (Func::Sin | Func::Tanh, _) if x.is_zero() => X(Q::zero()),
                 (Func::Cos | Func::Exp, _) if x.is_zero() => X(Q::one()),
                 (Func::Sqrt, X(q)) if q.is_negative() => return Err("square root of a negative number".into()),
                 (Func::Sqrt, R(i)) if i.lo < 0.0 => return Err("square root of a number not established to be >= 0".into()),
-                (Func::Sqrt, X(q)) => match exact_sqrt(q) {
+                (Func::Sqrt, X(q)) => match w.charge(8 * (bits(q) / 64 + 16).pow(2)).and(Ok(exact_sqrt(q)))? {
                     Some(r) => X(r),
                     None => R(x.iv().sqrt()),
                 },
@@ -504,7 +508,8 @@ mod tests {
     #[test]
     fn precedence_and_exact() {
         let p = [XVal::Q(Q::new(1.into(), 2.into()))];
-        let ev = |s: &str, x: i64| eval_exact(&parse(s, &res).unwrap(), &p, &|_| XVal::Q(Q::from_integer(x.into()))).unwrap();
+        let w = Work::new(1 << 20);
+        let ev = |s: &str, x: i64| eval_exact(&parse(s, &res).unwrap(), &p, &|_| XVal::Q(Q::from_integer(x.into())), &w).unwrap();
         let q = |v: XVal| match v {
             XVal::Q(q) => q,
             XVal::R(_) => panic!("not exact"),
@@ -514,8 +519,8 @@ mod tests {
         assert_eq!(q(ev("sin(x) + cos(x) + sqrt(9/4) * tanh(0) + exp(x*0)", 0)), Q::from_integer(2.into()));
         assert_eq!(q(ev("x * sin(pi/7)", 0)), Q::zero());
         assert!(matches!(ev("sqrt(2)", 0), XVal::R(_)));
-        assert!(eval_exact(&parse("1/(x - x)", &res).unwrap(), &p, &|_| XVal::Q(Q::zero())).is_err());
-        assert!(eval_exact(&parse("0/(pi - pi)", &res).unwrap(), &p, &|_| XVal::Q(Q::zero())).is_err());
+        assert!(eval_exact(&parse("1/(x - x)", &res).unwrap(), &p, &|_| XVal::Q(Q::zero()), &w).is_err());
+        assert!(eval_exact(&parse("0/(pi - pi)", &res).unwrap(), &p, &|_| XVal::Q(Q::zero()), &w).is_err());
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! stay zero (no fill) are skipped, so a tree-structured matrix costs O(n · nnz).
 
 use crate::cert::Mat;
-use crate::num::{qeq, Q};
+use crate::num::{qeq, Work, Q};
 use num_bigint::BigInt;
 use num_integer::Integer;
 use num_traits::{One, Signed, Zero};
@@ -41,9 +41,13 @@ pub fn check_symmetric(m: &Mat, n: usize, what: &str) -> Result<(), String> {
 /// Largest size, in bits, of the integer matrix B = L·A' of an exact LDLᵀ: of L, and of
 /// its Hadamard bound H = Σ_i ⌈log2 ‖B_i‖₂⌉ (rows B_i, each counted as at least 1). Every
 /// number the elimination forms is a minor of B or a product of two, so it has at most 2H + 1
-/// bits, and an LDLᵀ of dimension n costs at most n³/3 multiplications and exact divisions of
-/// such numbers.
+/// bits, and B never holds more than n²/2 numbers of H bits.
 pub const MAX_LDLT_BITS: u64 = 32_768;
+
+/// Largest work of one exact LDLᵀ, in units of one limb-by-limb product: a product or exact
+/// division of integers of a and b 64-bit limbs costs (a + 2)(b + 2) units, a gcd (for L) 16
+/// times that. A unit takes ~1–2 ns (release build), so one LDLᵀ takes at most a few seconds.
+pub const MAX_LDLT_WORK: u64 = 1 << 30;
 
 fn too_big(what: &str, b: u64) -> String {
     format!("cannot be decided: its exact LDLT needs {what} of {b} bits, beyond the limit of {MAX_LDLT_BITS} bits")
@@ -55,11 +59,15 @@ fn too_big(what: &str, b: u64) -> String {
 pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
     let n = order.len();
     let at = |i: usize, j: usize| &a[order[i]][order[j]];
+    let w = Work::new(MAX_LDLT_WORK);
+    let charge = |units| w.charge(units).map_err(|e| format!("cannot be decided: {e}"));
+    let cost = |a: &BigInt, b: &BigInt| (a.bits() / 64 + 2) * (b.bits() / 64 + 2);
     let mut l = BigInt::one();
     for i in 0..n {
         for j in 0..=i {
             let d = at(i, j).denom();
             if !d.is_one() {
+                charge(16 * cost(&l, d))?;
                 l = l.lcm(d);
                 if l.bits() > MAX_LDLT_BITS {
                     return Err(too_big("a common denominator", l.bits()));
@@ -68,6 +76,7 @@ pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<
         }
     }
     // Lower triangle of the integer matrix L·A', then its Hadamard bound.
+    charge(n as u64 * n as u64 * cost(&l, &l))?;
     let mut b: Vec<Vec<BigInt>> = (0..n).map(|i| (0..=i).map(|j| at(i, j).numer() * (&l / at(i, j).denom())).collect()).collect();
     let mut row = vec![0u64; n];
     for i in 0..n {
@@ -95,7 +104,13 @@ pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<
             for j in k + 1..=i {
                 let bjk = &col[j - k - 1];
                 let e = &mut b[i][j];
-                if bik.is_zero() || bjk.is_zero() {
+                let fill = !(bik.is_zero() || bjk.is_zero());
+                let units = match (fill, e.is_zero()) {
+                    (false, true) => 1,
+                    _ => cost(e, &p) + cost(e, &prev) + cost(&p, &prev) + if fill { cost(bik, bjk) } else { 0 },
+                };
+                charge(units)?;
+                if !fill {
                     if !e.is_zero() {
                         *e = (&*e * &p) / &prev;
                     }

@@ -5,6 +5,7 @@
 use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::{One, Signed, ToPrimitive, Zero};
+use std::cell::Cell;
 use std::cmp::Ordering;
 
 /// The exact rational type used throughout the checker.
@@ -28,6 +29,40 @@ pub fn sized(q: Q) -> Result<Q, String> {
     match bits(&q) {
         b if b > MAX_BITS => Err(format!("a number of {b} bits arises, beyond the limit of {MAX_BITS} bits")),
         _ => Ok(q),
+    }
+}
+
+/// Largest amount of exact rational arithmetic of the problem's evaluation, and again of a
+/// certificate's sums and products ([`crate::check`]), in units: an operation on a and b
+/// costs (⌊(bits(a) + bits(b))/64⌋ + 16)² units — the operands' size in 64-bit limbs, plus a
+/// constant for the fixed cost, squared, as the gcd normalisation is quadratic. A unit takes
+/// ~7–21 ns (release build), so each of the two takes at most ~3 s.
+pub const MAX_WORK: u64 = 1 << 27;
+
+/// A meter of exact work against a limit (interior mutability: it is shared by reference).
+pub struct Work {
+    used: Cell<u64>,
+    limit: u64,
+}
+
+impl Work {
+    /// A fresh meter with this limit.
+    pub fn new(limit: u64) -> Work {
+        Work { used: Cell::new(0), limit }
+    }
+    /// Charges `units`; past the limit, the error names it.
+    pub fn charge(&self, units: u64) -> Result<(), String> {
+        self.used.set(self.used.get().saturating_add(units));
+        match self.used.get() > self.limit {
+            true => Err(format!("the exact arithmetic needs more than {} units of work, beyond the limit", self.limit)),
+            false => Ok(()),
+        }
+    }
+    /// f(a, b), charged by the operands' size and within [`MAX_BITS`].
+    pub fn op(&self, a: &Q, b: &Q, f: impl FnOnce(&Q, &Q) -> Q) -> Result<Q, String> {
+        let l = (bits(a) + bits(b)) / 64 + 16;
+        self.charge(l * l)?;
+        sized(f(a, b))
     }
 }
 

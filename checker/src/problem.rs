@@ -4,7 +4,7 @@
 
 use crate::expr::{self, eval_exact, Expr, Sym, Var, XVal};
 use crate::ival::Iv;
-use crate::num::Q;
+use crate::num::{Work, MAX_WORK, Q};
 use crate::wire::Table;
 use num_traits::{Signed, Zero};
 use serde::Deserialize;
@@ -160,11 +160,13 @@ fn is_name(s: &str) -> bool {
 pub fn parse_problem(text: &str) -> Result<Problem, PErr> {
     let raw: RawProblem =
         toml::from_str(text).map_err(|e| PErr { at: e.span().map(|s| s.start), msg: e.message().trim().replace('\n', " ") })?;
-    Builder { text }.build(raw)
+    Builder { text, work: Work::new(MAX_WORK) }.build(raw)
 }
 
 struct Builder<'a> {
     text: &'a str,
+    /// The meter of the exact evaluations of the whole file.
+    work: Work,
 }
 
 impl Builder<'_> {
@@ -257,7 +259,7 @@ impl Builder<'_> {
                 }
                 arg_nodes.insert(an);
                 let at_e = self.expr(&a.at, &pres)?;
-                let at = match eval_exact(&at_e, &params, &|_| XVal::R(Iv::NAN)) {
+                let at = match eval_exact(&at_e, &params, &|_| XVal::R(Iv::NAN), &self.work) {
                     Ok(v) if !v.iv().is_nan() => v.iv(),
                     Ok(_) => return err(a.at.span().start, "the set point is undefined"),
                     Err(m) => return err(a.at.span().start, m),
@@ -329,7 +331,7 @@ impl Builder<'_> {
         let mut done = 0;
         while let Some(i) = ready.pop() {
             done += 1;
-            let v = eval_exact(&exprs[i].1, &vals, &|_| XVal::R(Iv::NAN)).map_err(|m| PErr { at: Some(exprs[i].0), msg: m })?;
+            let v = eval_exact(&exprs[i].1, &vals, &|_| XVal::R(Iv::NAN), &self.work).map_err(|m| PErr { at: Some(exprs[i].0), msg: m })?;
             if v.iv().is_nan() {
                 return err(exprs[i].0, "the parameter's value is undefined");
             }
@@ -383,7 +385,7 @@ impl Builder<'_> {
         for (s, src) in states.iter().zip(&dyn_src) {
             let e = self.expr(src, &dres)?;
             // Validation 3: f_i(0, 0, 0) = 0 exactly.
-            let why = match eval_exact(&e, params, &zero) {
+            let why = match eval_exact(&e, params, &zero, &self.work) {
                 Ok(XVal::Q(q)) if q.is_zero() => None,
                 Ok(XVal::Q(q)) => Some(format!("is {q} at the origin, not 0")),
                 Ok(XVal::R(_)) => Some("cannot be established to be exactly 0 at the origin".into()),
@@ -397,7 +399,7 @@ impl Builder<'_> {
         let mut output_is_state = outputs.len() == states.len();
         for (j, (o, src)) in outputs.iter().zip(&out_src).enumerate() {
             let e = self.expr(src, &ores)?;
-            match eval_exact(&e, params, &zero) {
+            match eval_exact(&e, params, &zero, &self.work) {
                 Ok(XVal::Q(q)) if q.is_zero() => {}
                 Ok(_) => return err(src.span().start, format!("node {}: output {o} is not exactly 0 at the origin", rn.name.get_ref())),
                 Err(m) => return err(src.span().start, format!("node {}: output {o} at the origin: {m}", rn.name.get_ref())),
@@ -433,7 +435,7 @@ impl Builder<'_> {
             toml::Value::Integer(i) => Ok(Q::from_integer((*i).into())),
             toml::Value::String(s) => {
                 let e = self.expr(&S::new(v.span(), s.clone()), pres)?;
-                match eval_exact(&e, params, &|_| XVal::R(Iv::NAN)) {
+                match eval_exact(&e, params, &|_| XVal::R(Iv::NAN), &self.work) {
                     Ok(XVal::Q(q)) => Ok(q),
                     Ok(_) => err(at, "a domain bound must be an exact rational"),
                     Err(m) => err(at, m),

@@ -250,6 +250,9 @@ impl Query<'_> {
             }
             Query::Sector { term, j, gamma2 } => {
                 let f = term.phi(p, &vars(order + 1));
+                if f.v.is_nan() {
+                    return Ad::cst(Iv::NAN); // φ undefined somewhere on the box: G proves nothing
+                }
                 let mut g = Ad::cst(*gamma2);
                 for (k, jk) in j.iter().enumerate() {
                     let pos = term.pos.get(k).copied().unwrap_or(usize::MAX);
