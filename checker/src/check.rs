@@ -112,7 +112,7 @@ impl<'a> Net<'a> {
 
     fn prove(&self, q: &Query, proof: &Proof, w: &str, rules: Rules) -> Result<(), String> {
         let p = self.p;
-        replay(&proof.bx, &proof.tree, &mut |i, m, qb, fb| prove_leaf(q, p, i, m, qb, fb, rules)).map_err(|e| format!("{w} {e}"))
+        replay(&proof.bx, &proof.tree, &mut |i, m, qb, fb| prove_leaf(q, p, i, m, qb, fb, rules)).map(drop).map_err(|e| format!("{w} {e}"))
     }
 }
 

@@ -220,5 +220,19 @@ mod tests {
         assert!(positive_definite(&m).unwrap_err().starts_with("cannot be decided: its exact LDLT needs a common denominator of "));
         let m = vec![vec![Q::from_integer(BigInt::from(3).pow(21_000)), q(0)], vec![q(0), q(1)]];
         assert!(positive_definite(&m).unwrap_err().starts_with("cannot be decided: its exact LDLT needs a Hadamard bound of "));
+        // The work limit: 48 x 48 entries over one 15 850-bit denominator (the lcms alone).
+        let d: BigInt = BigInt::from(3).pow(10_000u32) * 2 + 1;
+        let m: Mat = (0..48).map(|i| (0..48).map(|j| Q::new(BigInt::from(1 + u8::from(i == j)), d.clone())).collect()).collect();
+        assert_eq!(
+            positive_definite(&m).unwrap_err(),
+            format!("cannot be decided: the exact arithmetic needs more than {MAX_LDLT_WORK} units of work, beyond the limit")
+        );
+        // Each pivot is passed on as soon as it is known; the first error stops the elimination.
+        let mut calls = 0;
+        let e = ldlt(&vec![vec![q(1), q(0)], vec![q(0), q(1)]], &[0, 1], &mut |_, _| {
+            calls += 1;
+            Err("stop".into())
+        });
+        assert_eq!((e, calls), (Err("stop".to_string()), 1));
     }
 }

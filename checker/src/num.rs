@@ -272,6 +272,16 @@ mod tests {
     }
 
     #[test]
+    fn work_meter() {
+        let w = Work::new(1000);
+        let (a, b) = (q("1/3"), q(&"9".repeat(200)));
+        assert_eq!(w.op(&a, &b, |a, b| a * b).unwrap(), Q::new(BigInt::from(3), BigInt::one()) * &b / Q::from_integer(9.into()));
+        assert_eq!(w.used.get(), 26 * 26); // bits 4 + 666: 10 limbs, + 16
+        assert_eq!(w.op(&a, &b, |a, b| a + b).unwrap_err(), "the exact arithmetic needs more than 1000 units of work, beyond the limit");
+        assert!(sized(Q::from_integer(BigInt::from(10).pow(4933u32))).unwrap_err().ends_with("beyond the limit of 16384 bits"));
+    }
+
+    #[test]
     fn conversions() {
         for x in [0.0, 1.0, -2.5, 0.1, 1e-310, f64::MAX, f64::MIN_POSITIVE, 5e-324, -1e300] {
             let r = f64_to_q(x).unwrap();

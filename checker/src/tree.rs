@@ -35,12 +35,13 @@ struct Frame<'a> {
 }
 
 /// Replays `tokens` over `root`, calling `leaf(index, method, exact box, f64 box)` on
-/// every leaf. Errors are `tree[i]: …`, `tree: …` or whatever `leaf` returns.
-pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<(), String> {
+/// every leaf; returns the largest number of open splits (the tree's depth, the frames
+/// held at once). Errors are `tree[i]: …`, `tree: …` or whatever `leaf` returns.
+pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<usize, String> {
     let mut qb: Vec<(&Q, &Q)> = root.iter().map(|(l, h)| (l, h)).collect();
     let mut fb: Vec<Iv> = root.iter().map(|(l, h)| Iv::new(q_down(l), q_up(h))).collect();
     let mut stack: Vec<Frame> = Vec::new();
-    let mut done = false;
+    let (mut done, mut peak) = (false, 0);
     for (i, tok) in tokens.iter().enumerate() {
         if done {
             return Err(format!("tree[{i}]: entry after the end of the complete tree"));
@@ -54,6 +55,7 @@ pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<(), St
                     return Err(format!("tree[{i}]: split point {p} is not strictly inside [{lo}, {hi}] of variable {j}"));
                 }
                 stack.push(Frame { j: *j, p, pd: q_down(p), old: hi, fold: fb[*j].hi, right: false });
+                peak = peak.max(stack.len());
                 qb[*j].1 = p;
                 fb[*j] = Iv::new(fb[*j].lo, q_up(p));
             }
@@ -83,7 +85,7 @@ pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<(), St
         let missing = 1 + stack.iter().filter(|f| !f.right).count();
         return Err(format!("tree: incomplete, {missing} subtree(s) missing after the last entry (a gap in the cover)"));
     }
-    Ok(())
+    Ok(peak)
 }
 
 /// Which leaf rules apply to a query.

@@ -2,8 +2,12 @@
 mod it {
     /// The built binary's output contract.
     pub mod cli;
+    /// The resource contract as properties over growing inputs.
+    pub mod contract;
     /// Problem and certificate fixtures, a test-only tree search, and helpers.
     pub mod fixtures;
+    /// The checker under hostile input: every limit answered with one line naming it.
+    pub mod hostile;
     /// Each defect yields its exact INVALID message.
     pub mod invalid;
     /// Malformed problems and certificates: exit 2, one clear line, no panic.
