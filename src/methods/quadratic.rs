@@ -15,7 +15,7 @@ use nalgebra::DMatrix;
 use num_traits::ToPrimitive;
 
 use crate::certify::method::{
-    AfterLimit, Candidate, DesignLog, Feedback, LevelStart, Method, SearchPlan, Session,
+    AfterLimit, Candidate, DesignLog, DriftSplit, Feedback, LevelStart, Method, SearchPlan, Session,
     StorageForm,
 };
 use crate::certify::target::{Ellipsoid, FieldData, Target};
@@ -744,6 +744,8 @@ pub struct Quadratic {
     pub scale_steps: usize,
     /// Attempts of the level search after the box-scale search (0: none).
     pub level_steps: usize,
+    /// How the drift is spread over a node's pieces.
+    pub drift: DriftSplit,
 }
 
 impl Default for Quadratic {
@@ -753,6 +755,7 @@ impl Default for Quadratic {
             min_scale: 1.0 / 1024.0,
             scale_steps: 5,
             level_steps: 8,
+            drift: DriftSplit::OwnPiece,
         }
     }
 }
@@ -771,6 +774,10 @@ impl Method for Quadratic {
 
     fn samples(&self) -> usize {
         self.samples
+    }
+
+    fn drift(&self) -> DriftSplit {
+        self.drift
     }
 
     fn search(&self, _warm: Option<&Certified>) -> Result<SearchPlan, String> {
