@@ -117,6 +117,46 @@ fn cases() -> Vec<(&'static str, String, usize, usize, &'static str)> {
             1,
             "unknown field `colour`",
         ),
+        // Issue 12: an undefined value never turns into a defined one, and exact numbers
+        // have the checker's limits (docs/problem-format.md, "Limits").
+        (
+            "an undefined factor under a power 0 (issue 12, 4)",
+            GOOD.replace("-x2 - p2", "(-x2 - p2) * sqrt(x2 - pi - 10)^0"),
+            23,
+            7,
+            "undefined at the origin",
+        ),
+        (
+            "an undefined factor times 0 (issue 12, 4)",
+            GOOD.replace("-x2 - p2", "-x2 - p2 + 0*sqrt(x2 - 1)"),
+            23,
+            7,
+            "undefined at the origin",
+        ),
+        (
+            "a parameter product chain beyond the size limit (issue 12, 3)",
+            GOOD.replace(
+                "g = \"0.5\"",
+                "g = \"0.5\"\nz0 = \"1e1000\"\nz1 = \"z0*z0\"\nz2 = \"z1*z1\"\nz3 = \"z2*z2\"",
+            ),
+            9,
+            7,
+            "beyond the limit of 16384 bits",
+        ),
+        (
+            "a literal longer than 2000 characters (issue 12, 3)",
+            GOOD.replace("g = \"0.5\"", &format!("g = \"0.{}\"", "5".repeat(2000))),
+            5,
+            6,
+            "number longer than 2000 characters",
+        ),
+        (
+            "a decimal exponent beyond 1000 (issue 12, 3)",
+            GOOD.replace("g = \"0.5\"", "g = \"5e1001\""),
+            5,
+            8,
+            "decimal exponent too large",
+        ),
         (
             "dynamics for a non-state",
             GOOD.replace(

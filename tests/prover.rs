@@ -44,6 +44,7 @@ fn query(a: i64, b: i64, c: i64, d: (i64, i64), bxs: QBox, strict: bool, taylor2
         taylor2,
         names: vec!["x".into(), "y".into()],
         outside: None,
+        basis: None,
     }
 }
 
@@ -193,4 +194,128 @@ fn neural_storage_vanishes_with_its_gradient_at_the_origin_exactly() {
     // And the expression agrees with the direct f64 evaluation.
     let pt = [0.3, -0.7];
     assert!((pool.eval_f64(v, &pt) - s.eval_f64(&pt)).abs() < 1e-12);
+}
+
+/// A one-variable query G(x) on `b`.
+fn query1(p: Pool, g: netlyap::model::expr::Id, b: QBox) -> Query {
+    Query {
+        label: "test".into(),
+        pool: p,
+        g,
+        bx: b,
+        strict: false,
+        taylor2: true,
+        names: vec!["x".into()],
+        outside: None,
+        basis: None,
+    }
+}
+
+#[test]
+fn an_undefined_value_proves_nothing_issue_12() {
+    // G = x²·(1/(x − 1/2))⁰ is x² wherever it is defined, but it has a pole at x = 1/2
+    // inside the box: no leaf containing 1/2 may be proved, so the query is not certified.
+    let mut p = Pool::new();
+    let x = p.var(0);
+    let h = p.constant(q(1, 2));
+    let d = p.sub(x, h);
+    let one = p.one();
+    let r = p.div(one, d);
+    let r0 = p.powi(r, 0);
+    let x2 = p.powi(x, 2);
+    let g = p.mul(x2, r0);
+    assert!(p.is_partial(g), "the power 0 of a partial node is partial");
+    let qy = query1(p, g, bx(&[(-1, 1, 1)]));
+    let opts = ProverOptions {
+        max_leaves: 2000,
+        max_depth: 30,
+        ..ProverOptions::default()
+    };
+    assert!(!prove(&qy, &opts).is_certified());
+    // 0·√(x − 2) is undefined on all of [−1, 1]: G = x² + 0·√(x − 2) proves nothing.
+    let mut p = Pool::new();
+    let x = p.var(0);
+    let two = p.int(2);
+    let a = p.sub(x, two);
+    let s = p.sqrt(a);
+    let z = p.zero();
+    let zs = p.mul(z, s);
+    let x2 = p.powi(x, 2);
+    let g = p.add(x2, zs);
+    let qy = query1(p, g, bx(&[(-1, 1, 1)]));
+    assert!(!prove(&qy, &opts).is_certified());
+    // The same without the undefined part is proved.
+    let mut p = Pool::new();
+    let x = p.var(0);
+    let g = p.powi(x, 2);
+    assert!(prove(&query1(p, g, bx(&[(-1, 1, 1)])), &opts).is_certified());
+}
+
+#[test]
+fn outside_leaves_skip_what_the_level_set_excludes() {
+    // G = 1 − x² is negative beyond |x| = 1, but with S = x² and c = 1/2 the condition is
+    // needed only on |x| ≤ 0.71: the query on [−2, 2] is proved with `outside` leaves, and
+    // every leaf that is not `O` lies inside |x| ≤ 1, where G ≥ 0.
+    use netlyap::sound::query::Outside;
+    let mut p = Pool::new();
+    let x = p.var(0);
+    let x2 = p.powi(x, 2);
+    let one = p.one();
+    let g = p.sub(one, x2);
+    let mut qy = query1(p, g, bx(&[(-2, 2, 1)]));
+    qy.taylor2 = false;
+    qy.outside = Some(Outside {
+        s: x2,
+        level: q(1, 2),
+    });
+    let Verdict::Certified(t) = prove(&qy, &ProverOptions::default()) else {
+        panic!("expected a proof with outside leaves")
+    };
+    let (.., outside) = t.method_counts();
+    assert!(outside >= 2, "{:?}", t.to_wire());
+    // Without them the query is false.
+    qy.outside = None;
+    assert!(!prove(&qy, &ProverOptions::default()).is_certified());
+}
+
+#[test]
+fn a_basis_proves_badly_conditioned_leaves_that_taylor2_cannot() {
+    // G(x, y) = 100(x + y)² + (x − y)² + 30(x + y)²·x: at the origin the Hessian has
+    // eigenvalues 400 and 4; over a box of half-width 1/8 its entries vary by ±45 (the
+    // cubic term), more than λ_min = 4, so the plain taylor2 test fails on the root box, while
+    // in the eigenbasis the variation lies along (x + y) where the curvature is 400.
+    let mut p = Pool::new();
+    let (x, y) = (p.var(0), p.var(1));
+    let s = p.add(x, y);
+    let d = p.sub(x, y);
+    let s2 = p.powi(s, 2);
+    let d2 = p.powi(d, 2);
+    let c100 = p.int(100);
+    let c30 = p.int(30);
+    let a = p.mul(c100, s2);
+    let s2x = p.mul(s2, x);
+    let b = p.mul(c30, s2x);
+    let g = p.sum(&[a, d2, b]);
+    let mk = |pool: &Pool, basis| Query {
+        label: "test".into(),
+        pool: pool.clone(),
+        g,
+        bx: bx(&[(-1, 1, 8), (-1, 1, 8)]),
+        strict: false,
+        taylor2: true,
+        names: vec!["x".into(), "y".into()],
+        outside: None,
+        basis,
+    };
+    let one_leaf = ProverOptions {
+        max_leaves: 1,
+        max_depth: 0,
+        ..ProverOptions::default()
+    };
+    assert!(!prove(&mk(&p, None), &one_leaf).is_certified());
+    let basis = netlyap::sound::query::choose_basis(&mk(&p, None)).expect("badly conditioned");
+    match prove(&mk(&p, Some(basis)), &one_leaf) {
+        Verdict::Certified(t) => assert_eq!(t.to_wire(), vec!["TB".to_string()]),
+        v => panic!("expected one TB leaf, got {v:?}"),
+    }
 }

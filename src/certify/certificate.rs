@@ -9,7 +9,7 @@ use crate::sound::exact::{format_rational, parse_rational};
 use crate::sound::storage::{QMat, Storage};
 
 /// Current certificate format version.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// A rational as a string.
 pub type Num = String;
@@ -125,6 +125,9 @@ pub struct PieceCert {
     pub bx: WireBox,
     /// Proof tree (preorder).
     pub tree: Vec<String>,
+    /// The basis B of the tree's `TB`/`HB` leaves (format version 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub basis: Option<WireMatrix>,
 }
 
 /// A query box with its proof tree.

@@ -128,7 +128,8 @@ fn wbox(b: &QBox) -> WireBox {
 /// The level c to aim the (C2) proofs at: the largest (C3) candidate
 /// ([`level_candidates`]) and, for a target set E, at most the largest level whose set
 /// {x ∈ ΠX_i : Σ_i V_i ≤ c} stays inside E (estimated on E's boundary along 4096 random
-/// directions and the axes, shaved by 2%): the samples lie in E.
+/// directions and the axes, shaved by 10%, so that leaves straddling the boundary of the
+/// region still lie where the samples are): the samples lie in E.
 pub(crate) fn level_target(t: &Target, ex: &Exact) -> Result<BigRational, String> {
     let face = level_candidates(t, ex)?[0].clone();
     let Some(e) = &t.within else {
@@ -202,7 +203,7 @@ pub(crate) fn level_target(t: &Target, ex: &Exact) -> Result<BigRational, String
         }
         cmin = cmin.min(v);
     }
-    let fit = dyadic_down(0.98 * cmin, 24);
+    let fit = dyadic_down(0.9 * cmin, 24);
     Ok(if fit.is_positive() && fit < face {
         fit
     } else {
@@ -309,6 +310,7 @@ pub(crate) fn finish(
                 q: mat_to_wire(&ex.q[i][k]),
                 bx: wbox(&c2q[k2].bx),
                 tree: tree(&c2v[k2])?.to_wire(),
+                basis: c2q[k2].basis.as_ref().map(mat_to_wire),
             });
             k2 += 1;
         }
@@ -404,5 +406,18 @@ pub(crate) fn finish(
         },
         meta,
     };
+    // Stage 7½: the self-check, repairing leaves the checker refutes.
+    let mut cert = cert;
+    let mut keyed: Vec<(String, &Query)> = Vec::new();
+    for q in c2q.iter().chain(&c3q).chain(&c4q) {
+        keyed.push((q.label.clone(), q));
+    }
+    for (k, q) in c6q.iter().enumerate() {
+        keyed.push((format!("bounded.terms[{k}]"), q));
+    }
+    match super::repair::check_and_repair(problem, &mut cert, &keyed, &opts.prover) {
+        Ok(n) => report.repairs = n,
+        Err(e) => report.self_check = Some(e),
+    }
     Ok((cert, report))
 }

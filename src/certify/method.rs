@@ -119,13 +119,9 @@ pub enum SearchPlan {
 /// The first region of a level search.
 #[derive(Clone, Debug, PartialEq)]
 pub enum LevelStart {
-    /// A box-scale search ([`SearchPlan::Halving`]).
-    Halving {
-        /// The smallest scale tried.
-        min: f64,
-        /// Bisection attempts after the first success.
-        steps: usize,
-    },
+    /// A box-scale search ([`SearchPlan::Halving`] or [`SearchPlan::Growing`]); its best
+    /// region is the first reference.
+    Boxes(Box<SearchPlan>),
     /// The warm start's region (its certificate's V_i and c), which must prove first.
     Warm,
 }

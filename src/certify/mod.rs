@@ -33,6 +33,7 @@ pub mod method;
 pub mod obligations;
 pub mod output;
 pub mod prove;
+pub mod repair;
 pub mod round;
 pub mod search;
 pub mod target;
@@ -114,6 +115,8 @@ pub struct Report {
     pub epsilon: f64,
     /// The regions tried, in order.
     pub tried: Vec<search::Tried>,
+    /// The best box scale of the box-scale search (before a level search), if one ran.
+    pub box_scale: Option<num_rational::BigRational>,
     /// Leaves per condition: (c2, c3, c4, c6).
     pub leaves: (usize, usize, usize, usize),
     /// Leaf methods over all trees: (natural, centered, taylor2 and hull-taylor2, outside).
@@ -130,6 +133,10 @@ pub struct Report {
     pub design: serde_json::Map<String, serde_json::Value>,
     /// The method's stage times over the run.
     pub times: Vec<(String, f64)>,
+    /// Leaves the checker refuted that were split and proved again ([`repair`]).
+    pub repairs: usize,
+    /// The checker's verdict if it still rejects the certificate after the repairs.
+    pub self_check: Option<String>,
 }
 
 /// A certified result: the certificate, what was measured, and the warm start's result if

@@ -52,6 +52,9 @@ pub fn c2_queries(
             )?),
         }
     }
+    for q in &mut qs {
+        q.basis = query::choose_basis(q);
+    }
     Ok(qs)
 }
 

@@ -34,17 +34,39 @@ pub fn self_check(
     Ok(t.elapsed().as_secs_f64())
 }
 
-/// Self-check `cert` and write it to `out` atomically. Returns the checker's time.
-/// Nothing is written when the checker rejects the certificate.
+/// The path a rejected certificate is kept at: `<out>` with `.rejected.json` in place of
+/// `.json` (or appended).
+pub fn rejected_path(out: &Path) -> std::path::PathBuf {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let base = name.strip_suffix(".json").unwrap_or(&name);
+    out.with_file_name(format!("{base}.rejected.json"))
+}
+
+/// Self-check `cert` and write it to `out` atomically. Returns the checker's time. When the
+/// checker rejects the certificate, nothing is written at `out`; the certificate is kept
+/// at [`rejected_path`] for inspection, and the error names it and the checker's message.
 pub fn check_and_write(
     problem_name: &str,
     problem_bytes: &[u8],
     cert: &Certificate,
     out: &Path,
 ) -> Result<f64, String> {
-    let t = self_check(problem_name, problem_bytes, cert).map_err(|e| {
-        format!("not written: the independent checker rejects the certificate: {e}")
-    })?;
+    let t = match self_check(problem_name, problem_bytes, cert) {
+        Ok(t) => t,
+        Err(e) => {
+            let rej = rejected_path(out);
+            let kept = match write_atomic(&rej, cert.to_json().as_bytes()) {
+                Ok(()) => format!("; the rejected certificate is kept as {}", rej.display()),
+                Err(w) => format!("; it could not be kept ({w})"),
+            };
+            return Err(format!(
+                "not written: the independent checker rejects the certificate: {e}{kept}"
+            ));
+        }
+    };
     write_atomic(out, cert.to_json().as_bytes())
         .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
     Ok(t)

@@ -212,6 +212,7 @@ impl<'a> Ctx<'a, '_> {
                         }
                     }
                 }
+                self.report.box_scale = Some(best.0.clone());
                 Ok(best.1)
             }
             SearchPlan::Growing { start, steps } => {
@@ -242,16 +243,14 @@ impl<'a> Ctx<'a, '_> {
                     }
                     cand = (&lo + &hi) / &two;
                 }
+                self.report.box_scale = Some(lo);
                 Ok(best)
             }
             SearchPlan::Level { start, grow, steps } => {
                 let one = BigRational::one();
                 let (mut best, mut best_vol, mut reference) = match start {
-                    LevelStart::Halving { min, steps } => {
-                        let p = self.search(&SearchPlan::Halving {
-                            min: *min,
-                            steps: *steps,
-                        })?;
+                    LevelStart::Boxes(plan) => {
+                        let p = self.search(plan)?;
                         let v = p.log_volume();
                         let r = Reference::of(&p.exact.storage, &p.level);
                         (Some(p), v, r)
@@ -269,6 +268,29 @@ impl<'a> Ctx<'a, '_> {
                         (None, f64::NEG_INFINITY, Reference::of(&storage, &level))
                     }
                 };
+                // A warm start with a larger region than the box search's is the better
+                // reference to grow from (the method still has to beat its own best).
+                if let (Some(w), true) = (self.warm, best.is_some()) {
+                    let storage = w
+                        .cert
+                        .nodes
+                        .iter()
+                        .map(|n| n.storage.to_storage())
+                        .collect::<Result<Vec<_>, _>>()?;
+                    let level = crate::sound::exact::parse_rational(&w.cert.level)
+                        .map_err(|e| e.to_string())?;
+                    let scale = crate::sound::exact::parse_rational(&w.cert.scale)
+                        .map_err(|e| e.to_string())?;
+                    let wv = log_volume(
+                        self.problem,
+                        &storage,
+                        &scale,
+                        level.to_f64().unwrap_or(0.0),
+                    );
+                    if wv > best_vol {
+                        reference = Reference::of(&storage, &level);
+                    }
+                }
                 // From a warm start the first target is its own region.
                 let mut g = if best.is_none() { 1.0 } else { *grow };
                 for _ in 0..*steps {

@@ -98,6 +98,8 @@ pub struct Neural {
     pub rounds: usize,
     /// Box-scale attempts above the warm start's scale.
     pub grow_steps: usize,
+    /// Attempts of the level search after the box-scale search.
+    pub level_steps: usize,
     /// The warm start.
     pub warm: Quadratic,
 }
@@ -114,6 +116,7 @@ impl Neural {
             admm_iters: 8,
             rounds: 3,
             grow_steps: 3,
+            level_steps: 10,
             warm: Quadratic::default(),
         }
     }
@@ -220,11 +223,19 @@ impl Method for Neural {
 
     fn search(&self, warm: Option<&Certified>) -> Result<SearchPlan, String> {
         let w = warm.ok_or("the neural methods need their warm start")?;
-        let _ = parse_rational(&w.cert.scale).map_err(|e| e.to_string())?;
+        // From the warm start's box scale upwards in boxes (as the box-scale search of the
+        // earlier releases), then the level search from the best box region.
+        let start = match &w.report.box_scale {
+            Some(s) => s.clone(),
+            None => parse_rational(&w.cert.scale).map_err(|e| e.to_string())?,
+        };
         Ok(SearchPlan::Level {
-            start: LevelStart::Warm,
+            start: LevelStart::Boxes(Box::new(SearchPlan::Growing {
+                start,
+                steps: self.grow_steps,
+            })),
             grow: 4.0,
-            steps: self.grow_steps,
+            steps: self.level_steps,
         })
     }
 

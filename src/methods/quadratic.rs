@@ -15,8 +15,8 @@ use nalgebra::DMatrix;
 use num_traits::ToPrimitive;
 
 use crate::certify::method::{
-    AfterLimit, Candidate, DesignLog, DriftSplit, Feedback, LevelStart, Method, SearchPlan, Session,
-    StorageForm,
+    AfterLimit, Candidate, DesignLog, DriftSplit, Feedback, LevelStart, Method, SearchPlan,
+    Session, StorageForm,
 };
 use crate::certify::target::{Ellipsoid, FieldData, Target};
 use crate::certify::{Certified, Mode};
@@ -291,10 +291,10 @@ pub fn add_dissipation(
     Ok(())
 }
 
-/// (C3) at level 1 with 2% to spare, as LMIs: for each state j with face bound
-/// b_j = min(−lo_j, hi_j), [[P, e_j], [e_jᵀ, b_j²/1.02]] ⪰ 0 ⟺ (P⁻¹)_jj ≤ b_j²/1.02 ⟺
-/// min over the faces x_j = ±b_j of xᵀPx ≥ 1.02 (Schur complement).
-fn add_face_bounds(sdp: &mut Sdp, p: &SymMat, bx: &[[f64; 2]]) -> Result<(), String> {
+/// (C3) at level κ with 2% to spare, as LMIs: for each state j with face bound
+/// b_j = min(−lo_j, hi_j), [[P, e_j], [e_jᵀ, b_j²/(1.02κ)]] ⪰ 0 ⟺ (P⁻¹)_jj ≤ b_j²/(1.02κ) ⟺
+/// min over the faces x_j = ±b_j of xᵀPx ≥ 1.02κ (Schur complement).
+fn add_face_bounds(sdp: &mut Sdp, p: &SymMat, bx: &[[f64; 2]], kappa: f64) -> Result<(), String> {
     let d = p.n();
     for (j, [lo, hi]) in bx.iter().enumerate() {
         let b = (-lo).min(*hi);
@@ -303,7 +303,7 @@ fn add_face_bounds(sdp: &mut Sdp, p: &SymMat, bx: &[[f64; 2]]) -> Result<(), Str
             vec![p.as_mat().clone(), AffMat::from_constant(&col)],
             vec![
                 AffMat::from_constant(&col.transpose()),
-                AffMat::from_constant(&DMatrix::from_element(1, 1, b * b / 1.02)),
+                AffMat::from_constant(&DMatrix::from_element(1, 1, b * b / (1.02 * kappa))),
             ],
         ])
         .map_err(|e| e.to_string())?;
@@ -442,8 +442,15 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
             }
         }
         Some(e) => {
+            // The level κ = 1/max_i λ_max(S_i) keeps P of order 1 (a tiny target set has a
+            // huge S): κS_i ⪯ P_i ⪯ ρκS_i, and (C3) at level κ.
+            let kappa = 1.0
+                / e.s
+                    .iter()
+                    .map(|m| m.symmetric_eigenvalues().max())
+                    .fold(1e-300, f64::max);
             for (i, p) in ps.iter().enumerate() {
-                let s = AffMat::from_constant(&e.s[i]);
+                let s = AffMat::from_constant(&(&e.s[i] * kappa));
                 let lower = p.as_mat().try_sub(&s).map_err(|e| e.to_string())?;
                 sdp.psd(&lower).map_err(|e| e.to_string())?;
                 let upper = s
@@ -455,6 +462,7 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
                     &mut sdp,
                     p,
                     &box_f64(&crate::sound::query::node_box(problem, i, &t.scale)),
+                    kappa,
                 )?;
             }
         }
@@ -781,10 +789,10 @@ impl Method for Quadratic {
     }
 
     fn search(&self, _warm: Option<&Certified>) -> Result<SearchPlan, String> {
-        let halving = LevelStart::Halving {
+        let halving = LevelStart::Boxes(Box::new(SearchPlan::Halving {
             min: self.min_scale,
             steps: self.scale_steps,
-        };
+        }));
         Ok(match self.level_steps {
             0 => SearchPlan::Halving {
                 min: self.min_scale,

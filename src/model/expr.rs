@@ -72,11 +72,46 @@ fn var_bit(k: u32) -> Mask {
 pub struct Pool {
     ops: Vec<Op>,
     masks: Vec<Mask>,
+    /// Whether a node may be undefined somewhere (it contains a division, a square root or
+    /// a negative power whose argument is not a constant that makes it defined).
+    partial: Vec<bool>,
     index: HashMap<Op, Id>,
     deriv_memo: HashMap<(Id, u32), Id>,
+    /// The size in bits of the first folded constant that would have exceeded
+    /// [`MAX_RATIONAL_BITS`] (it was left unfolded; readers of problem files report it).
+    overflow: Option<u64>,
+}
+
+/// The largest exact rational a pool folds, in bits of numerator plus denominator (the
+/// problem format's limit, docs/problem-format.md "Limits").
+pub const MAX_RATIONAL_BITS: u64 = 16_384;
+
+/// Bits of numerator plus denominator.
+fn rational_bits(q: &BigRational) -> u64 {
+    q.numer().bits() + q.denom().bits()
 }
 
 impl Pool {
+    /// The size in bits of the first constant that was not folded because it would have
+    /// exceeded [`MAX_RATIONAL_BITS`], if any.
+    pub fn overflow(&self) -> Option<u64> {
+        self.overflow
+    }
+
+    /// Whether folding `x` op `y` stays within the size limit (a bound: the result of +, −,
+    /// ×, ÷ has at most bits(x) + bits(y) + 1 bits); records the overflow otherwise.
+    fn foldable(&mut self, a: Id, b: Id) -> bool {
+        let (Some(x), Some(y)) = (self.as_const(a), self.as_const(b)) else {
+            return false;
+        };
+        let bits = rational_bits(x) + rational_bits(y) + 1;
+        if bits > MAX_RATIONAL_BITS {
+            self.overflow.get_or_insert(bits);
+            return false;
+        }
+        true
+    }
+
     /// An empty pool.
     pub fn new() -> Self {
         Self::default()
@@ -107,6 +142,13 @@ impl Pool {
         self.masks[id as usize] == 0
     }
 
+    /// True if node `id` may be undefined for some values of its variables (a division, a
+    /// square root or a negative power inside). Simplifications never drop such a node:
+    /// an undefined value must not turn into a defined one (0·u, u − u, u/u, u⁰).
+    pub fn is_partial(&self, id: Id) -> bool {
+        self.partial[id as usize]
+    }
+
     fn intern(&mut self, op: Op) -> Id {
         if let Some(&id) = self.index.get(&op) {
             return id;
@@ -125,9 +167,19 @@ impl Pool {
             | Op::Exp(a)
             | Op::Sqrt(a) => self.masks[*a as usize],
         };
+        let part = |a: &Id| self.partial[*a as usize];
+        let partial = match &op {
+            Op::Const(_) | Op::Pi | Op::Var(_) => false,
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Dev(a, b) => part(a) || part(b),
+            Op::Div(a, b) => part(a) || part(b) || self.as_const(*b).is_none_or(|q| q.is_zero()),
+            Op::Powi(a, n) => part(a) || (*n < 0 && self.as_const(*a).is_none_or(|q| q.is_zero())),
+            Op::Sqrt(a) => part(a) || self.as_const(*a).is_none_or(|q| q.is_negative()),
+            Op::Neg(a) | Op::Sin(a) | Op::Cos(a) | Op::Tanh(a) | Op::Exp(a) => part(a),
+        };
         let id = Id::try_from(self.ops.len()).expect("expression pool exceeds u32 nodes");
         self.ops.push(op.clone());
         self.masks.push(mask);
+        self.partial.push(partial);
         self.index.insert(op, id);
         id
     }
@@ -180,7 +232,8 @@ impl Pool {
 
     /// a + b, simplified.
     pub fn add(&mut self, a: Id, b: Id) -> Id {
-        if let (Some(x), Some(y)) = (self.as_const(a), self.as_const(b)) {
+        if let (true, Some(x), Some(y)) = (self.foldable(a, b), self.as_const(a), self.as_const(b))
+        {
             let s = x + y;
             return self.constant(s);
         }
@@ -199,11 +252,12 @@ impl Pool {
 
     /// a − b, simplified.
     pub fn sub(&mut self, a: Id, b: Id) -> Id {
-        if let (Some(x), Some(y)) = (self.as_const(a), self.as_const(b)) {
+        if let (true, Some(x), Some(y)) = (self.foldable(a, b), self.as_const(a), self.as_const(b))
+        {
             let s = x - y;
             return self.constant(s);
         }
-        if a == b {
+        if a == b && !self.is_partial(a) {
             return self.zero();
         }
         if self.is_zero(b) {
@@ -220,11 +274,12 @@ impl Pool {
 
     /// a · b, simplified.
     pub fn mul(&mut self, a: Id, b: Id) -> Id {
-        if let (Some(x), Some(y)) = (self.as_const(a), self.as_const(b)) {
+        if let (true, Some(x), Some(y)) = (self.foldable(a, b), self.as_const(a), self.as_const(b))
+        {
             let p = x * y;
             return self.constant(p);
         }
-        if self.is_zero(a) || self.is_zero(b) {
+        if (self.is_zero(a) && !self.is_partial(b)) || (self.is_zero(b) && !self.is_partial(a)) {
             return self.zero();
         }
         if self.is_one(a) {
@@ -269,12 +324,7 @@ impl Pool {
                 return self.mul(a, c);
             }
         }
-        if self.is_zero(a) {
-            return self.zero();
-        }
-        if a == b {
-            return self.one();
-        }
+        // No 0/b → 0 and no a/a → 1: b may vanish.
         self.intern(Op::Div(a, b))
     }
 
@@ -295,14 +345,17 @@ impl Pool {
 
     /// a^n, simplified.
     pub fn powi(&mut self, a: Id, n: i32) -> Id {
-        if n == 0 {
+        if n == 0 && !self.is_partial(a) {
             return self.one();
         }
         if n == 1 {
             return a;
         }
         if let Some(x) = self.as_const(a) {
-            if !(x.is_zero() && n < 0) && n.unsigned_abs() <= 64 {
+            let bits = rational_bits(x).saturating_mul(u64::from(n.unsigned_abs()));
+            if bits > MAX_RATIONAL_BITS {
+                self.overflow.get_or_insert(bits);
+            } else if !(x.is_zero() && n < 0) {
                 let p = rational_powi(x, n);
                 return self.constant(p);
             }
@@ -587,68 +640,108 @@ impl Pool {
 
     /// Exact rational value of `id` with every variable set to 0, when this can be
     /// established exactly (see docs/problem-format.md, Validation 3): deviations are 0,
-    /// sin 0 = tanh 0 = 0, cos 0 = exp 0 = 1, a product with an exact 0 factor is 0,
-    /// √ of a rational square. `Err` carries the reason.
+    /// sin 0 = tanh 0 = 0, cos 0 = exp 0 = 1, a product with an exact 0 factor is 0 when the
+    /// other factor is defined at the origin, √ of a rational square. `Err` carries the
+    /// reason: not an exactly known rational, or undefined at the origin (a division by 0,
+    /// the square root of a negative number, also under a factor 0 or a power 0).
     pub fn exact_at_origin(&self, id: Id) -> Result<BigRational, String> {
-        let mut memo: HashMap<Id, Option<BigRational>> = HashMap::new();
+        let mut memo: HashMap<Id, Origin> = HashMap::new();
         match self.exact_rec(id, &mut memo) {
-            Some(q) => Ok(q),
-            None => Err("its value at the origin is not an exactly known rational".into()),
+            Origin::Exact(q) => Ok(q),
+            Origin::Real => Err("its value at the origin is not an exactly known rational".into()),
+            Origin::Undefined => Err("it is undefined at the origin".into()),
         }
     }
 
-    fn exact_rec(
-        &self,
-        id: Id,
-        memo: &mut HashMap<Id, Option<BigRational>>,
-    ) -> Option<BigRational> {
+    fn exact_rec(&self, id: Id, memo: &mut HashMap<Id, Origin>) -> Origin {
+        use Origin::{Exact, Real, Undefined};
         if let Some(v) = memo.get(&id) {
             return v.clone();
         }
         let zero = BigRational::zero;
+        // A value known to be defined and nonzero at the origin (exact, or by the interval
+        // enclosure of the expression at 0).
+        let nonzero = |o: &Origin, node: Id| match o {
+            Exact(q) => !q.is_zero(),
+            Real => {
+                let t = Tape::new(self, &[node]);
+                !t.eval_interval(&vec![Interval::ZERO; t.n_vars() as usize])[0].contains_zero()
+            }
+            Undefined => false,
+        };
         let v = match self.op(id) {
-            Op::Const(q) => Some(q.clone()),
-            Op::Pi => None,
-            Op::Var(_) => Some(zero()),
-            Op::Dev(_, _) => Some(zero()),
-            Op::Add(a, b) => Some(self.exact_rec(*a, memo)? + self.exact_rec(*b, memo)?),
-            Op::Sub(a, b) => Some(self.exact_rec(*a, memo)? - self.exact_rec(*b, memo)?),
-            Op::Mul(a, b) => {
-                let x = self.exact_rec(*a, memo);
-                let y = self.exact_rec(*b, memo);
-                match (x, y) {
-                    (Some(x), _) if x.is_zero() => Some(zero()),
-                    (_, Some(y)) if y.is_zero() => Some(zero()),
-                    (Some(x), Some(y)) => Some(x * y),
-                    _ => None,
+            Op::Const(q) => Exact(q.clone()),
+            Op::Pi => Real,
+            Op::Var(_) | Op::Dev(_, _) => Exact(zero()),
+            Op::Add(a, b) | Op::Sub(a, b) => {
+                match (self.exact_rec(*a, memo), self.exact_rec(*b, memo)) {
+                    (Undefined, _) | (_, Undefined) => Undefined,
+                    (Exact(x), Exact(y)) => Exact(if matches!(self.op(id), Op::Add(..)) {
+                        x + y
+                    } else {
+                        x - y
+                    }),
+                    _ => Real,
                 }
             }
+            Op::Mul(a, b) => match (self.exact_rec(*a, memo), self.exact_rec(*b, memo)) {
+                (Undefined, _) | (_, Undefined) => Undefined,
+                (Exact(x), _) if x.is_zero() => Exact(zero()),
+                (_, Exact(y)) if y.is_zero() => Exact(zero()),
+                (Exact(x), Exact(y)) => Exact(x * y),
+                _ => Real,
+            },
             Op::Div(a, b) => {
-                let y = self.exact_rec(*b, memo)?;
-                if y.is_zero() {
-                    None
+                let (x, y) = (self.exact_rec(*a, memo), self.exact_rec(*b, memo));
+                if matches!(x, Undefined) || !nonzero(&y, *b) {
+                    Undefined
                 } else {
-                    Some(self.exact_rec(*a, memo)? / y)
+                    match (x, y) {
+                        (Exact(x), Exact(y)) => Exact(x / y),
+                        (Exact(x), _) if x.is_zero() => Exact(zero()),
+                        _ => Real,
+                    }
                 }
             }
-            Op::Neg(a) => Some(-self.exact_rec(*a, memo)?),
+            Op::Neg(a) => match self.exact_rec(*a, memo) {
+                Exact(x) => Exact(-x),
+                o => o,
+            },
             Op::Powi(a, n) => {
-                let x = self.exact_rec(*a, memo)?;
-                if (x.is_zero() && *n < 0) || n.unsigned_abs() > 64 {
-                    None
+                let x = self.exact_rec(*a, memo);
+                if *n < 0 && !nonzero(&x, *a) {
+                    Undefined
                 } else {
-                    Some(rational_powi(&x, *n))
+                    match x {
+                        Exact(q) if n.unsigned_abs() <= 64 => Exact(rational_powi(&q, *n)),
+                        Undefined => Undefined,
+                        _ => Real,
+                    }
                 }
             }
-            Op::Sin(a) | Op::Tanh(a) => {
-                let x = self.exact_rec(*a, memo)?;
-                x.is_zero().then(zero)
-            }
-            Op::Cos(a) | Op::Exp(a) => {
-                let x = self.exact_rec(*a, memo)?;
-                x.is_zero().then(BigRational::one)
-            }
-            Op::Sqrt(a) => rational_sqrt_exact(&self.exact_rec(*a, memo)?),
+            Op::Sin(a) | Op::Tanh(a) => match self.exact_rec(*a, memo) {
+                Exact(x) if x.is_zero() => Exact(zero()),
+                Undefined => Undefined,
+                _ => Real,
+            },
+            Op::Cos(a) | Op::Exp(a) => match self.exact_rec(*a, memo) {
+                Exact(x) if x.is_zero() => Exact(BigRational::one()),
+                Undefined => Undefined,
+                _ => Real,
+            },
+            Op::Sqrt(a) => match self.exact_rec(*a, memo) {
+                Exact(q) if q.is_negative() => Undefined,
+                Exact(q) => rational_sqrt_exact(&q).map_or(Real, Exact),
+                Undefined => Undefined,
+                Real => {
+                    let t = Tape::new(self, &[*a]);
+                    if t.eval_interval(&vec![Interval::ZERO; t.n_vars() as usize])[0].lo() >= 0.0 {
+                        Real
+                    } else {
+                        Undefined
+                    }
+                }
+            },
         };
         memo.insert(id, v.clone());
         v
@@ -659,6 +752,15 @@ impl Pool {
     pub fn eval_f64(&self, id: Id, x: &[f64]) -> f64 {
         Tape::new(self, &[id]).eval_f64(x)[0]
     }
+}
+
+/// A value at the origin: an exact rational, a real that is defined but not an exactly known
+/// rational, or undefined.
+#[derive(Clone, Debug)]
+enum Origin {
+    Exact(BigRational),
+    Real,
+    Undefined,
 }
 
 /// q^n for an integer n (q ≠ 0 when n < 0).
@@ -959,6 +1061,25 @@ impl Tape {
         out: &mut Vec<Interval>,
     ) {
         self.eval_with(x, &self.const_iv, work, out);
+    }
+
+    /// Interval evaluation into `out`, reusing `work`; `false` if some operation is possibly
+    /// undefined on the box (a square root of an enclosure reaching below 0, a division by
+    /// or a negative power of an enclosure containing 0), anywhere in the program, also
+    /// under a factor 0: an undefined value proves nothing (certificates/README.md).
+    pub fn eval_interval_defined(
+        &self,
+        x: &[Interval],
+        work: &mut Vec<Interval>,
+        out: &mut Vec<Interval>,
+    ) -> bool {
+        self.eval_with(x, &self.const_iv, work, out);
+        self.ins.iter().all(|i| match i {
+            Ins::Sqrt(a) => work[*a as usize].lo() >= 0.0,
+            Ins::Div(_, b) => !work[*b as usize].contains_zero(),
+            Ins::Powi(a, n) if *n < 0 => !work[*a as usize].contains_zero(),
+            _ => true,
+        })
     }
 
     /// Evaluate in another [`Scalar`] type (used by the dual-number test oracle).

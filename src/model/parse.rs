@@ -9,6 +9,9 @@ use num_traits::Zero;
 /// Maximum nesting depth of an expression (guards the recursion).
 pub const MAX_DEPTH: usize = 200;
 
+/// The longest number literal (docs/problem-format.md, "Limits").
+pub const MAX_NUMBER_LEN: usize = 2000;
+
 /// A function of the expression language.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Func {
@@ -340,15 +343,21 @@ impl Parser<'_> {
             }
             let t = String::from_utf8_lossy(&self.s[es..self.pos]).into_owned();
             exp = match t.parse::<i64>() {
-                Ok(e) if e <= 400 => e,
+                Ok(e) if e <= 1000 => e,
                 _ => {
                     self.pos = es;
-                    return Err(self.err("decimal exponent too large (at most 400)"));
+                    return Err(self.err("decimal exponent too large (at most ±1000, the limit)"));
                 }
             };
             if neg {
                 exp = -exp;
             }
+        }
+        if self.pos - start > MAX_NUMBER_LEN {
+            self.pos = start;
+            return Err(self.err(&format!(
+                "number longer than {MAX_NUMBER_LEN} characters (the limit)"
+            )));
         }
         let int_part = String::from_utf8_lossy(&self.s[start..int_end]).into_owned();
         let mantissa: BigInt = format!("{int_part}{frac}")

@@ -117,6 +117,10 @@ pub struct Node {
     pub outputs: Vec<Output>,
     /// dx/dt, one expression per state, over states, inputs, secondary inputs.
     pub dynamics: Vec<Id>,
+    /// Per state: whether its dynamics, as written in the file, name a primary input (the
+    /// (C2) pieces of certificates/README.md build f_j(x, c_p, v) − f_j(x, 0, v) only for
+    /// those; for the others it is exactly 0).
+    pub mentions_input: Vec<bool>,
     /// The domain box D_i, one `[lo, hi]` per state.
     pub domain: Vec<[BigRational; 2]>,
 }
@@ -172,6 +176,8 @@ pub struct Problem {
     pub file: String,
     /// SHA-256 of the file's bytes, lowercase hex.
     pub sha256: String,
+    /// The file's text (for the self-check of certificates about it).
+    pub text: String,
     /// All expressions.
     pub pool: Pool,
     /// The pool's variables.
@@ -563,6 +569,7 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             active.pop();
             let env = |s: &str| ids.get(s).copied();
             let id = lower(pool, ast, &env);
+            overflow_check(ctx, pool, *base, &format!("parameter {n}"))?;
             ids.insert(n.to_string(), id);
             Ok(id)
         }
@@ -664,6 +671,7 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             secondary,
             outputs: Vec::new(),
             dynamics: Vec::new(),
+            mentions_input: Vec::new(),
             domain: Vec::new(),
         });
     }
@@ -728,6 +736,15 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
                 &format!("node {nname} dynamics of {s}"),
             )?;
             nodes[i].dynamics.push(id);
+            let input_names: Vec<&str> = nodes[i]
+                .inputs
+                .iter()
+                .map(|&v| vars[v as usize].name.as_str())
+                .collect();
+            let mentions = parse_expr(src.get_ref())
+                .map(|ast| ast.names().iter().any(|(m, _)| input_names.contains(m)))
+                .unwrap_or(true);
+            nodes[i].mentions_input.push(mentions);
         }
         for o in &output_names {
             let src = &wn.output.get_ref()[o];
@@ -866,6 +883,7 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             }
             let env = |s: &str| param_ids.get(s).copied();
             let at = lower(&mut pool, &ast, &env);
+            overflow_check(ctx, &pool, base, &format!("{what} set point of {an}"))?;
             args.push(Arg {
                 name: an.clone(),
                 var,
@@ -923,6 +941,7 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
         let f_shift = lower(&mut pool, &ast, &env_of(&shifted_args));
         let f_base = lower(&mut pool, &ast, &env_of(&at_only));
         let f_states = lower(&mut pool, &ast, &env_of(&shifted_states));
+        overflow_check(ctx, &pool, base, &format!("{what} F"))?;
         let phi_args = pool.dev(f_shift, f_base);
         let phi_states = pool.dev(f_states, f_base);
         couplings.push(Coupling {
@@ -940,6 +959,7 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
         description: w.description.unwrap_or_default(),
         file: ctx.file.to_string(),
         sha256,
+        text: ctx.text.to_string(),
         pool,
         vars,
         params,
@@ -1063,6 +1083,7 @@ fn exact_number(
             }
             let mut pool = Pool::new();
             let id = lower(&mut pool, &ast, &|_| None);
+            overflow_check(ctx, &pool, base, what)?;
             pool.exact_at_origin(id)
                 .map_err(|_| ctx.err_at(base, format!("{what}: expected an exact rational number")))
         }
@@ -1104,5 +1125,22 @@ fn expr_in_scope(
         .map(|(k, &v)| (k.clone(), pool.var(v)))
         .collect();
     let env = |s: &str| vars.get(s).copied().or_else(|| params.get(s).copied());
-    Ok(lower(pool, &ast, &env))
+    let id = lower(pool, &ast, &env);
+    overflow_check(ctx, pool, base, what)?;
+    Ok(id)
+}
+
+/// The size limit of exact numbers (docs/problem-format.md, "Limits"), reported at the
+/// value whose evaluation met it.
+fn overflow_check(ctx: &Ctx, pool: &Pool, at: usize, what: &str) -> Result<(), ProblemError> {
+    match pool.overflow() {
+        Some(bits) => Err(ctx.err_at(
+            at,
+            format!(
+                "{what}: a number of {bits} bits arises, beyond the limit of {} bits",
+                crate::model::expr::MAX_RATIONAL_BITS
+            ),
+        )),
+        None => Ok(()),
+    }
 }

@@ -29,6 +29,10 @@ pub enum Method {
     /// The leaf lies outside the set the condition is needed on: S > c on it
     /// ([`crate::sound::query::Outside`]).
     Outside,
+    /// taylor2 in the query's basis B (the Hessian of G(Bw)).
+    TaylorBasis,
+    /// hull-taylor2 in the query's basis B.
+    HullTaylorBasis,
 }
 
 /// One preorder entry of a proof tree.
@@ -64,6 +68,8 @@ impl Tree {
                 Entry::Leaf(Method::Taylor2) => "T".into(),
                 Entry::Leaf(Method::HullTaylor2) => "H".into(),
                 Entry::Leaf(Method::Outside) => "O".into(),
+                Entry::Leaf(Method::TaylorBasis) => "TB".into(),
+                Entry::Leaf(Method::HullTaylorBasis) => "HB".into(),
             })
             .collect()
     }
@@ -83,7 +89,12 @@ impl Tree {
             match e {
                 Entry::Leaf(Method::Natural) => c.0 += 1,
                 Entry::Leaf(Method::Centered) => c.1 += 1,
-                Entry::Leaf(Method::Taylor2) | Entry::Leaf(Method::HullTaylor2) => c.2 += 1,
+                Entry::Leaf(
+                    Method::Taylor2
+                    | Method::HullTaylor2
+                    | Method::TaylorBasis
+                    | Method::HullTaylorBasis,
+                ) => c.2 += 1,
                 Entry::Leaf(Method::Outside) => c.3 += 1,
                 Entry::Split { .. } => {}
             }
@@ -140,7 +151,7 @@ impl Default for ProverOptions {
     fn default() -> Self {
         ProverOptions {
             max_leaves: 200_000,
-            max_depth: 60,
+            max_depth: 200,
             fail_fast: false,
             slack: 0.0,
         }
@@ -154,6 +165,9 @@ pub struct Compiled<'q> {
     g: Tape,
     g_grad: Tape,
     hess: Option<Tape>,
+    /// With a basis B: the Hessian of G(z + Bw) in w at w = 0 (= Bᵀ∇²G(z)B), upper
+    /// triangle, over the inputs (z, w).
+    hess_basis: Option<Tape>,
     /// `outside`: S's tape and an upper bound of c in f64.
     outside: Option<(Tape, f64)>,
     root_width: Vec<f64>,
@@ -179,6 +193,11 @@ impl<'q> Compiled<'q> {
             }
             Tape::new(&pool, &ids)
         });
+        let hess_basis = q
+            .basis
+            .as_ref()
+            .filter(|_| q.taylor2)
+            .map(|b| basis_hessian(q, b));
         let outside = q.outside.as_ref().map(|o| {
             (
                 Tape::new(&pool, &[o.s]),
@@ -195,10 +214,42 @@ impl<'q> Compiled<'q> {
             g,
             g_grad,
             hess,
+            hess_basis,
             outside,
             root_width,
         }
     }
+}
+
+/// The Hessian of G̃(w) = G(z + Bw) with respect to w, as a tape over (z, w) (evaluated at
+/// w = 0 it is Bᵀ∇²G(z)B): G is imported with z_j ↦ z_j + Σ_a B_ja w_a, so that the chain
+/// rule's factors are exact constants of the expressions (a direction along which a
+/// subexpression does not vary gets an exact 0) — the symbolic counterpart of forward-mode
+/// differentiation seeded with B's columns.
+fn basis_hessian(q: &Query, b: &[Vec<BigRational>]) -> Tape {
+    let n = q.dim() as u32;
+    let mut pool = crate::model::expr::Pool::new();
+    let mut memo = std::collections::HashMap::new();
+    let mut sub = |p: &mut crate::model::expr::Pool, v: u32| -> Id {
+        let mut terms = vec![p.var(v)];
+        for (a, bv) in b[v as usize].iter().enumerate() {
+            if !bv.is_zero() {
+                let c = p.constant(bv.clone());
+                let w = p.var(n + a as u32);
+                terms.push(p.mul(c, w));
+            }
+        }
+        p.sum(&terms)
+    };
+    let g = pool.import(&q.pool, q.g, &mut sub, &mut memo);
+    let mut ids = Vec::new();
+    for a in 0..n {
+        let ga = pool.deriv(g, n + a);
+        for c in a..n {
+            ids.push(pool.deriv(ga, n + c));
+        }
+    }
+    Tape::new(&pool, &ids)
 }
 
 fn to_iv(b: &[BigRational; 2]) -> Interval {
@@ -232,11 +283,18 @@ struct Search<'a, 'q> {
 }
 
 impl Search<'_, '_> {
+    /// G's natural enclosure on `x`, or ENTIRE where G is possibly undefined on `x` (an
+    /// undefined value proves nothing).
     fn natural(&mut self, x: &[Interval]) -> Interval {
-        self.c
+        if self
+            .c
             .g
-            .eval_interval_into(x, &mut self.work, &mut self.out);
-        self.out[0]
+            .eval_interval_defined(x, &mut self.work, &mut self.out)
+        {
+            self.out[0]
+        } else {
+            Interval::ENTIRE
+        }
     }
 
     fn centered(&mut self, bx: &QBox, x: &[Interval]) -> Option<Interval> {
@@ -247,13 +305,21 @@ impl Search<'_, '_> {
             .iter()
             .map(|[lo, hi]| Interval::from_rational(&((lo + hi) / &two)))
             .collect();
-        self.c
+        if !self
+            .c
             .g_grad
-            .eval_interval_into(&m, &mut self.work, &mut self.out);
+            .eval_interval_defined(&m, &mut self.work, &mut self.out)
+        {
+            return None;
+        }
         let gm = self.out[0];
-        self.c
+        if !self
+            .c
             .g_grad
-            .eval_interval_into(x, &mut self.work, &mut self.out);
+            .eval_interval_defined(x, &mut self.work, &mut self.out)
+        {
+            return None;
+        }
         let mut acc = gm;
         for j in 0..n {
             acc += self.out[1 + j] * (x[j] - m[j]);
@@ -261,10 +327,30 @@ impl Search<'_, '_> {
         Some(acc)
     }
 
-    fn taylor2(&mut self, x: &[Interval]) -> bool {
-        let Some(h) = &self.c.hess else { return false };
-        let n = self.c.n;
-        h.eval_interval_into(x, &mut self.work, &mut self.out);
+    /// The taylor2 test on the box `x` (the leaf for `T`/`TB`, the hull with the origin for
+    /// `H`/`HB`), with the Hessian of G (`basis = false`) or of G̃(w) = G(Bw) in the query's
+    /// basis B, Bᵀ∇²G(z)B enclosed over z ∈ x (`basis = true`).
+    fn taylor2(&mut self, x: &[Interval], basis: bool) -> bool {
+        let c = self.c;
+        let Some(h) = (if basis { &c.hess_basis } else { &c.hess }) else {
+            return false;
+        };
+        let n = c.n;
+        // G itself must be defined on the box whose Hessian is enclosed.
+        if !c.g.eval_interval_defined(x, &mut self.work, &mut self.out) {
+            return false;
+        }
+        let defined = if basis {
+            // Inputs z (the box) then w = 0: the Hessian in w at w = 0 over z.
+            let mut zw = x.to_vec();
+            zw.resize(2 * n, Interval::ZERO);
+            h.eval_interval_defined(&zw, &mut self.work, &mut self.out)
+        } else {
+            h.eval_interval_defined(x, &mut self.work, &mut self.out)
+        };
+        if !defined {
+            return false;
+        }
         // Hc, Δ from the f64 endpoints; quick float screen first.
         let mut hc = vec![vec![0.0f64; n]; n];
         let mut dl = vec![vec![0.0f64; n]; n];
@@ -287,7 +373,7 @@ impl Search<'_, '_> {
         // Float Cholesky screen with a relative margin.
         let mut a = hc.clone();
         for (j, row) in a.iter_mut().enumerate() {
-            row[j] -= delta * (1.0 + 1e-9) + 1e-300;
+            row[j] -= delta * (1.0 + 2e-6) + 1e-12 * row[j].abs() + 1e-300;
         }
         if !cholesky_ok(&mut a) {
             return false;
@@ -319,6 +405,12 @@ impl Search<'_, '_> {
                 dq = r.clone();
             }
         }
+        // A stated margin over the checker's test, whose enclosures differ from ours:
+        // δ(1 + 2⁻²⁰) + 2⁻⁴⁰·max_j |Hc_jj|.
+        let hmax = (0..n).map(|j| hq[j][j].abs()).max().unwrap_or_default();
+        dq = &dq
+            + &dq / BigRational::from_integer(BigInt::from(1u64 << 20))
+            + hmax / BigRational::from_integer(BigInt::from(1u64 << 40));
         for (j, row) in hq.iter_mut().enumerate() {
             row[j] -= &dq;
         }
@@ -349,9 +441,15 @@ impl Search<'_, '_> {
         let contains_origin = bx
             .iter()
             .all(|[lo, hi]| !lo.is_positive() && !hi.is_negative());
-        if self.c.q.taylor2 && contains_origin && self.taylor2(&x) {
-            self.leaf(Method::Taylor2);
-            return;
+        if self.c.q.taylor2 && contains_origin {
+            if self.taylor2(&x, false) {
+                self.leaf(Method::Taylor2);
+                return;
+            }
+            if self.c.hess_basis.is_some() && self.taylor2(&x, true) {
+                self.leaf(Method::TaylorBasis);
+                return;
+            }
         }
         if let Some(c) = self.centered(bx, &x) {
             if accept(c.lo(), c.hi(), strict, self.opts.slack) {
@@ -364,8 +462,12 @@ impl Search<'_, '_> {
                 .iter()
                 .map(|i| Interval::new(i.lo().min(0.0), i.hi().max(0.0)))
                 .collect();
-            if self.taylor2(&hull) {
+            if self.taylor2(&hull, false) {
                 self.leaf(Method::HullTaylor2);
+                return;
+            }
+            if self.c.hess_basis.is_some() && self.taylor2(&hull, true) {
+                self.leaf(Method::HullTaylorBasis);
                 return;
             }
         }
@@ -429,7 +531,7 @@ impl Search<'_, '_> {
 
 /// A split point strictly inside (lo, hi): the midpoint, rounded to a short dyadic when
 /// that stays comfortably inside (keeps the certificate numbers short).
-fn split_point(lo: &BigRational, hi: &BigRational, two: &BigRational) -> BigRational {
+pub fn split_point(lo: &BigRational, hi: &BigRational, two: &BigRational) -> BigRational {
     let mid = (lo + hi) / two;
     let w = (hi - lo).to_f64().unwrap_or(0.0);
     if w > 0.0 {

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use num_rational::BigRational;
-use num_traits::Zero;
+use num_traits::{One, Zero};
 
 use crate::model::expr::{Id, Pool};
 use crate::model::problem::{Problem, VarKind};
@@ -33,6 +33,8 @@ pub struct Query {
     pub names: Vec<String>,
     /// `outside` leaves: where S > c on a leaf, the query need not hold there.
     pub outside: Option<Outside>,
+    /// The basis B of `TB`/`HB` leaves (C2 queries only; square, invertible).
+    pub basis: Option<QMat>,
 }
 
 /// The data of `outside` leaves (certificates/README.md, "O"): S(z) = Σ_{k∈K} V_k(x_k) over
@@ -262,6 +264,7 @@ impl Field {
             taylor2: true,
             names: self.names.clone(),
             outside,
+            basis: None,
         })
     }
 
@@ -277,6 +280,45 @@ impl Field {
             .collect();
         pool.sum(&terms)
     }
+}
+
+/// A basis B for the `TB`/`HB` leaves of a (C2) query whose Hessian at the origin, H0, is
+/// positive definite but badly conditioned (λ_max/λ_min > 4): the eigenvectors scaled by
+/// λ^{−1/2} (so BᵀH0B ≈ I), normalised to largest entry 1 and rounded to multiples of
+/// 2⁻³⁰. `None` otherwise. (The prover checks nothing about B; the checker checks BᵀB ≻ 0.)
+pub fn choose_basis(q: &Query) -> Option<QMat> {
+    let n = q.dim();
+    if n < 2 || !q.taylor2 {
+        return None;
+    }
+    let mut pool = q.pool.clone();
+    let h = pool.hessian(q.g, n as u32);
+    let ids: Vec<Id> = h.iter().flatten().copied().collect();
+    let hv = crate::model::expr::Tape::new(&pool, &ids).eval_f64(&vec![0.0; n]);
+    if hv.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let hm = nalgebra::DMatrix::from_row_slice(n, n, &hv);
+    let e = ((&hm + hm.transpose()) * 0.5).symmetric_eigen();
+    let (lmin, lmax) = e
+        .eigenvalues
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &l| (a.min(l), b.max(l)));
+    if lmin.is_nan() || lmin <= 0.0 || lmax / lmin <= 4.0 {
+        return None;
+    }
+    let mut b = e.eigenvectors.clone();
+    for (c, &l) in e.eigenvalues.iter().enumerate() {
+        let f = 1.0 / l.sqrt();
+        for r in 0..n {
+            b[(r, c)] *= f;
+        }
+    }
+    let m = b.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let rows: Vec<Vec<f64>> = (0..n)
+        .map(|r| (0..n).map(|c| b[(r, c)] / m).collect())
+        .collect();
+    crate::sound::exact::round_matrix_dyadic(&rows, 30).ok()
 }
 
 /// The neighbours N_p read by the terms of a piece of node `i` (increasing, without i).
@@ -366,14 +408,26 @@ fn piece_field_with(
     let zeros: Vec<Id> = cp.iter().map(|_| pool.zero()).collect();
     let f_c = dynamics(problem, i, &mut pool, &states, &cp, &v);
     let f_0 = dynamics(problem, i, &mut pool, &states, &zeros, &v);
+    // F_p = w f(x,0,v) + f(x,c_p,v) − f(x,0,v), written as certificates/README.md fixes it
+    // (so that the checker encloses the same expression): for a state whose dynamics name
+    // no input, w·f_j(x,0,v) (the difference is exactly 0); otherwise f_j(x,c_p,v) if w = 1,
+    // w·f_j(x,0,v) for a piece without terms, else f_j(x,c_p,v) − (1 − w)·f_j(x,0,v).
     let w = pool.constant(drift.clone());
+    let one_minus_w = pool.constant(BigRational::one() - drift);
+    let node = &problem.nodes[i];
     let f: Vec<Id> = f_c
         .iter()
         .zip(&f_0)
-        .map(|(&fc, &f0)| {
-            let wf0 = pool.mul(w, f0);
-            let d = pool.sub(fc, f0);
-            pool.add(wf0, d)
+        .enumerate()
+        .map(|(j, (&fc, &f0))| {
+            if !node.mentions_input.get(j).copied().unwrap_or(true) || terms.is_empty() {
+                pool.mul(w, f0)
+            } else if drift.is_one() {
+                fc
+            } else {
+                let r = pool.mul(one_minus_w, f0);
+                pool.sub(fc, r)
+            }
         })
         .collect();
     nodes.push((i, x_vars.clone()));
@@ -519,6 +573,7 @@ pub fn c3_face(
         taylor2: false,
         names,
         outside: None,
+        basis: None,
     }
 }
 
@@ -577,6 +632,7 @@ pub fn c4_bound(
         taylor2: false,
         names,
         outside: None,
+        basis: None,
     })
 }
 
@@ -636,5 +692,6 @@ pub fn c6_term(
         taylor2: false,
         names,
         outside: None,
+        basis: None,
     })
 }

@@ -470,7 +470,17 @@ fn summary(p: &Problem, c: &Certified) -> String {
     let r = &c.report;
     let mut s = String::new();
     if !r.design.is_empty() {
-        let figs: Vec<String> = r.design.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        let figs: Vec<String> = r
+            .design
+            .iter()
+            .map(|(k, v)| match v {
+                serde_json::Value::String(t) => format!("{k} {t}"),
+                serde_json::Value::Number(x) if !x.is_i64() && !x.is_u64() => {
+                    format!("{k} {}", sig(x.as_f64().unwrap_or(f64::NAN)))
+                }
+                v => format!("{k} {v}"),
+            })
+            .collect();
         s += &format!("design: {}\n", figs.join(", "));
     }
     let mut times = Vec::new();
@@ -479,7 +489,12 @@ fn summary(p: &Problem, c: &Certified) -> String {
     }
     times.extend(r.times.iter().map(|(k, t)| format!("{k} {t:.2}s")));
     times.push(format!("proofs {:.2}s", r.t_prove));
-    s += &format!("time: {}; scales tried {:?}\n", times.join(", "), r.tried);
+    let tried: Vec<String> = r.tried.iter().map(|t| t.to_string()).collect();
+    s += &format!(
+        "time: {}; regions tried: {}\n",
+        times.join(", "),
+        tried.join(", ")
+    );
     let region = |c: &Certified| {
         let vol = volume_fraction(p, &c.cert, 200_000).unwrap_or(f64::NAN);
         format!(
@@ -541,9 +556,10 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     eprintln!("{}", summary(&p, &c));
     let rep = &c.report;
     eprintln!(
-        "certified {} ({}, {} mode): scale {} , c = {:.6}, eps = {:.3e}, inner ball {:.4}; leaves c2 {} c3 {} c4 {} c6 {}; leaf methods N/C/T/O {:?}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
-        p.name, a.method, m.name(), rep.scale, rep.level, rep.epsilon, rep.inner_ball,
+        "certified {} ({}, {} mode): scale {}, c = {}, eps = {:.3e}, inner ball {}; leaves c2 {} c3 {} c4 {} c6 {}; leaf methods N/C/T/O {:?}{}; synthesis {:.2}s, proofs {:.2}s, total {:.2}s; wrote {}",
+        p.name, a.method, m.name(), rep.scale, sig(rep.level), rep.epsilon, sig(rep.inner_ball),
         rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3, rep.methods,
+        if rep.repairs > 0 { format!(", {} leaves repaired after the checker refuted them", rep.repairs) } else { String::new() },
         rep.t_synth, rep.t_prove, t0.elapsed().as_secs_f64(), out.display()
     );
     Ok(())
