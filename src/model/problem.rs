@@ -28,6 +28,8 @@ pub struct ProblemError {
     pub col: usize,
     /// What is wrong.
     pub message: String,
+    /// Further errors of the same file found in the same pass (each its own line).
+    pub more: Vec<ProblemError>,
 }
 
 impl fmt::Display for ProblemError {
@@ -36,7 +38,23 @@ impl fmt::Display for ProblemError {
             f,
             "{}:{}:{}: {}",
             self.file, self.line, self.col, self.message
-        )
+        )?;
+        for e in &self.more {
+            write!(f, "\n{e}")?;
+        }
+        Ok(())
+    }
+}
+
+impl ProblemError {
+    /// All errors of `errs` as one error (the first, with the others in `more`), or `Ok`.
+    fn collect(mut errs: Vec<ProblemError>) -> Result<(), ProblemError> {
+        if errs.is_empty() {
+            return Ok(());
+        }
+        let mut first = errs.remove(0);
+        first.more.extend(errs);
+        Err(first)
     }
 }
 
@@ -271,7 +289,9 @@ struct WireCoupling {
 struct WireArg {
     name: Spanned<String>,
     output: Spanned<String>,
-    at: Spanned<toml::Value>,
+    /// The argument's set point (default 0).
+    #[serde(default)]
+    at: Option<Spanned<toml::Value>>,
 }
 
 // ---------------------------------------------------------------------------------------
@@ -292,6 +312,7 @@ impl Ctx<'_> {
             line,
             col,
             message: message.into(),
+            more: Vec::new(),
         }
     }
 
@@ -369,6 +390,7 @@ impl Problem {
             line: 0,
             col: 0,
             message: format!("cannot read the problem file: {e}"),
+            more: Vec::new(),
         })?;
         let text = String::from_utf8(bytes).map_err(|e| {
             let ctx = Ctx {
@@ -391,7 +413,7 @@ impl Problem {
         let wire: WireProblem = toml::from_str(text).map_err(|e| {
             let off = e.span().map_or(0, |s| s.start);
             let msg = e.message().trim().replace('\n', " ");
-            ctx.err_at(off, msg)
+            ctx.err_at(off, explain_toml_error(text, off, &msg))
         })?;
         build(&ctx, wire, sha256_hex(text.as_bytes()))
     }
@@ -526,14 +548,22 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
     let mut vars: Vec<VarInfo> = Vec::new();
 
     // Parameters: parse all, then lower in dependency order.
+    // Every parameter's error is reported, not only the first.
     let mut param_ast: BTreeMap<String, (Ast, usize)> = BTreeMap::new();
+    let mut errs = Vec::new();
     for (pname, v) in &w.parameters {
         if !valid_name(pname) || RESERVED.contains(&pname.as_str()) {
-            return Err(ctx.err(v, format!("`{pname}` is not a valid parameter name")));
+            errs.push(ctx.err(v, format!("`{pname}` is not a valid parameter name")));
+            continue;
         }
-        let (ast, base) = value_expr(ctx, v, &format!("parameter {pname}"))?;
-        param_ast.insert(pname.clone(), (ast, base));
+        match value_expr(ctx, v, &format!("parameter {pname}")) {
+            Ok((ast, base)) => {
+                param_ast.insert(pname.clone(), (ast, base));
+            }
+            Err(e) => errs.push(e),
+        }
     }
+    ProblemError::collect(errs)?;
     let mut param_ids: HashMap<String, Id> = HashMap::new();
     let mut params = Vec::new();
     {
@@ -676,7 +706,28 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
         });
     }
 
-    // Node expressions.
+    // Node expressions; every entry's error is reported, not only the first.
+    let names_of: HashMap<String, String> = {
+        let mut m = HashMap::new();
+        for (j, sn) in w.node.iter().enumerate() {
+            let wn = sn.get_ref();
+            let nn = nodes[j].name.clone();
+            for s in wn.states.get_ref() {
+                m.insert(s.get_ref().clone(), format!("a state of node {nn}"));
+            }
+            for s in &wn.inputs {
+                m.insert(s.get_ref().clone(), format!("an input of node {nn}"));
+            }
+            for s in &wn.secondary {
+                m.insert(s.get_ref().clone(), format!("a secondary input of node {nn}"));
+            }
+            for s in wn.outputs.get_ref() {
+                m.insert(s.get_ref().clone(), format!("an output of node {nn}"));
+            }
+        }
+        m
+    };
+    let mut node_errs: Vec<ProblemError> = Vec::new();
     for (i, sn) in w.node.iter().enumerate() {
         let wn = sn.get_ref();
         let nname = nodes[i].name.clone();
@@ -727,14 +778,21 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
         )?;
         for s in &state_names {
             let src = &wn.dynamics.get_ref()[s];
-            let id = expr_in_scope(
+            let id = match expr_in_scope(
                 ctx,
                 src,
                 &scope_dyn,
                 &param_ids,
                 &mut pool,
                 &format!("node {nname} dynamics of {s}"),
-            )?;
+                &|m: &str| hint_for(m, &nname, &names_of, "dynamics"),
+            ) {
+                Ok(id) => id,
+                Err(e) => {
+                    node_errs.push(e);
+                    pool.zero()
+                }
+            };
             nodes[i].dynamics.push(id);
             let input_names: Vec<&str> = nodes[i]
                 .inputs
@@ -748,14 +806,21 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
         }
         for o in &output_names {
             let src = &wn.output.get_ref()[o];
-            let id = expr_in_scope(
+            let id = match expr_in_scope(
                 ctx,
                 src,
                 &scope_out,
                 &param_ids,
                 &mut pool,
                 &format!("node {nname} output {o}"),
-            )?;
+                &|m: &str| hint_for(m, &nname, &names_of, "output"),
+            ) {
+                Ok(id) => id,
+                Err(e) => {
+                    node_errs.push(e);
+                    pool.zero()
+                }
+            };
             nodes[i].outputs.push(Output {
                 name: o.clone(),
                 expr: id,
@@ -778,6 +843,7 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
             nodes[i].domain.push([lo, hi]);
         }
     }
+    ProblemError::collect(node_errs)?;
 
     // Coupling terms.
     let mut couplings = Vec::new();
@@ -875,7 +941,10 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
                     format!("{what}: argument name `{an}` is used twice"),
                 ));
             }
-            let (ast, base) = value_expr(ctx, &wa.at, &format!("{what} set point of {an}"))?;
+            let (ast, base) = match &wa.at {
+                Some(at) => value_expr(ctx, at, &format!("{what} set point of {an}"))?,
+                None => (Ast::Num(BigRational::zero()), sa.span().start),
+            };
             for (m, off) in ast.names() {
                 if !param_ids.contains_key(m) {
                     return Err(ctx.err_at(base + off, format!("unknown name `{m}` in {what} set point of {an} (set points are expressions over parameters)")));
@@ -1104,6 +1173,7 @@ fn exact_number(
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn expr_in_scope(
     ctx: &Ctx,
     src: &Spanned<String>,
@@ -1111,13 +1181,15 @@ fn expr_in_scope(
     params: &HashMap<String, Id>,
     pool: &mut Pool,
     what: &str,
+    hint: &dyn Fn(&str) -> Option<String>,
 ) -> Result<Id, ProblemError> {
     let base = ctx.content_start(src);
     let ast = parse_expr(src.get_ref())
         .map_err(|e| ctx.err_at(base + e.offset, format!("{what}: {}", e.message)))?;
     for (m, off) in ast.names() {
         if !scope.contains_key(m) && !params.contains_key(m) {
-            return Err(ctx.err_at(base + off, format!("unknown name `{m}` in {what}")));
+            let h = hint(m).map(|h| format!(": {h}")).unwrap_or_default();
+            return Err(ctx.err_at(base + off, format!("unknown name `{m}` in {what}{h}")));
         }
     }
     let vars: HashMap<String, Id> = scope
@@ -1128,6 +1200,81 @@ fn expr_in_scope(
     let id = lower(pool, &ast, &env);
     overflow_check(ctx, pool, base, what)?;
     Ok(id)
+}
+
+/// A TOML error message with the table it is in and, for a missing field, what the field
+/// is (serde names neither).
+fn explain_toml_error(text: &str, off: usize, msg: &str) -> String {
+    let off = off.min(text.len());
+    let before = &text[..off];
+    // The enclosing [header] (the last one starting before the error) and where it starts.
+    let mut header = None;
+    let mut start = 0;
+    let mut pos = 0;
+    for line in text.split_inclusive('\n') {
+        if pos > off {
+            break;
+        }
+        if line.trim_start().starts_with('[') {
+            header = Some(line.trim().to_string());
+            start = pos;
+        }
+        pos += line.len();
+    }
+    let mut place = String::new();
+    let mut in_args = false;
+    if let Some(h) = &header {
+        let entry_name = text[start..]
+            .lines()
+            .skip(1)
+            .take_while(|l| !l.trim_start().starts_with('['))
+            .find_map(|l| {
+                let t = l.trim();
+                t.strip_prefix("name")
+                    .and_then(|r| r.trim_start().strip_prefix('='))
+                    .map(|r| r.trim().trim_matches('"').to_string())
+            });
+        let line_of_err = text[before.rfind('\n').map_or(0, |p| p + 1)..]
+            .lines()
+            .next()
+            .unwrap_or("");
+        in_args = line_of_err.trim_start().starts_with("args") || line_of_err.contains("output =");
+        place = format!(
+            " (in {}{h}{})",
+            if in_args { "an entry of `args` of " } else { "" },
+            entry_name.map(|n| format!(" \"{n}\"")).unwrap_or_default()
+        );
+    }
+    let fix = match msg
+        .strip_prefix("missing field `")
+        .and_then(|r| r.strip_suffix('`'))
+    {
+        Some("output") if in_args => {
+            ": every argument names the output it reads, output = \"NODE.OUTPUT\""
+        }
+        Some("name") => ": every node, coupling term and argument has a name",
+        Some("feeds") => ": a coupling term names the input it feeds, feeds = \"NODE.INPUT\"",
+        Some("F") => ": a coupling term gives its function of the arguments, F = \"…\"",
+        Some("states") | Some("outputs") => ": a node lists its states and outputs, in order",
+        Some("dynamics") => ": [node.dynamics] gives d(state)/dt for every state",
+        Some("output") | Some("domain") => ": see docs/problem-format.md for the node tables",
+        _ => "",
+    };
+    format!("{msg}{place}{fix}")
+}
+
+/// The fix for an unknown name `m` in node `node`'s `what` (dynamics or output), when `m`
+/// is declared elsewhere: a neighbour's state or output is reached through a coupling term.
+fn hint_for(m: &str, node: &str, names: &HashMap<String, String>, what: &str) -> Option<String> {
+    let d = names.get(m)?;
+    if d.ends_with(&format!("node {node}")) {
+        return Some(format!(
+            "`{m}` is {d}, which a node's {what} cannot use (dynamics may use the node's states, inputs and secondary inputs; outputs only its states)"
+        ));
+    }
+    Some(format!(
+        "`{m}` is {d}; a node's {what} may use only its own variables — write the cross-node part as a [[coupling]] term that reads the other node's output (args = [{{ name = \"…\", output = \"NODE.OUTPUT\" }}]) and feeds one of node {node}'s inputs (feeds = \"{node}.INPUT\"), then use that input here (docs/problem-format.md, \"Coupling terms\")"
+    ))
 }
 
 /// The size limit of exact numbers (docs/problem-format.md, "Limits"), reported at the
