@@ -41,15 +41,23 @@ impl Ad {
     }
     /// The j-th of n independent variables, with value range v, for derivatives up to `order`.
     pub fn var(v: Iv, j: usize, n: usize, order: u8) -> Ad {
-        if order == 0 {
-            return Ad::cst(v);
-        }
         let mut g = vec![Iv::ZERO; n];
         if let Some(x) = g.get_mut(j) {
             *x = Iv::ONE;
         }
+        Ad::seeded(v, g, order)
+    }
+    /// A variable z_j = Σ_k s_k w_k that is linear in the n = `s.len()` coordinates w the
+    /// derivatives are taken in (gradient s, Hessian 0): seeded with row j of a basis B,
+    /// z = Bw, every rule below then encloses the derivatives of G(Bw) in w, i.e. Bᵀ∇G and
+    /// Bᵀ∇²G B, since the chain rule holds in any linear coordinates (∇²z_j = 0).
+    pub fn seeded(v: Iv, s: Vec<Iv>, order: u8) -> Ad {
+        if order == 0 {
+            return Ad::cst(v);
+        }
+        let n = s.len();
         let h = if order >= 2 { vec![Iv::ZERO; n * (n + 1) / 2] } else { Vec::new() };
-        Ad { v, g, h }
+        Ad { v, g: s, h }
     }
     /// True if the derivatives are zero.
     pub fn is_const(&self) -> bool {

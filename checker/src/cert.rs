@@ -31,6 +31,12 @@ pub enum Method {
     Taylor2,
     /// `H`: taylor2 with the Hessian enclosed over hull(leaf ∪ {0}), on any c2 leaf.
     HullTaylor2,
+    /// `TB`: taylor2 with the Hessian of G(Bw) (the piece's basis B), format 2.
+    TaylorBasis,
+    /// `HB`: hull-taylor2 with the Hessian of G(Bw), format 2.
+    HullTaylorBasis,
+    /// `O`: outside, Σ_{k∈K} V_k > c on the leaf, format 2.
+    Outside,
 }
 
 /// One preorder tree entry.
@@ -90,6 +96,8 @@ pub struct Piece {
     pub q: Mat,
     /// Box and tree.
     pub proof: Proof,
+    /// The basis B of its `TB`/`HB` leaves (format 2).
+    pub basis: Option<Mat>,
 }
 
 /// Per-node certificate data.
@@ -168,13 +176,17 @@ fn qbox(b: WBox, at: &str) -> Result<QBox, String> {
     b.into_iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
 }
 
-/// Parses one tree entry: `S j p`, `N`, `C`, `T` or `H`.
+/// Parses one tree entry: `S j p`, `N`, `C`, `T`, `H`, `TB`, `HB` or `O`.
 pub fn interp_token(t: &str) -> Result<Token, String> {
+    let leaf = |m| Ok(Token::Leaf(m));
     match t {
-        "N" => return Ok(Token::Leaf(Method::Natural)),
-        "C" => return Ok(Token::Leaf(Method::Centered)),
-        "T" => return Ok(Token::Leaf(Method::Taylor2)),
-        "H" => return Ok(Token::Leaf(Method::HullTaylor2)),
+        "N" => return leaf(Method::Natural),
+        "C" => return leaf(Method::Centered),
+        "T" => return leaf(Method::Taylor2),
+        "H" => return leaf(Method::HullTaylor2),
+        "TB" => return leaf(Method::TaylorBasis),
+        "HB" => return leaf(Method::HullTaylorBasis),
+        "O" => return leaf(Method::Outside),
         _ => {}
     }
     let parts: Vec<&str> = t.split(' ').collect();
@@ -183,13 +195,24 @@ pub fn interp_token(t: &str) -> Result<Token, String> {
             let j = j.parse::<usize>().map_err(|e| e.to_string())?;
             Ok(Token::Split(j, Box::new(parse_q(p)?)))
         }
-        _ => Err(format!("bad tree entry {:?} (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")", t.chars().take(60).collect::<String>())),
+        _ => Err(format!(
+            "bad tree entry {:?} (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")",
+            t.chars().take(60).collect::<String>()
+        )),
     }
 }
 
-fn proof(b: WBox, tree: WTree, at: &str) -> Result<Proof, String> {
+/// A tree entry that format version 1 does not have (`TB`, `HB`, `O`).
+fn v2_only(t: &Token) -> bool {
+    matches!(t, Token::Leaf(Method::TaylorBasis | Method::HullTaylorBasis | Method::Outside))
+}
+
+fn proof(b: WBox, tree: WTree, at: &str, v1: bool) -> Result<Proof, String> {
     if let Some((i, e)) = tree.bad {
         return Err(format!("{at}.tree[{i}]: {e}"));
+    }
+    if let Some(i) = tree.toks.iter().position(|t| v1 && v2_only(t)) {
+        return Err(format!("{at}.tree[{i}]: leaf methods TB, HB and O need format_version 2"));
     }
     Ok(Proof { bx: qbox(b, &format!("{at}.box"))?, tree: tree.toks })
 }
@@ -197,9 +220,10 @@ fn proof(b: WBox, tree: WTree, at: &str) -> Result<Proof, String> {
 /// Wire → domain (consuming the wire form, so no number is held twice). Errors name the
 /// JSON field.
 pub fn interp_cert(w: WCert) -> Result<Cert, String> {
-    if w.format_version != 1 {
-        return Err(format!("format_version: expected 1, got {}", w.format_version));
+    if !matches!(w.format_version, 1 | 2) {
+        return Err(format!("format_version: expected 1 or 2, got {}", w.format_version));
     }
+    let v1 = w.format_version == 1;
     let h = &w.problem.sha256;
     if h.len() != 64 || !h.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
         return Err("problem.sha256: expected 64 lowercase hex digits".into());
@@ -229,11 +253,15 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
         let piece = |k: usize, pc: Obj<WPiece>| {
             let (pc, a) = (pc.0, format!("{at}.c2[{k}]"));
             let (drift, q) = (num(pc.drift, &format!("{a}.drift"))?, mat(pc.q, &format!("{a}.Q"))?);
-            Ok(Piece { terms: pc.terms, drift, q, proof: proof(pc.bx, pc.tree, &a)? })
+            if v1 && pc.basis.is_some() {
+                return Err(format!("{a}.basis: needs format_version 2"));
+            }
+            let basis = pc.basis.map(|b| mat(b, &format!("{a}.basis"))).transpose()?;
+            Ok(Piece { terms: pc.terms, drift, q, proof: proof(pc.bx, pc.tree, &a, v1)?, basis })
         };
         let c2 = n.c2.into_iter().enumerate().map(|(k, pc)| piece(k, pc)).collect::<Result<_, String>>()?;
         let proofs = |v: Vec<Obj<WProof>>, f: &str| {
-            v.into_iter().enumerate().map(|(k, p)| proof(p.0.bx, p.0.tree, &format!("{at}.{f}[{k}]"))).collect::<Result<Vec<_>, _>>()
+            v.into_iter().enumerate().map(|(k, p)| proof(p.0.bx, p.0.tree, &format!("{at}.{f}[{k}]"), v1)).collect::<Result<Vec<_>, _>>()
         };
         nodes.push(NodeCert {
             name: n.name,
@@ -254,7 +282,7 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
             j: t.j.into_iter().enumerate().map(|(j, x)| num(x, &format!("{a}.J[{j}]"))).collect::<Result<_, _>>()?,
             gamma: num(t.gamma, &format!("{a}.gamma"))?,
             tau: num(t.tau, &format!("{a}.tau"))?,
-            proof: proof(t.bx, t.tree, &a)?,
+            proof: proof(t.bx, t.tree, &a, v1)?,
         })
     };
     let bounded =

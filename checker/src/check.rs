@@ -8,9 +8,9 @@ use crate::cert::{Cert, Mat, Mode, NodeCert, Proof, QBox};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
 use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite};
-use crate::num::{f64_to_q, qcmp, qeq, show, Work, MAX_WORK, Q};
+use crate::num::{f64_to_q, q_up, qcmp, qeq, show, Work, MAX_WORK, Q};
 use crate::problem::Problem;
-use crate::query::{Drift, Inputs, QuadForm, Query, StorageIv, TermEval};
+use crate::query::{Drift, Inputs, Outside, QuadForm, Query, StorageIv, TermEval};
 use crate::tree::{prove_leaf, replay, Rules};
 use num_traits::{One, Signed, Zero};
 use std::collections::{BTreeSet, HashMap};
@@ -72,6 +72,8 @@ pub struct Net<'a> {
     work: Work,
     /// Coupling-term index by name.
     term_ix: HashMap<&'a str, usize>,
+    /// Every node's V_k (shapes and (C1) checked by [`check_storage`] before any tree).
+    sts: Vec<StorageIv>,
 }
 
 impl<'a> Net<'a> {
@@ -97,7 +99,8 @@ impl<'a> Net<'a> {
             feeds[t.node].push(k);
         }
         let term_ix = p.terms.iter().enumerate().map(|(k, t)| (t.name.as_str(), k)).collect();
-        Ok(Net { p, c, yoff, uoff, ny, nu, xbox, feeds, work, term_ix })
+        let sts = c.nodes.iter().map(|n| StorageIv::new(&n.storage)).collect();
+        Ok(Net { p, c, yoff, uoff, ny, nu, xbox, feeds, work, term_ix, sts })
     }
 
     /// Nodes other than i read by these terms, increasing.
@@ -108,6 +111,17 @@ impl<'a> Net<'a> {
 
     fn dim(&self, k: usize) -> usize {
         self.p.nodes[k].states.len()
+    }
+
+    /// K and c of the `O` leaves of a query whose variable j is state `coords[j]` = (node,
+    /// state) — an output (node, o) is state o, since y = x — or an input ((usize::MAX, 0)):
+    /// the nodes all of whose states are variables, each with their positions.
+    fn outside(&self, coords: &[(usize, usize)]) -> Outside<'_> {
+        let nodes: BTreeSet<usize> = coords.iter().map(|c| c.0).filter(|&k| k < self.p.nodes.len()).collect();
+        let pos = |k: usize| (0..self.dim(k)).map(|o| coords.iter().position(|&c| c == (k, o))).collect::<Option<Vec<_>>>();
+        let parts: Vec<(usize, Vec<usize>)> = nodes.into_iter().filter_map(|k| Some((k, pos(k)?))).collect();
+        let names = parts.iter().map(|(k, _)| self.p.nodes[*k].name.as_str()).collect::<Vec<_>>().join(", ");
+        Outside { parts: parts.into_iter().map(|(k, ps)| (&self.sts[k], ps)).collect(), names, c: q_up(&self.c.level) }
     }
 
     fn prove(&self, q: &Query, proof: &Proof, w: &str, rules: Rules) -> Result<(), String> {
@@ -180,6 +194,9 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
         }
     }
     for i in 0..p.nodes.len() {
+        check_storage(&net, i)?;
+    }
+    for i in 0..p.nodes.len() {
         check_node(&net, i)?;
     }
     match c.mode {
@@ -190,13 +207,11 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
     check_lmi(&net)
 }
 
-fn check_node(net: &Net, i: usize) -> Result<(), String> {
-    let (p, c) = (net.p, net.c);
-    let nd = &p.nodes[i];
-    let nc: &NodeCert = &c.nodes[i];
+/// V_i's shapes and (C1), for every node before any tree (`O` leaves use every V_k ≥ 0).
+fn check_storage(net: &Net, i: usize) -> Result<(), String> {
+    let (nd, nc) = (&net.p.nodes[i], &net.c.nodes[i]);
     let w = format!("node {}", nd.name);
     let d = nd.states.len();
-    // Storage and (C1).
     let pm = nc.storage.p();
     check_symmetric(pm, d, &format!("{w} storage.P"))?;
     if let crate::cert::Storage::Neural { w1, w2, .. } = &nc.storage {
@@ -216,7 +231,15 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
     for (j, row) in shifted.iter_mut().enumerate() {
         row[j] -= &nc.alpha;
     }
-    positive_definite(&shifted).map_err(|e| format!("{w} alpha: P - alpha*I {e}"))?;
+    positive_definite(&shifted, "(C1)").map_err(|e| format!("{w} alpha: P - alpha*I {e}"))
+}
+
+fn check_node(net: &Net, i: usize) -> Result<(), String> {
+    let (p, c) = (net.p, net.c);
+    let nd = &p.nodes[i];
+    let nc: &NodeCert = &c.nodes[i];
+    let w = format!("node {}", nd.name);
+    let d = nd.states.len();
     check_shape(&nc.gain, nd.secondary.len(), d, &format!("{w} gain"))?;
     let feeds = &net.feeds[i];
     let nb = net.nbrs(i, feeds);
@@ -240,20 +263,20 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
             b.clone()
         }
     };
-    let st = StorageIv::new(&nc.storage);
-    check_c2(net, i, &w, &st, &ubox)?;
+    let st = &net.sts[i];
+    check_c2(net, i, &w, st, &ubox)?;
     // (C3) level containment, strict, on the 2d faces of X_i.
     if nc.c3.len() != 2 * d {
         return Err(format!("{w} c3: {} entries, expected 2*{d} (one per face)", nc.c3.len()));
     }
-    let level = Query::Level { st: &st, c: Iv::from_q(&c.level) };
+    let level = Query::Level { st, c: Iv::from_q(&c.level) };
     for (k, pr) in nc.c3.iter().enumerate() {
         let mut face = net.xbox[i].clone();
         let b = if k % 2 == 0 { face[k / 2].0.clone() } else { face[k / 2].1.clone() };
         face[k / 2] = (b.clone(), b);
         let wk = format!("{w} c3[{k}]");
         check_box(&pr.bx, &face, &wk)?;
-        net.prove(&level, pr, &wk, Rules { strict: true, taylor: false })?;
+        net.prove(&level, pr, &wk, Rules { strict: true, taylor: false, basis: None, outside: None })?;
     }
     // (C4) input range.
     match c.mode {
@@ -314,8 +337,11 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         let want: QBox = ubox.iter().chain(&net.xbox[i]).cloned().collect();
         let wk = format!("{w} c2[0]");
         check_box(&pc.proof.bx, &want, &wk)?;
+        let rows = pc.basis.as_ref().map(|b| basis_rows(net, b, want.len(), &wk)).transpose()?;
+        let coords: Vec<(usize, usize)> = ubox.iter().map(|_| (usize::MAX, 0)).chain((0..d).map(|o| (i, o))).collect();
         let qy = Query::Dissip { node: i, st, gain, quad: QuadForm::new(&pc.q), inputs: Inputs::Free, drift: Drift::Full };
-        return net.prove(&qy, &pc.proof, &wk, Rules { strict: false, taylor: true });
+        let rules = Rules { strict: false, taylor: true, basis: rows.as_deref(), outside: Some(&net.outside(&coords)) };
+        return net.prove(&qy, &pc.proof, &wk, rules);
     }
     if nc.c2.len() > 1 {
         if let Some(j) = nd.dynamics.iter().position(|e| !affine_in_inputs(e)) {
@@ -353,6 +379,8 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         }
         let want: QBox = np.iter().flat_map(|&kk| net.xbox[kk].clone()).chain(net.xbox[i].clone()).collect();
         check_box(&pc.proof.bx, &want, &wk)?;
+        let rows = pc.basis.as_ref().map(|b| basis_rows(net, b, want.len(), &wk)).transpose()?;
+        let coords: Vec<(usize, usize)> = np.iter().chain([&i]).flat_map(|&kk| (0..net.dim(kk)).map(move |o| (kk, o))).collect();
         let per: Vec<Vec<TermEval>> = (0..nd.inputs.len())
             .map(|inp| {
                 ts.iter()
@@ -366,15 +394,35 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
             (_, true) => Drift::Only(Iv::from_q(&pc.drift)),
             _ => Drift::Mixed(Iv::from_q(&(Q::one() - &pc.drift))),
         };
-        pieces.push((Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift }, wk));
+        let qy = Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift };
+        pieces.push((qy, wk, rows, net.outside(&coords)));
     }
     if !mat_eq(&rsum, &nc.supply) {
         return Err(format!("{w} supply: R_i is not exactly the sum of the pieces' E_p^T Q_p E_p"));
     }
-    for ((qy, wk), pc) in pieces.iter().zip(&nc.c2) {
-        net.prove(qy, &pc.proof, wk, Rules { strict: false, taylor: true })?;
+    for ((qy, wk, rows, out), pc) in pieces.iter().zip(&nc.c2) {
+        net.prove(qy, &pc.proof, wk, Rules { strict: false, taylor: true, basis: rows.as_deref(), outside: Some(out) })?;
     }
     Ok(())
+}
+
+/// A piece's basis B: n × n, with BᵀB ≻ 0 by exact LDLᵀ in natural order (B invertible),
+/// BᵀB formed with the meter of every product of certificate numbers; returns B's rows
+/// enclosed in f64 intervals, the seeds of its `TB`/`HB` leaves.
+fn basis_rows(net: &Net, b: &Mat, n: usize, w: &str) -> Result<Vec<Vec<Iv>>, String> {
+    check_shape(b, n, n, &format!("{w} basis"))?;
+    let mut btb = zeros(n, n);
+    for j in 0..n {
+        for k in 0..=j {
+            for r in b {
+                let e = &mut btb[j][k];
+                mul(&net.work, &r[j], &r[k]).and_then(|x| acc(&net.work, e, x)).map_err(|e| format!("{w} basis: B^T B: {e}"))?;
+            }
+            btb[k][j] = btb[j][k].clone();
+        }
+    }
+    positive_definite(&btb, "(B is singular)").map_err(|e| format!("{w} basis: B^T B {e}"))?;
+    Ok(ivm(b))
 }
 
 /// Linearized (C4): Σ_k M_jk X_k ⊆ U_ij exactly, for each input j of node i.
@@ -433,7 +481,8 @@ fn check_c4_bounded(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Str
                 })
                 .collect();
             let bound = Iv::from_q(if upper { &u.1 } else { &u.0 });
-            net.prove(&Query::InputBound { terms, bound, upper }, pr, &wk, Rules { strict: false, taylor: false })?;
+            let rules = Rules { strict: false, taylor: false, basis: None, outside: Some(&net.outside(&outs)) };
+            net.prove(&Query::InputBound { terms, bound, upper }, pr, &wk, rules)?;
         }
     }
     Ok(())
@@ -496,7 +545,8 @@ fn check_sector(net: &Net) -> Result<(), String> {
             j: tb.j.iter().map(Iv::from_q).collect(),
             gamma2: Iv::from_q(&mul(&net.work, &tb.gamma, &tb.gamma).map_err(|e| format!("{w}: gamma^2: {e}"))?),
         };
-        net.prove(&qy, &tb.proof, &w, Rules { strict: false, taylor: false })?;
+        let coords: Vec<(usize, usize)> = t.args.iter().map(|a| (a.node, a.output)).collect();
+        net.prove(&qy, &tb.proof, &w, Rules { strict: false, taylor: false, basis: None, outside: Some(&net.outside(&coords)) })?;
     }
     Ok(())
 }

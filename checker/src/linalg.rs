@@ -124,13 +124,13 @@ pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<
     Ok(())
 }
 
-/// A ≻ 0 (every LDLᵀ pivot in natural order > 0), else `LDLT pivot k = D_k <= 0` or the
-/// size-limit error of [`ldlt`].
-pub fn positive_definite(a: &Mat) -> Result<(), String> {
+/// A ≻ 0 (every LDLᵀ pivot in natural order > 0), else `is not positive definite TAG: LDLT
+/// pivot k = D_k <= 0` or the size-limit error of [`ldlt`].
+pub fn positive_definite(a: &Mat, tag: &str) -> Result<(), String> {
     let order: Vec<usize> = (0..a.len()).collect();
     ldlt(a, &order, &mut |k, d| match d.is_positive() {
         true => Ok(()),
-        false => Err(format!("is not positive definite (C1): LDLT pivot {k} = {} <= 0", Q::new(d.numer().clone(), d.denom().clone()))),
+        false => Err(format!("is not positive definite {tag}: LDLT pivot {k} = {} <= 0", Q::new(d.numer().clone(), d.denom().clone()))),
     })
 }
 
@@ -209,22 +209,22 @@ mod tests {
         let m = vec![vec![q(1), q(2)], vec![q(3), q(1)]];
         assert_eq!(check_symmetric(&m, 2, "M").unwrap_err(), "M: not symmetric: entry [1][0] = 3 but [0][1] = 2");
         assert!(check_shape(&m, 2, 3, "M").is_err());
-        assert_eq!(positive_definite(&vec![vec![q(2), q(1)], vec![q(1), q(2)]]), Ok(()));
+        assert_eq!(positive_definite(&vec![vec![q(2), q(1)], vec![q(1), q(2)]], "(C1)"), Ok(()));
         assert_eq!(
-            positive_definite(&vec![vec![q(1), q(2)], vec![q(2), q(1)]]).unwrap_err(),
+            positive_definite(&vec![vec![q(1), q(2)], vec![q(2), q(1)]], "(C1)").unwrap_err(),
             "is not positive definite (C1): LDLT pivot 1 = -3 <= 0"
         );
         // The size limits: a common denominator, then a Hadamard bound, beyond MAX_LDLT_BITS.
         let big = |k: u32| Q::new(1.into(), BigInt::from(3).pow(k) * 2 + 1);
         let m = vec![vec![big(11_000), q(0)], vec![q(0), big(11_001)]];
-        assert!(positive_definite(&m).unwrap_err().starts_with("cannot be decided: its exact LDLT needs a common denominator of "));
+        assert!(positive_definite(&m, "(C1)").unwrap_err().starts_with("cannot be decided: its exact LDLT needs a common denominator of "));
         let m = vec![vec![Q::from_integer(BigInt::from(3).pow(21_000)), q(0)], vec![q(0), q(1)]];
-        assert!(positive_definite(&m).unwrap_err().starts_with("cannot be decided: its exact LDLT needs a Hadamard bound of "));
+        assert!(positive_definite(&m, "(C1)").unwrap_err().starts_with("cannot be decided: its exact LDLT needs a Hadamard bound of "));
         // The work limit: 48 x 48 entries over one 15 850-bit denominator (the lcms alone).
         let d: BigInt = BigInt::from(3).pow(10_000u32) * 2 + 1;
         let m: Mat = (0..48).map(|i| (0..48).map(|j| Q::new(BigInt::from(1 + u8::from(i == j)), d.clone())).collect()).collect();
         assert_eq!(
-            positive_definite(&m).unwrap_err(),
+            positive_definite(&m, "(C1)").unwrap_err(),
             format!("cannot be decided: the exact arithmetic needs more than {MAX_LDLT_WORK} units of work, beyond the limit")
         );
         // Each pivot is passed on as soon as it is known; the first error stops the elimination.

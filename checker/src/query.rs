@@ -116,6 +116,25 @@ impl StorageIv {
     }
 }
 
+/// The set K of an `O` leaf: S(z) = Σ_{k∈K} V_k(x_k), each x_k read from positions of z.
+pub struct Outside<'a> {
+    /// V_k and the z-position of each of node k's states, for k in K.
+    pub parts: Vec<(&'a StorageIv, Vec<usize>)>,
+    /// The names of K's nodes, for messages.
+    pub names: String,
+    /// An upper bound of the level c (f64, rounded up).
+    pub c: f64,
+}
+
+impl Outside<'_> {
+    /// The natural interval extension of S over the box z (NaN if K is empty).
+    pub fn eval(&self, z: &[Iv]) -> Iv {
+        let at = |j: &usize| Ad::cst(z.get(*j).copied().unwrap_or(Iv::NAN));
+        let vk = self.parts.iter().map(|(st, pos)| st.value(&pos.iter().map(at).collect::<Vec<_>>()).v);
+        vk.reduce(|a, b| a + b).unwrap_or(Iv::NAN)
+    }
+}
+
 /// A coupling term read from positions of the query vector z.
 pub struct TermEval {
     /// Term index in the problem.
@@ -206,8 +225,19 @@ pub enum Query<'a> {
 impl Query<'_> {
     /// G over the box z, with derivatives up to `order` (0, 1 or 2).
     pub fn eval(&self, p: &Problem, z: &[Iv], order: u8) -> Ad {
+        self.eval_in(p, z, order, None)
+    }
+    /// G over the box z, with derivatives up to `order` in the coordinates w of z = Bw when
+    /// `rows` holds the rows of B (enclosed in f64 intervals), else in z. A (C6) query is
+    /// always differentiated in z: its value is made of φ's derivatives.
+    pub fn eval_in(&self, p: &Problem, z: &[Iv], order: u8, rows: Option<&[Vec<Iv>]>) -> Ad {
         let n = z.len();
-        let vars = |ord: u8| -> Vec<Ad> { z.iter().enumerate().map(|(j, &v)| Ad::var(v, j, n, ord)).collect() };
+        let rows = rows.filter(|_| !matches!(self, Query::Sector { .. }));
+        let var = |j: usize, v: Iv, ord: u8| match rows {
+            Some(b) => Ad::seeded(v, b.get(j).cloned().unwrap_or_else(|| vec![Iv::NAN; n]), ord),
+            None => Ad::var(v, j, n, ord),
+        };
+        let vars = |ord: u8| -> Vec<Ad> { z.iter().enumerate().map(|(j, &v)| var(j, v, ord)).collect() };
         match self {
             Query::Dissip { node, st, gain, quad, inputs, drift } => {
                 let nd = &p.nodes[*node];

@@ -17,7 +17,7 @@ use crate::ival::Iv;
 use crate::linalg::ldlt;
 use crate::num::{f64_to_q, q_down, q_up, qcmp, Q};
 use crate::problem::Problem;
-use crate::query::Query;
+use crate::query::{Outside, Query};
 use num_traits::{Signed, Zero};
 
 /// The leaf callback: (preorder index, method, exact box, enclosing f64 box).
@@ -89,12 +89,16 @@ pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<usize,
 }
 
 /// Which leaf rules apply to a query.
-#[derive(Clone, Copy, Debug)]
-pub struct Rules {
+#[derive(Clone, Copy)]
+pub struct Rules<'a> {
     /// The query is strict (> 0), as (C3).
     pub strict: bool,
-    /// `T` leaves are allowed (only (C2)).
+    /// `T` and `H` leaves are allowed (only (C2)).
     pub taylor: bool,
+    /// The rows of the piece's basis B, enclosed in f64 intervals: `TB` and `HB` are allowed.
+    pub basis: Option<&'a [Vec<Iv>]>,
+    /// K and c for `O` leaves (everywhere but (C3)).
+    pub outside: Option<&'a Outside<'a>>,
 }
 
 fn verdict(i: usize, what: &str, lo: f64, strict: bool) -> Result<(), String> {
@@ -115,8 +119,24 @@ fn verdict(i: usize, what: &str, lo: f64, strict: bool) -> Result<(), String> {
 /// over hull(L ∪ {0}) on any c2 leaf. Strict: lower bound > 0. G must be defined on the
 /// whole leaf (for `T`/`H` on the hull): an undefined value (NaN) proves nothing, even where
 /// the method would not need it (the centered form's G(L), the Taylor forms' G and ∇G).
+///
+/// `TB`/`HB` (only with `basis`): as `T`/`H` for G̃(w) = G(Bw), whose Hessian Bᵀ∇²G(z)B is
+/// enclosed by the AD seeded with the rows of B ([`Ad::seeded`](crate::ad::Ad::seeded)) over
+/// the same z-box (L, or hull(L ∪ {0})). Sound (certificates/README.md): for z in L,
+/// w = B⁻¹z exists (BᵀB ≻ 0 was checked), G̃(0) = G(0) = 0, ∇G̃(0) = Bᵀ∇G(0) = 0, and
+/// G(z) = G̃(w) = ∫₀¹ (1 − t) wᵀ∇²G̃(tw) w dt with ∇²G̃(tw) = Bᵀ∇²G(tz)B; tz lies in L (`TB`:
+/// L convex, 0 ∈ L) or in hull(L ∪ {0}) (`HB`), so that matrix lies in the enclosure H̃, every
+/// symmetric matrix of which is ≻ 0 when H̃c − δ̃I ≻ 0 (Gershgorin on the radius Δ̃): G(z) ≥ 0.
+/// The f64 rows enclose B's rational entries, so the AD's enclosure contains the exact
+/// Bᵀ∇²G B (every rule is inclusion-monotone).
+///
+/// `O` (only with `outside`): the natural extension of S = Σ_{k∈K} V_k(x_k) over L has lower
+/// bound > c (c rounded up). Sound: on Ω_c, Σ_i V_i ≤ c and every V_i ≥ 0 ((C1), checked for
+/// every node before any tree), so S ≤ c at every point of the projection of Ω_c on the
+/// query's variables; such a leaf holds none of them, and the theorem (docs/design.md §3)
+/// uses (C2), (C4) and (C6) only at points of Ω_c.
 pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], fb: &[Iv], rules: Rules) -> Result<(), String> {
-    let Rules { strict, taylor } = rules;
+    let Rules { strict, taylor, basis, outside } = rules;
     match m {
         Method::Natural => verdict(i, "natural", q.eval(p, fb, 0).v.lo, strict),
         Method::Centered => {
@@ -126,19 +146,44 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], 
             let acc = fb.iter().zip(&mid).enumerate().fold(gm, |s, (j, (b, c))| s + gr.grad(j) * (*b - *c));
             verdict(i, "centered", if gr.v.is_nan() { f64::NAN } else { acc.lo }, strict)
         }
-        Method::Taylor2 | Method::HullTaylor2 => {
+        Method::Outside => {
+            let Some(o) = outside else {
+                return Err(format!("leaf {i}: outside (O) is not allowed in c3 trees"));
+            };
+            if o.parts.is_empty() {
+                return Err(format!("leaf {i}: outside (O): no node has all its states among the query's variables (K is empty)"));
+            }
+            let s = o.eval(fb).lo;
+            match s > o.c {
+                true => Ok(()),
+                false if s.is_nan() => Err(format!("leaf {i}: outside: the sum of V_k over K = {{{}}} is undefined on the leaf", o.names)),
+                false => Err(format!(
+                    "leaf {i}: outside: the sum of V_k over K = {{{}}} has lower bound {s:.3e}, not > c = {:.3e}",
+                    o.names, o.c
+                )),
+            }
+        }
+        Method::Taylor2 | Method::HullTaylor2 | Method::TaylorBasis | Method::HullTaylorBasis => {
+            let (name, tag, at_origin, seed) = match m {
+                Method::Taylor2 => ("taylor2 (T)", "taylor2", true, None),
+                Method::HullTaylor2 => ("hull-taylor2 (H)", "taylor2", false, None),
+                Method::TaylorBasis => ("taylor2 in a basis (TB)", "taylor2 in the basis", true, Some(basis)),
+                _ => ("hull-taylor2 in a basis (HB)", "taylor2 in the basis", false, Some(basis)),
+            };
             if !taylor {
-                let name = if m == Method::Taylor2 { "taylor2 (T)" } else { "hull-taylor2 (H)" };
                 return Err(format!("leaf {i}: {name} is allowed only in c2 trees"));
             }
-            if m == Method::Taylor2 && !qb.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
-                return Err(format!("leaf {i}: taylor2 leaf does not contain the origin"));
+            if seed == Some(None) {
+                return Err(format!("leaf {i}: {name} needs the piece's basis, and the piece has none"));
+            }
+            if at_origin && !qb.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
+                return Err(format!("leaf {i}: {tag} leaf does not contain the origin"));
             }
             // H: the segment from 0 to any z in L lies in the box hull(L, 0), so enclose the Hessian there.
             let hull: Vec<Iv> = fb.iter().map(|b| Iv::new(b.lo.min(0.0), b.hi.max(0.0))).collect();
-            let h = q.eval(p, &hull, 2);
+            let h = q.eval_in(p, &hull, 2, seed.flatten());
             if h.v.is_nan() || h.g.iter().any(|g| g.is_nan()) {
-                return Err(format!("leaf {i}: taylor2: G is undefined on the leaf (no enclosure)"));
+                return Err(format!("leaf {i}: {tag}: G is undefined on the leaf (no enclosure)"));
             }
             let n = fb.len();
             let two = Q::from_integer(2.into());
@@ -149,7 +194,7 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], 
                 for k in 0..=j {
                     let e = h.hess(j, k);
                     let (Some(lo), Some(hi)) = (f64_to_q(e.lo), f64_to_q(e.hi)) else {
-                        return Err(format!("leaf {i}: taylor2: Hessian entry ({j}, {k}) has no finite enclosure"));
+                        return Err(format!("leaf {i}: {tag}: Hessian entry ({j}, {k}) has no finite enclosure"));
                     };
                     let c = (&lo + &hi) / &two;
                     let d = (hi - lo) / &two;
@@ -174,7 +219,7 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], 
                 true => Ok(()),
                 false => Err(format!("is not positive definite (pivot {k} = {:.3e} <= 0, delta = {:.3e})", q_down(d), q_down(&delta))),
             })
-            .map_err(|e| format!("leaf {i}: taylor2: Hc - delta*I {e}"))
+            .map_err(|e| format!("leaf {i}: {tag}: Hc - delta*I {e}"))
         }
     }
 }

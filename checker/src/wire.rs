@@ -141,7 +141,7 @@ pub fn may_hold_null(json: &[u8]) -> bool {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WCert {
-    /// Must be the integer 1.
+    /// The integer 1 or 2 (2 adds the leaf methods `TB`, `HB`, `O` and a piece's `basis`).
     pub format_version: u64,
     /// The problem it is about.
     pub problem: Obj<WProblem>,
@@ -233,6 +233,8 @@ pub struct WPiece {
     pub bx: WBox,
     /// Preorder proof tree.
     pub tree: WTree,
+    /// The basis of its `TB`/`HB` leaves (format 2).
+    pub basis: Option<WMat>,
 }
 
 /// A query box with its proof tree.

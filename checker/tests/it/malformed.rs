@@ -57,15 +57,15 @@ fn bad_number_strings() {
     c["nodes"][0]["c2"][0]["tree"] = json!(["X"]);
     assert_eq!(
         malformed_cert(&c.to_string()),
-        "cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")"
+        "cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")"
     );
 }
 
 #[test]
 fn version_unknown_and_duplicate_keys() {
     let mut c = scalar_cert("exact", false);
-    c["format_version"] = json!(2);
-    assert_eq!(malformed_cert(&c.to_string()), "cert.json: format_version: expected 1, got 2");
+    c["format_version"] = json!(3);
+    assert_eq!(malformed_cert(&c.to_string()), "cert.json: format_version: expected 1 or 2, got 3");
     let mut c = scalar_cert("exact", false);
     c["extra"] = json!("1");
     assert!(malformed_cert(&c.to_string()).contains("unknown field `extra`"));

@@ -162,7 +162,7 @@ fn leaf_costs() {
             let t = std::time::Instant::now();
             let qb: Vec<_> = qb.iter().map(|(l, h)| (l, h)).collect();
             for _ in 0..n {
-                let _ = prove_leaf(q, &prob, 0, m, &qb, fb, Rules { strict: false, taylor: true });
+                let _ = prove_leaf(q, &prob, 0, m, &qb, fb, Rules { strict: false, taylor: true, basis: None, outside: None });
             }
             eprintln!("{name} {m:?}: {:.1} us/leaf", t.elapsed().as_secs_f64() * 1e6 / n as f64);
         }
