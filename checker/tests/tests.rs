@@ -14,6 +14,8 @@ mod it {
     pub mod malformed;
     /// Replay speed on a large synthetic tree.
     pub mod perf;
+    /// Format version 2: `O`, `TB`, `HB` leaves and a piece's basis, true and false side by side.
+    pub mod v2;
     /// Valid certificates in every mode, quadratic and neural.
     pub mod valid;
 }
