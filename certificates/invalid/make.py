@@ -2,6 +2,7 @@
 """Regenerates the golden invalid certificates: one defect each, applied to
 certificates/mg4/quadratic.cert.json (about problem certificates/mg4/problem.toml), written as
 certificates/invalid/<defect>.cert.json with the checker's verdict line in <defect>.expected.
+The last two defects set format_version 2 (leaf methods O and TB, a piece's basis).
 
 Run from the repository root after `cargo build --release -p netlyap-check`; review the
 .expected files by hand: each must name the defect. tests/certificates.rs replays them."""
@@ -105,6 +106,35 @@ def taylor2_off_origin(c):
     raise SystemExit("no leaf away from the origin")
 
 
+def piece_with_origin_leaf(c, dim):
+    """The first c2 piece over `dim` variables, and the first of its leaves containing the origin."""
+    for n in c["nodes"]:
+        for p in n["c2"]:
+            if len(p["box"]) == dim:
+                for i, b in leaf_boxes(p):
+                    if all(l <= 0 <= h for l, h in b):
+                        return p, i
+    raise SystemExit("no leaf containing the origin")
+
+
+def outside_inside(c):
+    # Format 2: the leaf at the origin of a two-variable piece rewritten as outside (O), but
+    # there sum_K V_k = 0 <= c (K = the piece's two nodes).
+    c["format_version"] = 2
+    p, i = piece_with_origin_leaf(c, 2)
+    p["tree"][i] = "O"
+    return i
+
+
+def basis_singular(c):
+    # Format 2: the same leaf as taylor2 in a basis (TB), with a singular basis B.
+    c["format_version"] = 2
+    p, i = piece_with_origin_leaf(c, 2)
+    p["tree"][i] = "TB"
+    p["basis"] = [["1", "1"], ["1", "1"]]
+    return i
+
+
 DEFECTS = {
     "gap-in-cover": gap,
     "leaf-does-not-prove": leaf_fails,
@@ -114,6 +144,8 @@ DEFECTS = {
     "changed-pivot-order": pivot_order,
     "problem-hash-mismatch": problem_hash,
     "taylor2-leaf-without-origin": taylor2_off_origin,
+    "outside-leaf-inside": outside_inside,
+    "basis-singular": basis_singular,
 }
 
 for name, f in DEFECTS.items():
