@@ -249,7 +249,7 @@ fn controls_stay_valid_with_the_hash_rewritten() {
         "mg3",
         MG3[0],
         &doms,
-        &[("\"scale\": \"0.96875\"", "\"scale\": \"0.484375\"")],
+        &[("\"scale\": \"1\"", "\"scale\": \"1/2\"")],
         "domains doubled, scale halved",
     );
     assert_eq!(code, 0, "{msg}");

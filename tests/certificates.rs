@@ -81,7 +81,10 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
         assert_eq!(v.stdout(), expected, "{}", cert.display());
         n += 1;
     }
-    assert_eq!(n, 8, "one golden certificate per defect of issue 3");
+    assert_eq!(
+        n, 10,
+        "one golden certificate per defect of issue 3, two for format 2 (issue 11)"
+    );
 }
 
 #[test]

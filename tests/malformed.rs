@@ -119,7 +119,7 @@ fn problem_cases() -> Vec<ProblemCase> {
             "wrong type: states a string",
             rep("states = [\"x1\"]", "states = \"x1\""),
             2,
-            "netlyap: bad.toml:8:10: invalid type: string \"x1\", expected a sequence",
+            "netlyap: bad.toml:8:10: invalid type: string \"x1\", expected a sequence (in [[node]] \"a\")",
             2,
             "problem.toml:8:10: invalid type: string \"x1\", expected a sequence",
         ),
@@ -151,7 +151,7 @@ fn problem_cases() -> Vec<ProblemCase> {
             "huge decimal exponent",
             rep(j, "J = \"1e999999\""),
             2,
-            "netlyap: bad.toml:4:8: parameter J: decimal exponent too large (at most 400)",
+            "netlyap: bad.toml:4:8: parameter J: decimal exponent too large (at most ±1000, the limit)",
             2,
             "problem.toml:4:6: bad number `1e999999`: exponent beyond ±1000",
         ),
@@ -159,7 +159,7 @@ fn problem_cases() -> Vec<ProblemCase> {
             "huge exponent in a domain bound",
             rep(d1, "x1 = [\"-1e999999\", \"1\"]"),
             2,
-            "netlyap: bad.toml:16:11: node a domain of x1: decimal exponent too large (at most 400)",
+            "netlyap: bad.toml:16:11: node a domain of x1: decimal exponent too large (at most ±1000, the limit)",
             2,
             "problem.toml:16:9: bad number `1e999999`: exponent beyond ±1000",
         ),
@@ -185,7 +185,7 @@ fn problem_cases() -> Vec<ProblemCase> {
             "division by an exact zero",
             rep(x2, "x2 = \"-x2 - p2 + x2/0\""),
             2,
-            "netlyap: bad.toml:23:7: node b: cannot establish exactly that the dynamics of x2 vanish at the origin: its value at the origin is not an exactly known rational",
+            "netlyap: bad.toml:23:7: node b: cannot establish exactly that the dynamics of x2 vanish at the origin: it is undefined at the origin",
             2,
             "problem.toml:23:6: node b: the dynamics of state x2 at the origin: division by zero",
         ),
@@ -242,12 +242,20 @@ fn problem_cases() -> Vec<ProblemCase> {
             "unknown key in an argument",
             rep("at = \"1/2\" }", "at = \"1/2\", scale = \"2\" }"),
             2,
-            "netlyap: bad.toml:32:95: unknown field `scale`, expected one of `name`, `output`, `at`",
+            "netlyap: bad.toml:32:95: unknown field `scale`, expected one of `name`, `output`, `at` (in an entry of `args` of [[coupling]] \"P_ab\")",
             2,
             "problem.toml:32:95: unknown field `scale`, expected one of `name`, `output`, `at`",
         ),
         // Huge but exact is fine: accepted quickly, no panic.
-        ("a 100001-digit exact parameter (accepted)", rep(j, &huge_exact), 0, "", 2, "cert.json:1:2: missing field `format_version`"),
+        // Issue 12: both readers limit a literal to 2000 characters.
+        (
+            "a 100001-digit exact parameter (beyond the literal limit)",
+            rep(j, &huge_exact),
+            2,
+            "netlyap: bad.toml:4:6: parameter J: number longer than 2000 characters (the limit)",
+            2,
+            "problem.toml:4:6: number longer than 2000 characters (the limit)",
+        ),
     ]
 }
 
@@ -370,12 +378,12 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("null", b"null".to_vec(), 2, s("cert.json:1:4: invalid type: null, expected an object")),
         ("wrong type: scale a JSON number", crep(c, "\"scale\": \"1\"", "\"scale\": 1"), 2, s("cert.json:{pos}: invalid type: integer `1`, expected a string")),
         ("wrong type: a supply entry a JSON float", crep(c, "\"1632874839/16777216\",\n          \"-1096673091", "0.5,\n          \"-1096673091"), 2, s("cert.json:{pos}: invalid type: floating point `0.5`, expected a string")),
-        ("wrong type: format_version a string", crep(c, "\"format_version\": 1", "\"format_version\": \"1\""), 2, s("cert.json:{pos}: invalid type: string \"1\", expected u64")),
-        ("wrong type: format_version 1.0", crep(c, "\"format_version\": 1", "\"format_version\": 1.0"), 2, s("cert.json:{pos}: invalid type: floating point `1.0`, expected u64")),
+        ("wrong type: format_version a string", crep(c, "\"format_version\": 2", "\"format_version\": \"1\""), 2, s("cert.json:{pos}: invalid type: string \"1\", expected u64")),
+        ("wrong type: format_version 1.0", crep(c, "\"format_version\": 2", "\"format_version\": 1.0"), 2, s("cert.json:{pos}: invalid type: floating point `1.0`, expected u64")),
         ("wrong type: a negative pivot index", crep(c, "\"order\": [\n      0,", "\"order\": [\n      -2,"), 2, s("cert.json:{pos}: invalid value: integer `-2`, expected u64")),
         ("wrong shape: a box entry with one bound", crep(c, "\"input_box\": [\n        [\n          \"-2.988311767578125\",\n          \"2.988311767578125\"\n        ]", "\"input_box\": [\n        [\n          \"-2.988311767578125\"\n        ]"), 2, s("cert.json:{pos}: invalid length 1, expected a tuple of size 2")),
-        ("wrong version", crep(c, "\"format_version\": 1", "\"format_version\": 2"), 2, s("cert.json: format_version: expected 1, got 2")),
-        ("format_version 1e400", crep(c, "\"format_version\": 1", "\"format_version\": 1e400"), 2, s("cert.json:{pos}: number out of range")),
+        ("wrong version", crep(c, "\"format_version\": 2", "\"format_version\": 3"), 2, s("cert.json: format_version: expected 1 or 2, got 3")),
+        ("format_version 1e400", crep(c, "\"format_version\": 2", "\"format_version\": 1e400"), 2, s("cert.json:{pos}: number out of range")),
         ("huge exponent", num("1e1001"), 2, not_exact("1e1001", "exponent beyond ±1000")),
         ("a 2001-character number", num(&format!("1{}", "0".repeat(2000))), 2, s("cert.json: level: number longer than 2000 characters")),
         ("huge but exact level (1e1000)", num("1e1000"), 1, s("INVALID: node mg1 c3[0] leaf 0: natural lower bound -inf is not > 0")),
@@ -397,9 +405,9 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("unknown mode", crep(c, "\"mode\": \"linearized\"", "\"mode\": \"quadratic\""), 2, s("cert.json: mode: unknown mode \"quadratic\" (expected exact, linearized or bounded)")),
         ("sha256 not 64 hex digits", crep(c, "2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94", "XYZ"), 2, s("cert.json: problem.sha256: expected 64 lowercase hex digits")),
         ("neural storage without W1, W2", crep(c, "\"type\": \"quadratic\",\n        \"P\": [\n          [\n            \"95.", "\"type\": \"neural\",\n        \"P\": [\n          [\n            \"95."), 2, s("cert.json: nodes[0].storage: a quadratic storage has only P; a neural one has W1, W2 and P")),
-        ("tree entry `S 0`", crep_first(c, tree0, "\"tree\": [\"S 0\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"S 0\" (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")")),
-        ("tree entry `X`", crep_first(c, tree0, "\"tree\": [\"X\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")")),
-        ("split variable 99999999999", crep_first(c, tree0, "\"tree\": [\"S 99999999999 0\", \"N\", \"N\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"S 99999999999 0\" (expected \"S j p\", \"N\", \"C\", \"T\" or \"H\")")),
+        ("tree entry `S 0`", crep_first(c, tree0, "\"tree\": [\"S 0\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"S 0\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")")),
+        ("tree entry `X`", crep_first(c, tree0, "\"tree\": [\"X\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")")),
+        ("split variable 99999999999", crep_first(c, tree0, "\"tree\": [\"S 99999999999 0\", \"N\", \"N\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"S 99999999999 0\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")")),
         ("split variable 5 of 2", crep_first(c, tree0, "\"tree\": [\"S 5 0\", \"T\", \"T\"]"), 1, s("INVALID: node mg1 c2[0] tree[0]: split variable 5 out of range (the box has 2 variables)")),
         ("a tree of 100000 splits", crep_first(c, tree0, &format!("\"tree\": [{}\"T\"]", "\"S 0 0\", ".repeat(100_000))), 1, s("INVALID: node mg1 c2[0] tree[1]: split point 0 is not strictly inside [-97921/32768, 0] of variable 0")),
         ("a 1001-deep tree covering the box exactly (H leaves)", crep_first(c, tree0, &comb(1000)), 0, s("problem: mg3 (sha256 2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94)")),
@@ -721,7 +729,9 @@ fn problem_parsers_reject_positional_tables() {
         let col = at - arrays[..at].rfind('\n').map_or(0, |i| i + 1) + 1;
         let msg = format!("{line}:{col}: invalid type: sequence, expected a table");
         let (code, _, err) = run_info(arrays.as_bytes(), dir.path());
-        if (code, err.as_str()) != (2, format!("netlyap: bad.toml:{msg}\n").as_str()) {
+        // The producer names the table the value is in (issue 13): "… (in …)".
+        let want = format!("netlyap: bad.toml:{msg}");
+        if code != 2 || !(err == format!("{want}\n") || err.starts_with(&format!("{want} (in "))) {
             bad.push(format!(
                 "netlyap info, {what} as an array: got {code} {err:?}"
             ));

@@ -111,7 +111,9 @@ fn apply(c: &mut Value, edits: &[Edit]) -> bool {
                         a.remove(*i);
                         true
                     }
-                    (Some(Value::Array(a)), Seg::I(i)) if *i <= a.len() => {
+                    (Some(Value::Array(a)), Seg::I(i))
+                        if matches!(e, Edit::Insert(..)) && *i <= a.len() =>
+                    {
                         let Edit::Insert(_, v) = e else {
                             unreachable!()
                         };
@@ -472,27 +474,23 @@ fn structure_mutations(c: &Value, out: &mut Vec<Mutation>) {
     let inc = Meaning::Hint;
     let mode = s(&c["mode"]).to_string();
     let nn = c["nodes"].as_array().unwrap().len();
-    out.push(st(
-        "format_version",
-        "format_version 1 -> 2",
-        inc.clone(),
-        false,
-        vec![Edit::Set(vec![k("format_version")], json!(2))],
-    ));
-    out.push(st(
-        "format_version",
-        "format_version 1 -> \"1\"",
-        inc.clone(),
-        false,
-        vec![Edit::Set(vec![k("format_version")], json!("1"))],
-    ));
-    out.push(st(
-        "format_version",
-        "format_version 1 -> 1.0",
-        inc.clone(),
-        false,
-        vec![Edit::Set(vec![k("format_version")], json!(1.0))],
-    ));
+    // Versions: 3 does not exist; 1 is 2 without O, TB, HB and `basis` (the oracle decides
+    // whether the certificate uses them); strings and floats are not versions.
+    for (d, v) in [
+        ("format_version -> 3", json!(3)),
+        ("format_version -> 1", json!(1)),
+        ("format_version -> 2", json!(2)),
+        ("format_version -> \"2\"", json!("2")),
+        ("format_version -> 2.0", json!(2.0)),
+    ] {
+        out.push(st(
+            "format_version",
+            d,
+            inc.clone(),
+            false,
+            vec![Edit::Set(vec![k("format_version")], v)],
+        ));
+    }
     let sha = s(&c["problem"]["sha256"]).to_string();
     let last = if sha.ends_with('0') { '1' } else { '0' };
     let sha2 = format!("{}{last}", &sha[..63]);
@@ -653,13 +651,19 @@ fn structure_mutations(c: &Value, out: &mut Vec<Mutation>) {
             json!("cubic"),
         )],
     ));
-    out.push(st(
-        "gain",
-        "gain: a row removed",
-        inc.clone(),
-        false,
-        vec![Edit::Remove(vec![k("nodes"), i(0), k("gain"), i(0)])],
-    ));
+    // (A node without secondary inputs has no gain rows to remove.)
+    if c["nodes"][0]["gain"]
+        .as_array()
+        .is_some_and(|g| !g.is_empty())
+    {
+        out.push(st(
+            "gain",
+            "gain: a row removed",
+            inc.clone(),
+            false,
+            vec![Edit::Remove(vec![k("nodes"), i(0), k("gain"), i(0)])],
+        ));
+    }
     if mode == "exact" {
         let b = c["nodes"][0]["c3"][0]["box"].clone();
         out.push(st(

@@ -146,5 +146,10 @@ fn a_neural_level_above_the_face_minimum_is_rejected() {
     doc["level"] = Value::String(format!("{}", (vmin * 1.01).ceil() as u64));
     let v = netlyap_check::check_bytes("mg3", &text, "dnl", &serde_json::to_vec(&doc).unwrap());
     assert_eq!(v.exit_code(), 1, "{}{}", v.stdout(), v.stderr());
-    assert!(v.stdout().contains("c3"), "{}", v.stdout());
+    // Rejected by (C3), or earlier by an `outside` leaf that is no longer outside.
+    assert!(
+        v.stdout().contains("c3") || v.stdout().contains("outside"),
+        "{}",
+        v.stdout()
+    );
 }

@@ -10,6 +10,7 @@
 //! - `malformed`: bad problem files and bad certificates, messages and exit codes (issue 5).
 //! - `fuzz_corpus`: replays the committed fuzz corpus on stable (issue 5).
 //! - `neural`: the DNL/DNCL pipeline end to end on case I, small budget (issue 4).
+//! - `regions`: points sampled in every committed certified region converge (issue 11).
 
 mod adversarial;
 mod cases;
@@ -26,3 +27,4 @@ mod neural;
 mod oracle;
 mod problem_errors;
 mod prover;
+mod regions;

@@ -392,7 +392,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         let drift = match (pc.drift.is_one(), ts.is_empty()) {
             (true, _) => Drift::Full,
             (_, true) => Drift::Only(Iv::from_q(&pc.drift)),
-            _ => Drift::Mixed(Iv::from_q(&(Q::one() - &pc.drift))),
+            _ => Drift::Mixed(Iv::from_q(&(Q::one() - &pc.drift)), Iv::from_q(&pc.drift)),
         };
         let qy = Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift };
         pieces.push((qy, wk, rows, net.outside(&coords)));

@@ -146,7 +146,9 @@ struct RawCoupling {
 struct RawArg {
     name: S<String>,
     output: S<String>,
-    at: S<String>,
+    /// The set point; absent means 0.
+    #[serde(default)]
+    at: Option<S<String>>,
 }
 
 const RESERVED: [&str; 6] = ["pi", "sin", "cos", "tanh", "exp", "sqrt"];
@@ -258,11 +260,16 @@ impl Builder<'_> {
                     return err(a.output.span().start, "two arguments of one term may not name the same output");
                 }
                 arg_nodes.insert(an);
-                let at_e = self.expr(&a.at, &pres)?;
-                let at = match eval_exact(&at_e, &params, &|_| XVal::R(Iv::NAN), &self.work) {
-                    Ok(v) if !v.iv().is_nan() => v.iv(),
-                    Ok(_) => return err(a.at.span().start, "the set point is undefined"),
-                    Err(m) => return err(a.at.span().start, m),
+                let at = match &a.at {
+                    None => Iv::point(0.0),
+                    Some(s) => {
+                        let at_e = self.expr(s, &pres)?;
+                        match eval_exact(&at_e, &params, &|_| XVal::R(Iv::NAN), &self.work) {
+                            Ok(v) if !v.iv().is_nan() => v.iv(),
+                            Ok(_) => return err(s.span().start, "the set point is undefined"),
+                            Err(m) => return err(s.span().start, m),
+                        }
+                    }
                 };
                 args.push(Arg { node: an, output: ao, at });
             }

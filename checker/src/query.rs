@@ -174,8 +174,9 @@ pub enum Drift {
     Full,
     /// A piece without terms: w·f(x, 0, v).
     Only(Iv),
-    /// f(x, c_p, v) − (1 − w)·f(x, 0, v); holds 1 − w.
-    Mixed(Iv),
+    /// f(x, c_p, v) − (1 − w)·f(x, 0, v); holds (1 − w, w). A component whose dynamics
+    /// name no input is w·f_j(x, 0, v) exactly (the difference is 0; certificates/README.md).
+    Mixed(Iv, Iv),
 }
 
 /// A query "G ≥ 0 (or > 0) on a box".
@@ -259,9 +260,14 @@ impl Query<'_> {
                 let fv: Vec<Ad> = match drift {
                     Drift::Full => fc,
                     Drift::Only(w) => fc.iter().map(|a| a.scale(*w)).collect(),
-                    Drift::Mixed(one_minus_w) => {
+                    Drift::Mixed(one_minus_w, w) => {
                         let zero = vec![Ad::cst(Iv::ZERO); c.len()];
-                        fc.iter().zip(f(&zero)).map(|(a, b)| a.sub(&b.scale(*one_minus_w))).collect()
+                        let f0 = f(&zero);
+                        fc.iter()
+                            .zip(f0)
+                            .zip(&nd.dynamics)
+                            .map(|((a, b), e)| if crate::expr::has_input(e) { a.sub(&b.scale(*one_minus_w)) } else { b.scale(*w) })
+                            .collect()
                     }
                 };
                 let g = st.grad(x);

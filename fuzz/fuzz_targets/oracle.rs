@@ -774,8 +774,25 @@ fn same_box(got: &QBox, want: &QBox, at: &str) -> Result<(), Reject> {
     Ok(())
 }
 
-/// Replays a proof tree structurally. `taylor`: `T`/`H` allowed (c2 trees only).
-pub fn replay(root: &QBox, tree: &Value, taylor: bool, at: &str) -> Result<(), Reject> {
+/// Which leaf methods a tree may use: `taylor` `T`/`H` (c2 trees), `outside` `O` (format 2,
+/// not c3 trees), `basis` `TB`/`HB` (format 2, c2 pieces with a basis).
+#[derive(Clone, Copy)]
+pub struct Leaves {
+    /// T and H.
+    pub taylor: bool,
+    /// O.
+    pub outside: bool,
+    /// TB and HB.
+    pub basis: bool,
+}
+
+/// Replays a proof tree structurally.
+pub fn replay(root: &QBox, tree: &Value, leaves: Leaves, at: &str) -> Result<(), Reject> {
+    let Leaves {
+        taylor,
+        outside,
+        basis,
+    } = leaves;
     let tree = arr(tree, at)?;
     let mut stack = vec![root.clone()];
     for (i, t) in tree.iter().enumerate() {
@@ -787,13 +804,22 @@ pub fn replay(root: &QBox, tree: &Value, taylor: bool, at: &str) -> Result<(), R
         };
         match t {
             "N" | "C" => {}
+            "O" if outside => {}
+            "O" => return inc(format!("{at}[{i}]: O not allowed here")),
             "H" if taylor => {}
+            "HB" if basis => {}
             "T" if taylor => {
                 if !bx.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
                     return inc(format!("{at}[{i}]: T leaf without the origin"));
                 }
             }
+            "TB" if basis => {
+                if !bx.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
+                    return inc(format!("{at}[{i}]: TB leaf without the origin"));
+                }
+            }
             "T" | "H" => return inc(format!("{at}[{i}]: T/H outside c2")),
+            "TB" | "HB" => return inc(format!("{at}[{i}]: TB/HB without a basis")),
             _ => {
                 let parts: Vec<&str> = t.split(' ').collect();
                 let (j, pt) = match parts.as_slice() {
@@ -847,9 +873,12 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
         ],
         &["bounded", "linearized", "meta"],
     )?;
-    if !(top["format_version"].is_u64() && top["format_version"].as_u64() == Some(1)) {
-        return inc("format_version is not the integer 1");
-    }
+    // Version 2 adds the leaf methods O, TB, HB and the pieces' optional `basis`.
+    let v2 = match top["format_version"].as_u64() {
+        Some(1) if top["format_version"].is_u64() => false,
+        Some(2) if top["format_version"].is_u64() => true,
+        _ => return inc("format_version is not the integer 1 or 2"),
+    };
     let pr = obj(&top["problem"], "problem", &["name", "sha256"], &[])?;
     if pr["name"].as_str() != Some(p.name.as_str()) {
         return inc("problem.name");
@@ -911,20 +940,34 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
         }
         None => false,
     };
-    let prove = |path: JPath, want: &QBox, taylor: bool| -> Result<(), Reject> {
+    // `kind`: 2 for c2 trees, 3 for c3, 4 for c4 and bounded-term trees.
+    let prove = |path: JPath, want: &QBox, kind: u8| -> Result<(), Reject> {
         let at = show(&path);
         let v = get(c, &path).expect("path exists");
         let o = obj(
             v,
             &at,
             &["box", "tree"],
-            &["terms", "drift", "Q", "name", "J", "gamma", "tau"],
+            &["terms", "drift", "Q", "name", "J", "gamma", "tau", "basis"],
         )?;
         same_box(&qbox(&o["box"], &at)?, want, &at)?;
+        let has_basis = o.contains_key("basis");
+        if has_basis {
+            if !v2 || kind != 2 {
+                return inc(format!("{at}: basis only in c2 pieces of format 2"));
+            }
+            let b = mat(&o["basis"], &format!("{at}.basis"))?;
+            shape(&b, want.len(), want.len(), &format!("{at}.basis"))?;
+        }
         if unchanged(&path) {
             return Ok(());
         }
-        replay(want, &o["tree"], taylor, &format!("{at}.tree"))
+        let leaves = Leaves {
+            taylor: kind == 2,
+            outside: v2 && kind != 3,
+            basis: v2 && has_basis,
+        };
+        replay(want, &o["tree"], leaves, &format!("{at}.tree"))
     };
     let mut supplies = Vec::new();
     for (i, (nv, nd)) in nodes.iter().zip(&p.nodes).enumerate() {
@@ -1016,7 +1059,7 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
         let mut sum = Q::zero();
         for (kk, pc) in c2.iter().enumerate() {
             let a = format!("{at}.c2[{kk}]");
-            let o = obj(pc, &a, &["terms", "drift", "Q", "box", "tree"], &[])?;
+            let o = obj(pc, &a, &["terms", "drift", "Q", "box", "tree"], &["basis"])?;
             let mut ts = Vec::new();
             for t in arr(&o["terms"], &a)? {
                 let Some(t) = t
@@ -1052,7 +1095,7 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
                 return inc(format!("{at}.c2[0].Q differs from the supply"));
             }
             let want: QBox = ubox.iter().chain(&xbox[i]).cloned().collect();
-            prove(join(&np, &[k("c2"), Seg::I(0)]), &want, true)?;
+            prove(join(&np, &[k("c2"), Seg::I(0)]), &want, 2)?;
         } else {
             let mut rsum = zeros(nu + d, nu + d);
             for (kk, ts) in used.iter().enumerate() {
@@ -1081,7 +1124,7 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
                     .flat_map(|&m| xbox[m].clone())
                     .chain(xbox[i].clone())
                     .collect();
-                prove(join(&np, &[k("c2"), Seg::I(kk)]), &want, true)?;
+                prove(join(&np, &[k("c2"), Seg::I(kk)]), &want, 2)?;
             }
             if rsum != supply {
                 return inc(format!("{at}.supply is not the sum of the pieces"));
@@ -1101,7 +1144,7 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
             };
             face[kk / 2] = (b.clone(), b.clone());
             obj(&c3[kk], &format!("{at}.c3[{kk}]"), &["box", "tree"], &[])?;
-            prove(join(&np, &[k("c3"), Seg::I(kk)]), &face, false)?;
+            prove(join(&np, &[k("c3"), Seg::I(kk)]), &face, 3)?;
             if quadratic && d == 1 && &pm[0][0] * &b * &b <= level {
                 return refuted(format!(
                     "{at}.c3[{kk}]: (C3) V = P b^2 <= c on the face point"
@@ -1148,7 +1191,7 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
                     let want: QBox = outs.iter().map(|&(m, o)| xbox[m][o].clone()).collect();
                     for sd in 0..2 {
                         obj(&c4[2 * j + sd], &format!("{at}.c4"), &["box", "tree"], &[])?;
-                        prove(join(&np, &[k("c4"), Seg::I(2 * j + sd)]), &want, false)?;
+                        prove(join(&np, &[k("c4"), Seg::I(2 * j + sd)]), &want, 4)?;
                     }
                     // Every coupling term is exactly 0 at w = 0, which lies in the box.
                     if u.1.is_negative() || u.0.is_positive() {
@@ -1192,7 +1235,7 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
                 .iter()
                 .map(|&(m, out)| xbox[m][out].clone())
                 .collect();
-            prove(vec![k("bounded"), k("terms"), Seg::I(kk)], &want, false)?;
+            prove(vec![k("bounded"), k("terms"), Seg::I(kk)], &want, 4)?;
             tl.push(TermLmi { j, gamma, tau });
         }
     }

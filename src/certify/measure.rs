@@ -59,6 +59,27 @@ pub fn volume_fraction(
     Ok(inside as f64 / samples.max(1) as f64)
 }
 
+/// vol(Ω_c)/vol(ΠD_i) of a certificate, from [`log_volume`] (so that tiny regions are
+/// measured too, unlike [`volume_fraction`]'s uniform samples of the domain).
+pub fn domain_share(problem: &Problem, cert: &Certificate) -> Result<f64, String> {
+    let storage = cert
+        .nodes
+        .iter()
+        .map(|n| n.storage.to_storage())
+        .collect::<Result<Vec<_>, _>>()?;
+    let scale = parse_rational(&cert.scale).map_err(|e| e.to_string())?;
+    let level = parse_rational(&cert.level)
+        .map_err(|e| e.to_string())?
+        .to_f64()
+        .unwrap_or(0.0);
+    let one = BigRational::one();
+    let log_dom: f64 = (0..problem.nodes.len())
+        .flat_map(|i| box_f64(&node_box(problem, i, &one)))
+        .map(|[l, h]| (h - l).ln())
+        .sum();
+    Ok((log_volume(problem, &storage, &scale, level) - log_dom).exp())
+}
+
 /// The natural logarithm of the volume of Ω_c = {x ∈ ΠX_i : Σ_i V_i(x_i) ≤ c}, X_i = s·D_i:
 /// by Monte Carlo (20 000 points, fixed seed) in the ellipsoid E = {Σ_i x_iᵀP_ix_i ≤ c} ⊇ Ω_c
 /// (V_i ≥ x_iᵀP_ix_i), whose volume is known: log vol(E) + log(share of E's points in Ω_c).

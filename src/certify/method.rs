@@ -94,8 +94,8 @@ pub enum SearchPlan {
         /// Bisection attempts after the first success.
         steps: usize,
     },
-    /// `start` must prove; then min(2·start, 1) and bisection towards it, at most `steps`
-    /// attempts above `start`.
+    /// `start` must prove (else up to four halvings below it); then min(2·start, 1) and
+    /// bisection towards it, at most `steps` attempts above the scale that proved.
     Growing {
         /// The first scale (e.g. a warm start's).
         start: BigRational,

@@ -216,13 +216,24 @@ impl<'a> Ctx<'a, '_> {
                 Ok(best.1)
             }
             SearchPlan::Growing { start, steps } => {
-                let Some(first) = self.attempt(start, None, 0.0)? else {
+                // The start scale, or up to four halvings below it.
+                let mut s = start.clone();
+                let mut first = None;
+                for _ in 0..5 {
+                    if let Some(p) = self.attempt(&s, None, 0.0)? {
+                        first = Some(p);
+                        break;
+                    }
+                    s = &s / &two;
+                }
+                let Some(first) = first else {
                     return Err(format!(
-                        "not proved: no {} design proved at the warm start's scale {start} (tried {})",
+                        "not proved: no {} design proved at the warm start's scale {start} or four halvings below it (tried {})",
                         self.method.name(),
                         self.tried()
                     ));
                 };
+                let start = &s;
                 let mut best = first;
                 let mut lo = start.clone();
                 let mut hi = (start * &two).min(BigRational::one());

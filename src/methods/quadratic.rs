@@ -763,7 +763,7 @@ impl Default for Quadratic {
             min_scale: 1.0 / 1024.0,
             scale_steps: 5,
             level_steps: 8,
-            drift: DriftSplit::OwnPiece,
+            drift: DriftSplit::Equal,
         }
     }
 }

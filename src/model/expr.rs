@@ -572,6 +572,8 @@ impl Pool {
                 let da = self.d_of(a, k);
                 self.neg(da)
             }
+            // (u⁰)' = 0 where u is defined (the leaf methods check G's own definedness).
+            Op::Powi(_, 0) => self.zero(),
             Op::Powi(a, m) => {
                 let da = self.d_of(a, k);
                 let p = self.powi(a, m - 1);

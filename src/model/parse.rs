@@ -302,9 +302,10 @@ impl Parser<'_> {
                 }
                 Ok(Ast::Name(name, start))
             }
-            Some(b'*') if self.pos > 0 && self.s[self.pos - 1] == b'*' => Err(self.err(
-                "`**` is not an operator: write a power as `x^2` (an integer exponent)",
-            )),
+            Some(b'*') if self.pos > 0 && self.s[self.pos - 1] == b'*' => {
+                Err(self
+                    .err("`**` is not an operator: write a power as `x^2` (an integer exponent)"))
+            }
             Some(c) => Err(self.err(&format!(
                 "expected a number, a name or `(`, found `{}`",
                 c as char

@@ -719,7 +719,10 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
                 m.insert(s.get_ref().clone(), format!("an input of node {nn}"));
             }
             for s in &wn.secondary {
-                m.insert(s.get_ref().clone(), format!("a secondary input of node {nn}"));
+                m.insert(
+                    s.get_ref().clone(),
+                    format!("a secondary input of node {nn}"),
+                );
             }
             for s in wn.outputs.get_ref() {
                 m.insert(s.get_ref().clone(), format!("an output of node {nn}"));
@@ -1223,7 +1226,10 @@ fn explain_toml_error(text: &str, off: usize, msg: &str) -> String {
     }
     let mut place = String::new();
     let mut in_args = false;
-    if let Some(h) = &header {
+    let schema = ["missing field", "unknown field", "invalid type"]
+        .iter()
+        .any(|p| msg.starts_with(p));
+    if let (Some(h), true) = (&header, schema) {
         let entry_name = text[start..]
             .lines()
             .skip(1)
@@ -1241,7 +1247,11 @@ fn explain_toml_error(text: &str, off: usize, msg: &str) -> String {
         in_args = line_of_err.trim_start().starts_with("args") || line_of_err.contains("output =");
         place = format!(
             " (in {}{h}{})",
-            if in_args { "an entry of `args` of " } else { "" },
+            if in_args {
+                "an entry of `args` of "
+            } else {
+                ""
+            },
             entry_name.map(|n| format!(" \"{n}\"")).unwrap_or_default()
         );
     }

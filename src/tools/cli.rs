@@ -7,7 +7,7 @@ use std::path::Path;
 
 use nalgebra::DMatrix;
 
-use crate::certify::measure::volume_fraction;
+use crate::certify::measure::domain_share;
 use crate::certify::method::Method;
 use crate::certify::{Certified, CertifyOptions, Mode};
 use crate::methods::MethodArgs;
@@ -496,7 +496,7 @@ fn summary(p: &Problem, c: &Certified) -> String {
         tried.join(", ")
     );
     let region = |c: &Certified| {
-        let vol = volume_fraction(p, &c.cert, 200_000).unwrap_or(f64::NAN);
+        let vol = domain_share(p, &c.cert).unwrap_or(f64::NAN);
         format!(
             "scale {:.4}, c = {}, inner ball {}, volume {} of the domain",
             c.report.scale,
