@@ -7,12 +7,15 @@
 //! - `prover`: the branch-and-bound prover on queries with known answers (issue 3).
 //! - `mutation`: single-field mutations of every committed certificate (issue 5).
 //! - `adversarial`: certificates replayed against changed problems (issue 5).
+//! - `agreement`: the producer's leaves pass the checker as they are, on random networks with
+//!   self-reading coupling terms (issue 12).
 //! - `malformed`: bad problem files and bad certificates, messages and exit codes (issue 5).
 //! - `fuzz_corpus`: replays the committed fuzz corpus on stable (issue 5).
 //! - `neural`: the DNL/DNCL pipeline end to end on case I, small budget (issue 4).
 //! - `regions`: points sampled in every committed certified region converge (issue 11).
 
 mod adversarial;
+mod agreement;
 mod cases;
 mod certificates;
 mod common;
