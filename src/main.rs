@@ -28,6 +28,11 @@ enum Cmd {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// Write a generated problem file (a recipe for regular networks).
+    Generate {
+        #[command(subcommand)]
+        what: GenerateCmd,
+    },
     /// Import a network.
     Import {
         #[command(subcommand)]
@@ -38,10 +43,15 @@ enum Cmd {
         /// The problem file.
         problem: PathBuf,
     },
-    /// Print the coupling Jacobian M = dc/dy(0) and the linearised network A = dF/dx(0).
+    /// The linearisation at the origin: its spectral abscissa and verdict (locally
+    /// exponentially stable or not); with --matrices also M = dc/dy(0), A = dF/dx(0) and
+    /// the eigenvalues.
     Linearize {
         /// The problem file.
         problem: PathBuf,
+        /// Also print M, A and every eigenvalue.
+        #[arg(long)]
+        matrices: bool,
     },
     /// Certify a problem: synthesis, interval proofs, exact LMI; writes a certificate.
     Certify {
@@ -79,6 +89,10 @@ enum Cmd {
         /// Output certificate (default: next to the problem, METHOD[-MODE].cert.json).
         #[arg(short, long)]
         output: Option<PathBuf>,
+        /// End the run after this many seconds: no certificate, a report of what was proved
+        /// so far, exit code 3.
+        #[arg(long)]
+        time_limit: Option<f64>,
     },
     /// Benchmark: certify built-in cases in the given modes, replay with the checker, and
     /// write a Markdown table of the measured figures.
@@ -163,6 +177,25 @@ enum Cmd {
 }
 
 #[derive(Subcommand)]
+enum GenerateCmd {
+    /// A ring of N coupled reversed Van der Pol oscillators.
+    Vdp {
+        /// Number of oscillators (≥ 2).
+        #[arg(long)]
+        nodes: usize,
+        /// μ (exact decimal).
+        #[arg(long, default_value = "1")]
+        mu: String,
+        /// The coupling gain m of m·x_i1·x_(i+1)2 (exact decimal).
+        #[arg(long, default_value = "0.1")]
+        coupling: String,
+        /// Output file (default: stdout).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
 enum ImportCmd {
     /// A MATPOWER case, Kron-reduced to the given coupling (PCC) buses, with droop control.
     Matpower {
@@ -196,6 +229,17 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Case { name, output } => cli::case(&name, output.as_deref()),
+        Cmd::Generate {
+            what:
+                GenerateCmd::Vdp {
+                    nodes,
+                    mu,
+                    coupling,
+                    output,
+                },
+        } => netlyap::model::generate::vdp_ring(nodes, &mu, &coupling)
+            .map_err(cli::CliError::input)
+            .and_then(|t| cli::emit(output.as_deref(), &t)),
         Cmd::Import {
             what:
                 ImportCmd::Matpower {
@@ -259,6 +303,7 @@ fn main() -> ExitCode {
             samples,
             epochs,
             admm_iters,
+            time_limit,
         } => cli::certify(
             &problem,
             &cli::CertifyArgs {
@@ -271,10 +316,11 @@ fn main() -> ExitCode {
                 samples,
                 epochs,
                 admm_iters,
+                time_limit,
             },
             output.as_deref(),
         ),
-        Cmd::Linearize { problem } => cli::linearize(&problem),
+        Cmd::Linearize { problem, matrices } => cli::linearize(&problem, matrices),
         Cmd::Simulate {
             problem,
             x0,

@@ -84,7 +84,7 @@ pub struct CertifyOptions {
     pub mode: Mode,
     /// Seed of every random choice.
     pub seed: u64,
-    /// Prover limits.
+    /// Prover limits (and the deadline of `--time-limit`).
     pub prover: ProverOptions,
     /// Show progress bars.
     pub progress: bool,
@@ -179,8 +179,16 @@ pub fn run(
         warm: warm.as_deref(),
         report: Report::default(),
         log: DesignLog::default(),
+        proved: Vec::new(),
     };
     let proved = ctx.search(&plan)?;
+    search::say(
+        opts,
+        &format!(
+            "{}: (C2) proved; the level, (C3), the network LMI and the self-check",
+            method.name()
+        ),
+    );
     let mut meta = serde_json::Map::new();
     meta.insert(
         "producer".into(),
@@ -191,7 +199,7 @@ pub fn run(
     meta.insert("samples".into(), method.samples().into());
     let design = proved.session.meta();
     meta.extend(design.clone());
-    let mut report = ctx.report;
+    let mut report = std::mem::take(&mut ctx.report);
     report.design = design;
     report.design.extend(proved.session.figures());
     report.times = ctx.log.times().to_vec();
@@ -203,6 +211,10 @@ pub fn run(
         opts,
         report,
         serde_json::Value::Object(meta),
-    )?;
+    )
+    .map_err(|e| match ctx.check_deadline() {
+        Err(t) => t,
+        Ok(()) => e,
+    })?;
     Ok(Certified { cert, report, warm })
 }

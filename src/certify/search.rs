@@ -86,6 +86,20 @@ pub(crate) struct Ctx<'a, 'm> {
     pub(crate) warm: Option<&'a Certified>,
     pub(crate) report: Report,
     pub(crate) log: DesignLog,
+    /// What the proofs of each round established, in words (for progress and time limits).
+    pub(crate) proved: Vec<String>,
+}
+
+/// The error prefix of a run ended by `--time-limit` (the CLI maps it to exit code 3).
+pub const TIME_LIMIT: &str = "time limit";
+
+/// A progress line on stderr when progress is on and stderr is not a terminal (where the
+/// progress bars show instead), so that a log file shows how far a run got.
+pub(crate) fn say(opts: &CertifyOptions, msg: &str) {
+    use std::io::IsTerminal;
+    if opts.progress && !std::io::stderr().is_terminal() {
+        eprintln!("netlyap: {msg}");
+    }
 }
 
 impl<'a> Ctx<'a, '_> {
@@ -97,12 +111,15 @@ impl<'a> Ctx<'a, '_> {
         within: Option<Ellipsoid>,
         grow: f64,
     ) -> Result<Option<Proved<'a>>, String> {
+        self.check_deadline()?;
         let r = self.attempt_inner(s, within);
-        self.report.tried.push(Tried {
+        let t = Tried {
             scale: s.to_f64().unwrap_or(0.0),
             grow,
             proved: matches!(r, Ok(Some(_))),
-        });
+        };
+        say(self.opts, &format!("{} region {t}", self.method.name()));
+        self.report.tried.push(t);
         r
     }
 
@@ -152,6 +169,25 @@ impl<'a> Ctx<'a, '_> {
             pb.finish_and_clear();
             self.report.t_prove += t1.elapsed().as_secs_f64();
             debug_verdicts(&label, &qs, &verdicts);
+            let open: Vec<&str> = qs
+                .iter()
+                .zip(&verdicts)
+                .filter(|(_, v)| !v.is_certified())
+                .map(|(q, _)| q.label.as_str())
+                .collect();
+            let line = format!(
+                "{label}: (C2) proved for {}/{} pieces{}",
+                qs.len() - open.len(),
+                qs.len(),
+                if open.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (not: {})", open.join(", "))
+                }
+            );
+            say(self.opts, &line);
+            self.proved.push(line);
+            self.check_deadline()?;
             if verdicts.iter().all(Verdict::is_certified) {
                 return Ok(Some(Proved {
                     target,
@@ -337,6 +373,21 @@ impl<'a> Ctx<'a, '_> {
                 }
                 best.ok_or_else(|| "not proved: the level search ended without a region".into())
             }
+        }
+    }
+
+    /// Err with what was proved so far once the `--time-limit` deadline has passed.
+    pub(crate) fn check_deadline(&self) -> Result<(), String> {
+        match self.opts.prover.deadline {
+            Some(d) if std::time::Instant::now() > d => Err(format!(
+                "{TIME_LIMIT} reached: nothing certified; what the proofs established so far: {}",
+                if self.proved.is_empty() {
+                    "nothing".to_string()
+                } else {
+                    self.proved.join("; ")
+                }
+            )),
+            _ => Ok(()),
         }
     }
 

@@ -2,6 +2,7 @@
 
 pub mod cases;
 pub mod expr;
+pub mod generate;
 pub mod matpower;
 pub mod network;
 pub mod parse;

@@ -145,6 +145,8 @@ pub struct ProverOptions {
     /// ≥ slack·(upper − lower) (0 = just ≥ 0). A positive slack leaves room for a checker
     /// whose enclosures differ from ours.
     pub slack: f64,
+    /// Stop (Inconclusive, "time limit") once this instant has passed.
+    pub deadline: Option<std::time::Instant>,
 }
 
 impl Default for ProverOptions {
@@ -154,6 +156,7 @@ impl Default for ProverOptions {
             max_depth: 200,
             fail_fast: false,
             slack: 0.0,
+            deadline: None,
         }
     }
 }
@@ -278,6 +281,8 @@ struct Search<'a, 'q> {
     unproved: Vec<(Vec<[f64; 2]>, Interval)>,
     refuted: Option<(Vec<f64>, Interval)>,
     stop: bool,
+    /// The deadline passed.
+    timed_out: bool,
     work: Vec<Interval>,
     out: Vec<Interval>,
 }
@@ -498,7 +503,19 @@ impl Search<'_, '_> {
                 best = Some(j);
             }
         }
-        let too_deep = depth >= self.opts.max_depth || self.leaves >= self.opts.max_leaves;
+        let late = self.leaves.is_multiple_of(256)
+            && self
+                .opts
+                .deadline
+                .is_some_and(|d| std::time::Instant::now() > d);
+        if late {
+            self.timed_out = true;
+            self.stop = true;
+        }
+        let too_deep = late
+            || self.timed_out
+            || depth >= self.opts.max_depth
+            || self.leaves >= self.opts.max_leaves;
         let Some(j) = best.filter(|_| !too_deep) else {
             self.unproved
                 .push((x.iter().map(|i| [i.lo(), i.hi()]).collect(), g));
@@ -587,6 +604,7 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
         unproved: Vec::new(),
         refuted: None,
         stop: false,
+        timed_out: false,
         work: Vec::new(),
         out: Vec::new(),
     };
@@ -596,7 +614,9 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
         return Verdict::Refuted { point, value };
     }
     if !s.unproved.is_empty() {
-        let reason = if s.leaves >= opts.max_leaves {
+        let reason = if s.timed_out {
+            "time limit reached".to_string()
+        } else if s.leaves >= opts.max_leaves {
             format!("leaf limit {} reached", opts.max_leaves)
         } else {
             format!("depth limit {} reached", opts.max_depth)

@@ -234,14 +234,39 @@ fn fmt_matrix(m: &DMatrix<f64>) -> String {
     s
 }
 
-/// `netlyap linearize PROBLEM`.
-pub fn linearize(path: &Path) -> R {
+/// `netlyap linearize PROBLEM [--matrices]`: the verdict first (the spectral abscissa
+/// α(A) = max Re λ of A = ∂ẋ/∂x(0): locally exponentially stable iff α(A) < 0), then, on
+/// request, M, A and the eigenvalues.
+pub fn linearize(path: &Path, matrices: bool) -> R {
     let p = Problem::from_file(path)?;
     let m = network::coupling_jacobian(&p);
     let net = Network::new(&p, &None, &Coupling::True).map_err(CliError::failed)?;
     let a = net.jacobian_at_origin();
     let eig = a.complex_eigenvalues();
+    let abscissa = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+    let slowest = eig
+        .iter()
+        .filter(|z| z.re == abscissa)
+        .map(|z| format!("{:.6}{:+.6}i", z.re, z.im))
+        .next()
+        .unwrap_or_default();
+    let verdict = if abscissa < 0.0 {
+        "locally exponentially stable (every eigenvalue of A has a negative real part; a numerical verdict, not a certificate)"
+    } else if abscissa > 0.0 {
+        "NOT locally stable: A has an eigenvalue with a positive real part (no certificate can exist)"
+    } else {
+        "undecided by the linearisation (an eigenvalue on the imaginary axis)"
+    };
     let mut s = format!(
+        "{}: {} states; spectral abscissa max Re λ(A) = {abscissa:.6} (at λ = {slowest}): {verdict}\n",
+        p.name,
+        a.nrows()
+    );
+    if !matrices {
+        s += "(netlyap linearize --matrices prints M = dc/dy(0), A = dF/dx(0) and every eigenvalue)\n";
+        return emit(None, &s);
+    }
+    s += &format!(
         "coupling Jacobian M = dc/dy(0) ({}x{}):\n",
         m.nrows(),
         m.ncols()
@@ -374,8 +399,14 @@ pub fn simulate(
         output_dt: dt,
         ..SimOptions::default()
     };
-    let traj = simulate::simulate(|_t, x, dx| net.eval(x, dx), &x0, &opts)
-        .map_err(|e| CliError::failed(format!("simulation failed: {e}")))?;
+    // What was computed up to a failure is kept (and said so): a trajectory that leaves the
+    // basin is most interesting up to its blow-up.
+    let (traj, failure) = simulate::simulate_partial(|_t, x, dx| net.eval(x, dx), &x0, &opts);
+    if traj.is_empty() {
+        if let Some(e) = failure {
+            return Err(CliError::failed(format!("simulation failed: {e}")));
+        }
+    }
     match output {
         Some(o) => simulate::write_csv(o, &net.names, &traj)
             .map_err(|e| CliError::failed(format!("cannot write {}: {e}", o.display())))?,
@@ -396,6 +427,21 @@ pub fn simulate(
             &traj,
         )
         .map_err(|e| CliError::failed(format!("cannot plot: {e}")))?;
+    }
+    if let Some(e) = failure {
+        let last = traj.t.last().copied().unwrap_or(0.0);
+        let kept = match (output, plot) {
+            (Some(o), _) => format!("the trajectory up to t = {last} is in {}", o.display()),
+            (None, Some(st)) => format!(
+                "the trajectory up to t = {last} is plotted in {}.svg",
+                st.display()
+            ),
+            (None, None) => format!("the trajectory up to t = {last} was written above"),
+        };
+        return Err(CliError::failed(format!(
+            "simulation stopped early: {e}; {kept} ({} points)",
+            traj.len()
+        )));
     }
     Ok(())
 }
@@ -421,6 +467,8 @@ pub struct CertifyArgs {
     pub epochs: usize,
     /// dnl/dncl: ADMM iterations per scale.
     pub admm_iters: usize,
+    /// Seconds after which the run ends without a certificate (exit code 3).
+    pub time_limit: Option<f64>,
 }
 
 /// The method of a run, with the flags that concern it.
@@ -505,6 +553,37 @@ fn summary(p: &Problem, c: &Certified) -> String {
             sig(vol)
         )
     };
+    // The paper's model with a zero row of M (a coupling without a Jacobian at 0, such as
+    // m·x_i·x_j) certifies the node uncoupled: say so (issue 13).
+    if let Some(l) = &c.cert.linearized {
+        let zero = |r: &Vec<String>| r.iter().all(|v| v.trim_start_matches('-') == "0");
+        let rows: Vec<usize> =
+            l.m.iter()
+                .enumerate()
+                .filter(|(_, r)| zero(r))
+                .map(|(k, _)| k)
+                .collect();
+        if !rows.is_empty() {
+            let inputs: Vec<String> = p
+                .nodes
+                .iter()
+                .flat_map(|n| n.inputs.iter().map(move |&v| (n, v)))
+                .map(|(n, v)| format!("{}.{}", n.name, p.vars[v as usize].name))
+                .collect();
+            let names: Vec<String> = rows
+                .iter()
+                .filter_map(|&k| inputs.get(k).cloned())
+                .collect();
+            if rows.len() == l.m.len() {
+                s += "WARNING: M = 0: the certified (linearised) model has no coupling at all; the claim says nothing about the coupled network\n";
+            } else {
+                s += &format!(
+                    "WARNING: the rows of M for {} are 0: in the certified (linearised) model those inputs are uncoupled\n",
+                    names.join(", ")
+                );
+            }
+        }
+    }
     s += &format!("region: {}", region(c));
     if let Some(w) = &c.warm {
         let name = w
@@ -528,14 +607,34 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
         ))
     })?;
     let method = method_of(&p, a)?;
-    let opts = CertifyOptions {
+    let t0 = std::time::Instant::now();
+    let mut opts = CertifyOptions {
         mode: m,
         seed: a.seed,
         progress: true,
         ..Default::default()
     };
-    let t0 = std::time::Instant::now();
-    let c = crate::certify::run(&p, &*method, &opts).map_err(CliError::failed)?;
+    if let Some(t) = a.time_limit {
+        if !(t.is_finite() && t > 0.0) {
+            return Err(CliError::input(format!(
+                "--time-limit {t}: expected a positive number of seconds"
+            )));
+        }
+        opts.prover.deadline = Some(t0 + std::time::Duration::from_secs_f64(t));
+    }
+    let c = crate::certify::run(&p, &*method, &opts).map_err(|e| {
+        if e.contains(crate::certify::search::TIME_LIMIT) {
+            CliError {
+                code: 3,
+                message: format!(
+                    "{e} (--time-limit {}s; no certificate written)",
+                    a.time_limit.unwrap_or(0.0)
+                ),
+            }
+        } else {
+            CliError::failed(e)
+        }
+    })?;
     let out = match output {
         Some(o) => o.to_path_buf(),
         None => {

@@ -340,7 +340,19 @@ impl Figure for TrajectoryFigure<'_> {
                     .draw_series(LineSeries::new(seg, c.stroke_width(2)))
                     .map_err(draw_err)?;
                 if s == 0 && k < MAX_LEGEND_ENTRIES {
-                    anno.label(name.as_str()).legend(move |(x, y)| {
+                    // The last entry says how many states the legend leaves out (and which).
+                    let label =
+                        if k + 1 == MAX_LEGEND_ENTRIES && self.names.len() > MAX_LEGEND_ENTRIES {
+                            let rest = &self.names[MAX_LEGEND_ENTRIES..];
+                            let mut list = rest[0].clone();
+                            if rest.len() > 1 {
+                                list = format!("{list} … {}", rest[rest.len() - 1]);
+                            }
+                            format!("{name}  (+{} more: {list})", rest.len())
+                        } else {
+                            name.clone()
+                        };
+                    anno.label(label).legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(2))
                     });
                 }
@@ -355,7 +367,8 @@ impl Figure for TrajectoryFigure<'_> {
 
 /// Plots every state component of `traj` against time: `<path_stem>.svg` and
 /// `<path_stem>.png` (800×500), one coloured line per state, axes labelled `t` and `state`,
-/// legend with `names` (the first [`MAX_LEGEND_ENTRIES`]).
+/// legend with `names` (the first [`MAX_LEGEND_ENTRIES`], the last of them naming how many
+/// more there are).
 ///
 /// Non-finite values break the line; very long series are thinned (per-bucket min/max).
 ///
