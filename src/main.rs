@@ -93,6 +93,9 @@ enum Cmd {
         /// so far, exit code 3.
         #[arg(long)]
         time_limit: Option<f64>,
+        /// No progress (neither bars on a terminal nor lines in a log); the summary stays.
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// Benchmark: certify built-in cases in the given modes, replay with the checker, and
     /// write a Markdown table of the measured figures.
@@ -304,6 +307,7 @@ fn main() -> ExitCode {
             epochs,
             admm_iters,
             time_limit,
+            quiet,
         } => cli::certify(
             &problem,
             &cli::CertifyArgs {
@@ -317,6 +321,7 @@ fn main() -> ExitCode {
                 epochs,
                 admm_iters,
                 time_limit,
+                quiet,
             },
             output.as_deref(),
         ),
@@ -344,7 +349,10 @@ fn main() -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("netlyap: {}", e.message);
+            // One `netlyap: ` prefix per line: a file with several errors reports each.
+            for line in e.message.lines() {
+                eprintln!("netlyap: {line}");
+            }
             ExitCode::from(e.code)
         }
     }

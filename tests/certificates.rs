@@ -10,8 +10,14 @@ use crate::common::repo;
 
 fn certificates() -> Vec<(std::path::PathBuf, std::path::PathBuf)> {
     let mut out = Vec::new();
-    for case in ["mg3", "mg4", "ieee123"] {
-        let dir = repo(&format!("certificates/{case}"));
+    // Every case directory (certificates/invalid/ holds the golden invalid ones).
+    let mut cases: Vec<_> = std::fs::read_dir(repo("certificates"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir() && !p.ends_with("invalid"))
+        .collect();
+    cases.sort();
+    for dir in cases {
         let mut certs: Vec<_> = std::fs::read_dir(&dir)
             .unwrap()
             .map(|e| e.unwrap().path())
@@ -29,7 +35,7 @@ fn certificates() -> Vec<(std::path::PathBuf, std::path::PathBuf)> {
 fn every_committed_certificate_is_valid() {
     let certs = certificates();
     assert!(
-        certs.len() >= 4,
+        certs.len() >= 10,
         "expected the committed certificates, found {certs:?}"
     );
     for (problem, cert) in certs {

@@ -70,7 +70,8 @@ fn rep(from: &str, to: &str) -> Vec<u8> {
     GOOD.replacen(from, to, 1).into_bytes()
 }
 
-const FLOAT_P: &str = "netlyap: bad.toml:4:5: parameter J: TOML floats are not exact; write the number as a string, e.g. \"1.2\"";
+const NAN_P: &str = "netlyap: bad.toml:4:5: parameter J: `nan` is not a finite number (numbers are exact, written as strings, e.g. \"1.5\")";
+const INF_P: &str = "netlyap: bad.toml:4:5: parameter J: `inf` is not a finite number (numbers are exact, written as strings, e.g. \"1.5\")";
 const FLOAT_C: &str = "problem.toml:4:5: TOML floats are not exact: write the number as a string";
 
 /// (what, bytes, `netlyap info` exit code and stderr line, checker exit code and first
@@ -171,8 +172,8 @@ fn problem_cases() -> Vec<ProblemCase> {
             2,
             "problem.toml:4:5: number too large to fit in target type",
         ),
-        ("NaN as a TOML float", rep(j, "J = nan"), 2, FLOAT_P, 2, FLOAT_C),
-        ("inf as a TOML float", rep(j, "J = inf"), 2, FLOAT_P, 2, FLOAT_C),
+        ("NaN as a TOML float", rep(j, "J = nan"), 2, NAN_P, 2, FLOAT_C),
+        ("inf as a TOML float", rep(j, "J = inf"), 2, INF_P, 2, FLOAT_C),
         (
             "NaN as a name",
             rep(j, "J = \"nan\""),

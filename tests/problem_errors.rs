@@ -157,6 +157,56 @@ fn cases() -> Vec<(&'static str, String, usize, usize, &'static str)> {
             8,
             "decimal exponent too large",
         ),
+        // Issue 13: every error names the fix when there is one.
+        (
+            "a neighbour's state in a node's dynamics (issue 13, 1)",
+            GOOD.replace("-x2 - p2", "-x2 - p2 + x1"),
+            23,
+            18,
+            "`x1` is a state of node a; a node's dynamics may use only its own variables — write the cross-node part as a [[coupling]] term",
+        ),
+        (
+            "a neighbour's output in a node's dynamics (issue 13, 1)",
+            GOOD.replace("-x2 - p2", "-x2 - p2 + y1"),
+            23,
+            18,
+            "`y1` is an output of node a",
+        ),
+        (
+            "`**` for a power (issue 13, 1)",
+            GOOD.replace("-x2 - p2", "-x2 - p2 + x2**3"),
+            23,
+            21,
+            "`**` is not an operator: write a power as `x^2`",
+        ),
+        (
+            "a float quoted back as the fix (issue 13, 1)",
+            GOOD.replace("g = \"0.5\"", "g = 0.5"),
+            5,
+            5,
+            "parameter g: TOML floats are not exact; write the number as a string, \"0.5\"",
+        ),
+        (
+            "a missing field names its table (issue 13, 1)",
+            GOOD.replace(", output = \"b.y2\"", ""),
+            32,
+            52,
+            "missing field `output` (in an entry of `args` of [[coupling]] \"P_ab\"): every argument names the output it reads",
+        ),
+        (
+            "a missing `feeds` names its coupling term (issue 13, 1)",
+            GOOD.replace("feeds = \"a.p1\"", ""),
+            28,
+            1,
+            "missing field `feeds` (in [[coupling]] \"P_ab\"): a coupling term names the input it feeds",
+        ),
+        (
+            "a misspelt key in an argument names its table (issue 13, 1)",
+            GOOD.replace("output = \"b.y2\"", "outptu = \"b.y2\""),
+            32,
+            66,
+            "unknown field `outptu`, expected one of `name`, `output`, `at` (in an entry of `args` of [[coupling]] \"P_ab\")",
+        ),
         (
             "dynamics for a non-state",
             GOOD.replace(
@@ -199,6 +249,93 @@ fn bad_problem_files_give_one_line_errors_with_exit_code_2() {
             lines[0]
         );
     }
+}
+
+/// Files with several errors: every one is reported, one line each, in file order (issue 13).
+/// (line, column, expected text) of one error.
+type Located = (usize, usize, &'static str);
+
+fn several() -> Vec<(&'static str, String, Vec<Located>)> {
+    vec![
+        (
+            "two float parameters",
+            GOOD.replace("J = \"1.2\"", "J = 1.2")
+                .replace("g = \"0.5\"", "g = 0.5"),
+            vec![
+                (
+                    4,
+                    5,
+                    "parameter J: TOML floats are not exact; write the number as a string, \"1.2\"",
+                ),
+                (
+                    5,
+                    5,
+                    "parameter g: TOML floats are not exact; write the number as a string, \"0.5\"",
+                ),
+            ],
+        ),
+        (
+            "a neighbour's state in both nodes' dynamics",
+            GOOD.replace("-x2 - p2", "-x2 - p2 + x1")
+                .replace("(-x1 - p1) / J", "(-x1 - p1 + x2) / J"),
+            vec![
+                (
+                    12,
+                    19,
+                    "unknown name `x2` in node a dynamics of x1: `x2` is a state of node b",
+                ),
+                (
+                    23,
+                    18,
+                    "unknown name `x1` in node b dynamics of x2: `x1` is a state of node a",
+                ),
+            ],
+        ),
+    ]
+}
+
+#[test]
+fn a_file_with_several_errors_reports_them_all() {
+    let dir = tempfile::tempdir().unwrap();
+    for (what, text, want) in several() {
+        assert_ne!(text, GOOD, "{what}: the edit did not apply");
+        std::fs::write(dir.path().join("bad.toml"), &text).unwrap();
+        let (code, out, err) = netlyap(&["info", "bad.toml"], dir.path());
+        assert_eq!(code, 2, "{what}: exit code (stderr: {err})");
+        assert!(out.is_empty(), "{what}: nothing on stdout, got {out}");
+        let lines: Vec<&str> = err.lines().collect();
+        assert_eq!(
+            lines.len(),
+            want.len(),
+            "{what}: one line per error, got {err:?}"
+        );
+        for (got, (line, col, msg)) in lines.iter().zip(&want) {
+            let prefix = format!("netlyap: bad.toml:{line}:{col}: ");
+            assert!(
+                got.starts_with(&prefix),
+                "{what}: expected prefix {prefix:?}, got {got:?}"
+            );
+            assert!(got.contains(msg), "{what}: expected {msg:?} in {got:?}");
+        }
+    }
+}
+
+#[test]
+fn at_is_optional_and_defaults_to_zero() {
+    // Issue 13: `at` may be left out when the set point is 0; the file is the same problem
+    // as with `at = "0"` written out (the derived set points agree).
+    let dir = tempfile::tempdir().unwrap();
+    let without = GOOD.replace(", at = \"0\"", "");
+    assert_ne!(without, GOOD);
+    let mut outs = Vec::new();
+    for (name, text) in [("with.toml", GOOD.to_string()), ("without.toml", without)] {
+        std::fs::write(dir.path().join(name), text).unwrap();
+        let (code, out, err) = netlyap(&["info", name], dir.path());
+        assert_eq!(code, 0, "{name}: {err}");
+        // Drop the header line (its hash differs with the file's bytes).
+        outs.push(out.lines().skip(1).collect::<Vec<_>>().join("\n"));
+    }
+    assert_eq!(outs[0], outs[1]);
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! The one integration-test binary of netlyap. Each module is one topic:
 //!
 //! - `problem_errors`: bad problem files give a one-line `FILE:LINE:COL` error and exit 2 (issue 2).
+//! - `cli`: progress lines in a log, `--time-limit`, simulate's partial CSV, linearize's verdict, the
+//!   zero-coupling warning (issue 13).
 //! - `cases`: the committed case-study problem files, their generators and derived set points (issue 2).
 //! - `network`: linearisation against finite differences, simulation of case I (issue 2).
 //! - `certificates`: every committed certificate is VALID in the independent checker (issue 3).
@@ -13,11 +15,13 @@
 //! - `fuzz_corpus`: replays the committed fuzz corpus on stable (issue 5).
 //! - `neural`: the DNL/DNCL pipeline end to end on case I, small budget (issue 4).
 //! - `regions`: points sampled in every committed certified region converge (issue 11).
+//! - `tutorial`: docs/tutorial.md's commands print what the page says (issue 13).
 
 mod adversarial;
 mod agreement;
 mod cases;
 mod certificates;
+mod cli;
 mod common;
 mod fuzz_corpus;
 mod malformed;
@@ -31,3 +35,4 @@ mod oracle;
 mod problem_errors;
 mod prover;
 mod regions;
+mod tutorial;

@@ -65,11 +65,18 @@ pub struct Tried {
     pub grow: f64,
     /// Whether (C2) proved.
     pub proved: bool,
+    /// A level step that proved but whose certified region was not larger than the best so
+    /// far (so the search kept the best one).
+    pub not_larger: bool,
 }
 
 impl fmt::Display for Tried {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mark = if self.proved { "✓" } else { "✗" };
+        let mark = match (self.proved, self.not_larger) {
+            (false, _) => "✗",
+            (true, false) => "✓",
+            (true, true) => "✓ (not larger)",
+        };
         if self.grow > 0.0 {
             write!(f, "level ×{:.3} {mark}", self.grow)
         } else {
@@ -117,10 +124,23 @@ impl<'a> Ctx<'a, '_> {
             scale: s.to_f64().unwrap_or(0.0),
             grow,
             proved: matches!(r, Ok(Some(_))),
+            not_larger: false,
         };
-        say(self.opts, &format!("{} region {t}", self.method.name()));
+        // A level step is reported once the search has compared its region with the best.
+        if grow == 0.0 {
+            say(self.opts, &format!("{} region {t}", self.method.name()));
+        }
         self.report.tried.push(t);
         r
+    }
+
+    /// Marks the last level step as proved but not larger (if so) and reports it.
+    fn settle_level_step(&mut self, not_larger: bool) {
+        if let Some(t) = self.report.tried.last_mut() {
+            t.not_larger = t.proved && not_larger;
+            let line = format!("{} region {t}", self.method.name());
+            say(self.opts, &line);
+        }
     }
 
     fn attempt_inner(
@@ -175,12 +195,18 @@ impl<'a> Ctx<'a, '_> {
                 .filter(|(_, v)| !v.is_certified())
                 .map(|(q, _)| q.label.as_str())
                 .collect();
+            let stopped = matches!(opts.prover.deadline, Some(d) if Instant::now() > d);
             let line = format!(
                 "{label}: (C2) proved for {}/{} pieces{}",
                 qs.len() - open.len(),
                 qs.len(),
                 if open.is_empty() {
                     String::new()
+                } else if stopped {
+                    format!(
+                        " when the time limit stopped the round (open: {})",
+                        open.join(", ")
+                    )
                 } else {
                     format!(" (not: {})", open.join(", "))
                 }
@@ -349,8 +375,10 @@ impl<'a> Ctx<'a, '_> {
                             r.as_ref().map(|p| (p.log_volume(), p.level.to_f64()))
                         );
                     }
+                    let larger = matches!(&r, Some(p) if p.log_volume() > best_vol + 1e-6);
+                    self.settle_level_step(!larger);
                     match r {
-                        Some(p) if p.log_volume() > best_vol + 1e-6 => {
+                        Some(p) if larger => {
                             best_vol = p.log_volume();
                             reference = Reference::of(&p.exact.storage, &p.level);
                             best = Some(p);

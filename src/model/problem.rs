@@ -1119,12 +1119,7 @@ fn value_expr(
             Ast::Num(BigRational::from_integer((*n).into())),
             v.span().start,
         )),
-        toml::Value::Float(_) => Err(ctx.err(
-            v,
-            format!(
-                "{what}: TOML floats are not exact; write the number as a string, e.g. \"1.2\""
-            ),
-        )),
+        toml::Value::Float(_) => Err(float_error(ctx, v, what)),
         other => Err(ctx.err(
             v,
             format!(
@@ -1132,6 +1127,21 @@ fn value_expr(
                 other.type_str()
             ),
         )),
+    }
+}
+
+/// A TOML float where an exact number belongs; the fix quotes the number as written.
+fn float_error(ctx: &Ctx, v: &Spanned<toml::Value>, what: &str) -> ProblemError {
+    let written = ctx.text.get(v.span()).unwrap_or("").trim();
+    match v.get_ref() {
+        toml::Value::Float(f) if f.is_finite() && !written.is_empty() => ctx.err(
+            v,
+            format!("{what}: TOML floats are not exact; write the number as a string, \"{written}\""),
+        ),
+        _ => ctx.err(
+            v,
+            format!("{what}: `{written}` is not a finite number (numbers are exact, written as strings, e.g. \"1.5\")"),
+        ),
     }
 }
 
@@ -1160,12 +1170,7 @@ fn exact_number(
                 .map_err(|_| ctx.err_at(base, format!("{what}: expected an exact rational number")))
         }
         toml::Value::Integer(n) => Ok(BigRational::from_integer((*n).into())),
-        toml::Value::Float(_) => Err(ctx.err(
-            v,
-            format!(
-                "{what}: TOML floats are not exact; write the number as a string, e.g. \"1.5\""
-            ),
-        )),
+        toml::Value::Float(_) => Err(float_error(ctx, v, what)),
         other => Err(ctx.err(
             v,
             format!(

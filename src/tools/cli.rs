@@ -469,6 +469,8 @@ pub struct CertifyArgs {
     pub admm_iters: usize,
     /// Seconds after which the run ends without a certificate (exit code 3).
     pub time_limit: Option<f64>,
+    /// No progress bars or lines.
+    pub quiet: bool,
 }
 
 /// The method of a run, with the flags that concern it.
@@ -611,7 +613,7 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     let mut opts = CertifyOptions {
         mode: m,
         seed: a.seed,
-        progress: true,
+        progress: !a.quiet,
         ..Default::default()
     };
     if let Some(t) = a.time_limit {
