@@ -109,6 +109,13 @@ enum Cmd {
         /// Methods (comma-separated): quadratic, dnl, dncl.
         #[arg(long, value_delimiter = ',', default_value = "quadratic")]
         methods: Vec<String>,
+        /// Estimate each closed loop's basin from this many uniform samples of the domain
+        /// (simulation, as `netlyap basin`) and report each region's share of it (0: skip).
+        #[arg(long, default_value_t = 0)]
+        basin: usize,
+        /// End each run after this many seconds (reported as not proved).
+        #[arg(long)]
+        time_limit: Option<f64>,
         /// Output file (default: stdout).
         #[arg(short, long)]
         output: Option<PathBuf>,
@@ -292,8 +299,17 @@ fn main() -> ExitCode {
             cases,
             modes,
             methods,
+            basin,
+            time_limit,
             output,
-        } => netlyap::tools::bench::bench(&cases, &modes, &methods, output.as_deref()),
+        } => netlyap::tools::bench::bench(
+            &cases,
+            &modes,
+            &methods,
+            basin,
+            time_limit,
+            output.as_deref(),
+        ),
         Cmd::Certify {
             problem,
             method,

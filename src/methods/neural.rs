@@ -326,6 +326,9 @@ impl Method for Neural {
         let zsum: f64 = z0.iter().map(|z| z.norm()).sum();
         let first = std::sync::Mutex::new(None);
         let phi = learn::congruence_phi(target.maps.clone());
+        // ‖W2‖_F per node before any training: whether the network part earned its place
+        // is read off against the final ones (issue 11).
+        let w2_init: Vec<f64> = learners.iter().map(|l| l.storage.w2.norm()).collect();
         let res = learn::admm(&mut learners, &z0, &phi, &aopts, &|k, r| {
             pb.set_position(k as u64);
             pb.set_message(format!("ADMM at {sf:.4}, residual {r:.1e}"));
@@ -367,6 +370,7 @@ impl Method for Neural {
             residual: res.residuals.last().copied().unwrap_or(0.0),
             converged: res.converged,
             round: 0,
+            w2_init,
         }))
     }
 }
@@ -385,6 +389,8 @@ struct NeuralSession {
     converged: bool,
     /// Counterexample rounds so far.
     round: usize,
+    /// ‖W2‖_F per node at initialisation.
+    w2_init: Vec<f64>,
 }
 
 impl Session for NeuralSession {
@@ -460,6 +466,21 @@ impl Session for NeuralSession {
         let mut m = serde_json::Map::new();
         m.insert("admm_residual".into(), self.residual.into());
         m.insert("admm_converged".into(), self.converged.into());
+        let w2: Vec<String> = self
+            .w2_init
+            .iter()
+            .zip(&self.learners)
+            .map(|(a, l)| format!("{a:.3}→{:.3}", l.storage.w2.norm()))
+            .collect();
+        m.insert("w2_norm_init_to_final".into(), w2.join(" ").into());
+        if self.kind == Kind::Dncl {
+            let k: Vec<String> = self
+                .learners
+                .iter()
+                .map(|l| format!("{:.3}", l.gain.as_ref().map_or(0.0, |g| g.norm())))
+                .collect();
+            m.insert("gain_norms".into(), k.join(" ").into());
+        }
         m
     }
 }

@@ -84,6 +84,11 @@ pub struct RegionF64 {
 }
 
 impl RegionF64 {
+    /// The secondary gains of the closed loop the region is about (`None`: all zero).
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
     /// The region and gains of `cert` (about `problem`).
     pub fn of(problem: &Problem, cert: &Certificate) -> Result<RegionF64, String> {
         if cert.nodes.len() != problem.nodes.len() {

@@ -4,17 +4,20 @@
 
 use std::path::Path;
 
-use crate::certify::measure::volume_fraction;
+use crate::certify::measure::domain_share;
 use crate::certify::output::self_check;
 use crate::certify::{Certified, CertifyOptions, Mode};
 use crate::methods::MethodArgs;
 use crate::model::cases;
+use crate::model::network::Gains;
 use crate::model::problem::Problem;
+use crate::tools::basin::{basin, BasinOptions, RegionF64};
 use crate::tools::cli::{emit, sig, CliError};
 
 /// What one bench run measured: the result, total and checker seconds, certificate bytes,
-/// the region's volume fraction.
-type BenchOk = (Certified, f64, f64, usize, f64);
+/// the region's share of the domain, and the share of the domain that converges in
+/// simulation (its basin estimate; NaN without `--basin`).
+type BenchOk = (Certified, f64, f64, usize, f64, f64);
 
 /// One row of `netlyap bench`.
 struct BenchRow {
@@ -24,14 +27,22 @@ struct BenchRow {
     outcome: Result<BenchOk, String>,
 }
 
-/// `netlyap bench --cases … --modes … --methods …`.
+/// `netlyap bench --cases … --modes … --methods … [--basin N] [--time-limit S]` (each run
+/// ends after S seconds, reported as not proved with what was proved so far): with `basin_samples` > 0,
+/// the basin of each closed loop (K = 0, or a certificate's gains) is estimated from that
+/// many uniform samples of the domain (`netlyap basin`'s estimate), and each region's share
+/// of it is reported.
 pub fn bench(
     case_names: &[String],
     modes: &[String],
     methods: &[String],
+    basin_samples: usize,
+    time_limit: Option<f64>,
     output: Option<&Path>,
 ) -> Result<(), CliError> {
     let mut rows = Vec::new();
+    // Basin estimates by (case, gains): each closed loop is simulated once.
+    let mut basins: Vec<(String, Gains, f64)> = Vec::new();
     for case in case_names {
         let text = cases::builtin(case)
             .ok_or_else(|| CliError::input(format!("unknown case `{case}`")))?;
@@ -43,19 +54,44 @@ pub fn bench(
                 let method = crate::methods::by_name(name, &MethodArgs::default(), p.n_outputs())
                     .ok_or_else(|| CliError::input(format!("unknown method `{name}`")))?;
                 eprintln!("bench: {case} {m} {name} ...");
-                let opts = CertifyOptions {
+                let t0 = std::time::Instant::now();
+                let mut opts = CertifyOptions {
                     mode,
                     progress: true,
                     ..Default::default()
                 };
-                let t0 = std::time::Instant::now();
+                opts.prover.deadline =
+                    time_limit.map(|t| t0 + std::time::Duration::from_secs_f64(t.max(0.0)));
                 let outcome = crate::certify::run(&p, &*method, &opts).and_then(|c| {
                     let total = t0.elapsed().as_secs_f64();
                     let tc = self_check(case, text.as_bytes(), &c.cert)
                         .map_err(|e| format!("checker: {e}"))?;
                     let bytes = c.cert.to_json().len();
-                    let vol = volume_fraction(&p, &c.cert, 200_000)?;
-                    Ok((c, total, tc, bytes, vol))
+                    let vol = domain_share(&p, &c.cert)?;
+                    let mut basin_share = f64::NAN;
+                    if basin_samples > 0 {
+                        let region = RegionF64::of(&p, &c.cert)?;
+                        let known = basins
+                            .iter()
+                            .find(|(k, g, _)| k == case && g == region.gains());
+                        basin_share = match known {
+                            Some((_, _, b)) => *b,
+                            None => {
+                                eprintln!(
+                                    "bench: {case}: basin estimate ({basin_samples} samples) ..."
+                                );
+                                let o = BasinOptions {
+                                    samples: basin_samples,
+                                    inside: 0,
+                                    seed: 1,
+                                };
+                                let b = basin(&p, region.gains(), &o, &[&region])?.share.0;
+                                basins.push((case.clone(), region.gains().clone(), b));
+                                b
+                            }
+                        };
+                    }
+                    Ok((c, total, tc, bytes, vol, basin_share))
                 });
                 rows.push(BenchRow {
                     case: case.clone(),
@@ -67,18 +103,23 @@ pub fn bench(
         }
     }
     let mut s = String::from(
-        "| case | mode | method | scale s | c | ε | inner ball | volume | leaves (c2/c3/c4/c6) | ADMM it. | synthesis s | proofs s | total s | checker s | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| case | mode | method | scale s | c | ε | inner ball | share of D | ln share | basin share of D | share of basin | leaves (c2/c3/c4/c6) | ADMM it. | synthesis s | proofs s | total s | checker s | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         match &r.outcome {
-            Ok((c, total, tc, bytes, vol)) => {
+            Ok((c, total, tc, bytes, vol, b)) => {
+                let (bs, of_basin) = if b.is_nan() {
+                    ("–".to_string(), "–".to_string())
+                } else {
+                    (format!("{b:.4}"), sig(vol / b.max(1e-300)))
+                };
                 let rep = &c.report;
                 let admm = rep
                     .design
                     .get("admm_iterations")
                     .map_or("–".to_string(), |v| v.to_string());
                 s += &format!(
-                    "| {} | {} | {} | {:.4} | {} | {:.2e} | {} | {} | {}/{}/{}/{} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
+                    "| {} | {} | {} | {:.4} | {} | {:.2e} | {} | {} | {:.2} | {} | {} | {}/{}/{}/{} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
                     r.case,
                     r.mode,
                     r.method,
@@ -87,6 +128,9 @@ pub fn bench(
                     rep.epsilon,
                     sig(rep.inner_ball),
                     sig(*vol),
+                    vol.ln(),
+                    bs,
+                    of_basin,
                     rep.leaves.0,
                     rep.leaves.1,
                     rep.leaves.2,
@@ -99,9 +143,18 @@ pub fn bench(
                     bytes / 1000
                 )
             }
+            Err(e) if e.starts_with(crate::certify::search::TIME_LIMIT) => {
+                s += &format!(
+                    "| {} | {} | {} | not proved: time limit of {}s reached |||||||||||||||\n",
+                    r.case,
+                    r.mode,
+                    r.method,
+                    time_limit.unwrap_or(0.0)
+                )
+            }
             Err(e) => {
                 s += &format!(
-                    "| {} | {} | {} | not proved: {} ||||||||||||\n",
+                    "| {} | {} | {} | not proved: {} |||||||||||||||\n",
                     r.case,
                     r.mode,
                     r.method,
