@@ -158,7 +158,9 @@ pub fn bench(
                     r.case,
                     r.mode,
                     r.method,
-                    e.replace('|', "/")
+                    e.strip_prefix("not proved: ")
+                        .unwrap_or(e)
+                        .replace('|', "/")
                 )
             }
         }
