@@ -129,7 +129,8 @@ fn wbox(b: &QBox) -> WireBox {
 /// ([`level_candidates`]) and, for a target set E, at most the largest level whose set
 /// {x ∈ ΠX_i : Σ_i V_i ≤ c} stays inside E (estimated on E's boundary along 4096 random
 /// directions and the axes, shaved by 10%, so that leaves straddling the boundary of the
-/// region still lie where the samples are): the samples lie in E.
+/// region still lie where the samples are; for neural storage only in the directions where
+/// E's boundary comes before the box's): the samples lie in E.
 pub(crate) fn level_target(t: &Target, ex: &Exact) -> Result<BigRational, String> {
     let face = level_candidates(t, ex)?[0].clone();
     let Some(e) = &t.within else {
@@ -160,6 +161,10 @@ pub(crate) fn level_target(t: &Target, ex: &Exact) -> Result<BigRational, String
             .collect();
         dirs.push(d);
     }
+    let neural = ex
+        .storage
+        .iter()
+        .any(|s| matches!(s, Storage::Neural { .. }));
     let mut cmin = f64::INFINITY;
     for d in &dirs {
         // The boundary of E ∩ ΠX_i along d.
@@ -191,6 +196,12 @@ pub(crate) fn level_target(t: &Target, ex: &Exact) -> Result<BigRational, String
         if !tt.is_finite() {
             continue;
         }
+        // Shaved by 10% where E's boundary comes first. Neural storage, where the box's
+        // does: the samples reach the box there and the sampled face candidate (already
+        // shaved by 3%) is the bound. (Measured: the same rule for quadratic storage makes
+        // the quadratic level search on case I end lower, 0.38 of the domain against 0.44,
+        // so quadratic storage keeps the 10% everywhere.)
+        let shave = if te < tb || !neural { 0.9 } else { 1.0 };
         let mut v = 0.0;
         let mut off = 0;
         for (i, node) in problem.nodes.iter().enumerate() {
@@ -201,9 +212,9 @@ pub(crate) fn level_target(t: &Target, ex: &Exact) -> Result<BigRational, String
             v += vf[i].eval(&xi);
             off += node.states.len();
         }
-        cmin = cmin.min(v);
+        cmin = cmin.min(shave * v);
     }
-    let fit = dyadic_down(0.9 * cmin, 24);
+    let fit = dyadic_down(cmin, 24);
     Ok(if fit.is_positive() && fit < face {
         fit
     } else {

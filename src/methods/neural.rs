@@ -41,7 +41,7 @@ use crate::certify::target::Target;
 use crate::certify::{Certified, Mode};
 use crate::model::expr::Tape;
 use crate::sound::exact::parse_rational;
-use crate::sound::query::Field;
+use crate::sound::query::{box_f64, node_box, Field};
 use crate::sound::storage::qmat_f64;
 
 /// The network-LMI margin ε of the Z-update and the fits (the certificate carries ε/2).
@@ -179,6 +179,30 @@ fn node_supplies(t: &Target, q: &[Vec<DMatrix<f64>>]) -> Vec<DMatrix<f64>> {
 /// One matrix per node.
 type PerNode = Vec<DMatrix<f64>>;
 
+/// Replace the storage matrices P_i by the shape of the largest ellipsoid in the boxes
+/// X_i = s·D_i (the inscribed one: P_i ∝ diag(1/h_j²), h_j the half-widths), scaled to the
+/// same total trace Σ_i tr P_i.
+fn domain_shaped(
+    problem: &crate::model::problem::Problem,
+    scale: &num_rational::BigRational,
+    p: &mut PerNode,
+) {
+    let shapes: PerNode = (0..p.len())
+        .map(|i| {
+            let bx = box_f64(&node_box(problem, i, scale));
+            DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+                bx.len(),
+                bx.iter().map(|[l, h]| 4.0 / ((h - l) * (h - l))),
+            ))
+        })
+        .collect();
+    let f =
+        p.iter().map(|m| m.trace()).sum::<f64>() / shapes.iter().map(|m| m.trace()).sum::<f64>();
+    for (pi, q) in p.iter_mut().zip(shapes) {
+        *pi = q * f;
+    }
+}
+
 /// The warm start's P_i and R_i per node.
 fn warm_matrices(warm: &Certified) -> Result<(PerNode, PerNode), String> {
     let mut p = Vec::new();
@@ -258,7 +282,16 @@ impl Method for Neural {
                 (d.p, z, (d.mu / 2.0).max(MU))
             }
             _ => {
-                let (p, r) = warm_matrices(warm)?;
+                let (mut p, r) = warm_matrices(warm)?;
+                if target.within.is_some() {
+                    // In the level search the boxes are the whole domain and the region is
+                    // bounded by (C3) on the box faces; the warm start's P (designed for a
+                    // smaller box) would keep its shape at every target. The quadratic part
+                    // takes the shape of the largest ellipsoid in the domain instead (the
+                    // inscribed one, P ∝ diag(1/h_j²)), at the warm start's total trace; the
+                    // training and the gains must make the rest dissipative.
+                    domain_shaped(problem, &target.scale, &mut p);
+                }
                 (p, r, MU_FALLBACK)
             }
         };
