@@ -8,7 +8,8 @@
 //! network):
 //! - **Warm start**: the quadratic method's certificate gives the first box scale and, per
 //!   node, P_i (the quadratic part of V_i, kept fixed so that (C1)'s α stays) and R_i (the
-//!   ADMM's Z⁰) where the target's own quadratic design has no positive margin.
+//!   ADMM's Z⁰) where the target's own quadratic design has no positive margin; in the level
+//!   search P_i then takes the shape of the domain's inscribed ellipsoid (same total trace).
 //! - **Search**: from the warm start's scale upwards ([`SearchPlan::Growing`]).
 //! - **Per target** ([`Method::begin`]): the quadratic design of the target (P_i, Z⁰ and the
 //!   margin μ), the learners on the target's samples (2000 per piece by default, the
