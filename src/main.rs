@@ -114,7 +114,7 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         basin: usize,
         /// End each run after this many seconds (reported as not proved).
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         time_limit: Option<f64>,
         /// Output file (default: stdout).
         #[arg(short, long)]

@@ -157,6 +157,18 @@ fn time_limit_ends_with_a_report_exit_code_3_and_no_certificate() {
     // A bad limit is bad input.
     let (code, _, err) = netlyap(&["certify", "p.toml", "--time-limit", "-1"], dir.path());
     assert_eq!(code, 2, "{err}");
+    // bench reads the limit the same way (NaN and ∞ used to panic there).
+    for bad in ["NaN", "inf", "-1"] {
+        let (code, _, err) = netlyap(
+            &["bench", "--cases", "mg3", "--time-limit", bad],
+            dir.path(),
+        );
+        assert_eq!(code, 2, "bench --time-limit {bad}: {err}");
+        assert!(
+            err.contains("expected a positive number of seconds"),
+            "bench --time-limit {bad}: {err}"
+        );
+    }
 }
 
 #[test]

@@ -13,12 +13,10 @@ use crate::sound::storage::{Storage, StorageF64};
 
 /// The fraction of the problem's whole domain ΠD_i inside a certificate's set
 /// Ω_c = {x ∈ ΠX_i : Σ V_i(x_i) ≤ c}, by Monte Carlo in f64 with a fixed seed (for
-/// comparing regions; not part of any claim).
-pub fn volume_fraction(
-    problem: &Problem,
-    cert: &Certificate,
-    samples: usize,
-) -> Result<f64, String> {
+/// comparing regions; not part of any claim). Uniform samples of the domain cannot see a
+/// tiny region: the tools use [`domain_share`]; this is its independent check in the tests.
+#[cfg(test)]
+fn volume_fraction(problem: &Problem, cert: &Certificate, samples: usize) -> Result<f64, String> {
     let scale = parse_rational(&cert.scale).map_err(|e| e.to_string())?;
     let level = parse_rational(&cert.level)
         .map_err(|e| e.to_string())?
@@ -60,7 +58,7 @@ pub fn volume_fraction(
 }
 
 /// vol(Ω_c)/vol(ΠD_i) of a certificate, from [`log_volume`] (so that tiny regions are
-/// measured too, unlike [`volume_fraction`]'s uniform samples of the domain).
+/// measured too, unlike uniform samples of the domain).
 pub fn domain_share(problem: &Problem, cert: &Certificate) -> Result<f64, String> {
     let storage = cert
         .nodes
@@ -194,5 +192,25 @@ mod tests {
         assert!((v - 0.125).abs() < 0.01, "{v}");
         cert.level = "0".into();
         assert_eq!(volume_fraction(&p, &cert, 1000).unwrap(), 0.0);
+    }
+
+    #[test]
+    fn domain_share_agrees_with_uniform_sampling_of_the_domain() {
+        // Two independent Monte Carlo estimates of one committed region's share of D: in
+        // an ellipsoid containing Ω_c (domain_share) and uniform in D (volume_fraction).
+        let p = Problem::from_str(&crate::model::cases::builtin("mg3").unwrap(), "mg3").unwrap();
+        for name in ["quadratic", "dnl", "quadratic-bounded"] {
+            let text = std::fs::read_to_string(format!(
+                "{}/certificates/mg3/{name}.cert.json",
+                env!("CARGO_MANIFEST_DIR")
+            ))
+            .unwrap();
+            let cert: Certificate = serde_json::from_str(&text).unwrap();
+            let a = domain_share(&p, &cert).unwrap();
+            let b = volume_fraction(&p, &cert, 40_000).unwrap();
+            // 40 000 uniform samples: σ ≤ 0.0025; domain_share's own error is relative.
+            assert!((a - b).abs() < 0.015 + 0.05 * b, "{name}: {a} against {b}");
+            assert!(a > 0.0, "{name}");
+        }
     }
 }

@@ -12,7 +12,7 @@ use crate::model::cases;
 use crate::model::network::Gains;
 use crate::model::problem::Problem;
 use crate::tools::basin::{basin, BasinOptions, RegionF64};
-use crate::tools::cli::{emit, sig, CliError};
+use crate::tools::cli::{deadline_after, emit, sig, CliError};
 
 /// What one bench run measured: the result, total and checker seconds, certificate bytes,
 /// the region's share of the domain, and the share of the domain that converges in
@@ -25,6 +25,8 @@ struct BenchRow {
     mode: &'static str,
     method: String,
     outcome: Result<BenchOk, String>,
+    /// Wall seconds of the run, proved or not.
+    secs: f64,
 }
 
 /// `netlyap bench --cases … --modes … --methods … [--basin N] [--time-limit S]` (each run
@@ -60,8 +62,7 @@ pub fn bench(
                     progress: true,
                     ..Default::default()
                 };
-                opts.prover.deadline =
-                    time_limit.map(|t| t0 + std::time::Duration::from_secs_f64(t.max(0.0)));
+                opts.prover.deadline = deadline_after(t0, time_limit)?;
                 let outcome = crate::certify::run(&p, &*method, &opts).and_then(|c| {
                     let total = t0.elapsed().as_secs_f64();
                     let tc = self_check(case, text.as_bytes(), &c.cert)
@@ -98,6 +99,7 @@ pub fn bench(
                     mode: mode.name(),
                     method: name.clone(),
                     outcome,
+                    secs: t0.elapsed().as_secs_f64(),
                 });
             }
         }
@@ -145,22 +147,24 @@ pub fn bench(
             }
             Err(e) if e.starts_with(crate::certify::search::TIME_LIMIT) => {
                 s += &format!(
-                    "| {} | {} | {} | not proved: time limit of {}s reached |||||||||||||||\n",
-                    r.case,
-                    r.mode,
-                    r.method,
-                    time_limit.unwrap_or(0.0)
-                )
+                "| {} | {} | {} | not proved: time limit of {}s reached |||||||||||| {:.2} |||\n",
+                r.case,
+                r.mode,
+                r.method,
+                time_limit.unwrap_or(0.0),
+                r.secs
+            )
             }
             Err(e) => {
                 s += &format!(
-                    "| {} | {} | {} | not proved: {} |||||||||||||||\n",
+                    "| {} | {} | {} | not proved: {} |||||||||||| {:.2} |||\n",
                     r.case,
                     r.mode,
                     r.method,
                     e.strip_prefix("not proved: ")
                         .unwrap_or(e)
-                        .replace('|', "/")
+                        .replace('|', "/"),
+                    r.secs
                 )
             }
         }

@@ -51,6 +51,24 @@ impl From<crate::model::problem::ProblemError> for CliError {
 
 type R = Result<(), CliError>;
 
+/// The deadline `--time-limit SECONDS` sets for a run started at `t0` (`None`: no limit);
+/// a limit that is not a positive finite number of seconds is an input error.
+pub fn deadline_after(
+    t0: std::time::Instant,
+    limit: Option<f64>,
+) -> Result<Option<std::time::Instant>, CliError> {
+    match limit {
+        None => Ok(None),
+        // A limit too far away to represent is no limit.
+        Some(t) if t.is_finite() && t > 0.0 => Ok(std::time::Duration::try_from_secs_f64(t)
+            .ok()
+            .and_then(|d| t0.checked_add(d))),
+        Some(t) => Err(CliError::input(format!(
+            "--time-limit {t}: expected a positive number of seconds"
+        ))),
+    }
+}
+
 /// Write `text` to `output` atomically, or to stdout.
 pub fn emit(output: Option<&Path>, text: &str) -> R {
     match output {
@@ -616,14 +634,7 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
         progress: !a.quiet,
         ..Default::default()
     };
-    if let Some(t) = a.time_limit {
-        if !(t.is_finite() && t > 0.0) {
-            return Err(CliError::input(format!(
-                "--time-limit {t}: expected a positive number of seconds"
-            )));
-        }
-        opts.prover.deadline = Some(t0 + std::time::Duration::from_secs_f64(t));
-    }
+    opts.prover.deadline = deadline_after(t0, a.time_limit)?;
     let c = crate::certify::run(&p, &*method, &opts).map_err(|e| {
         if e.contains(crate::certify::search::TIME_LIMIT) {
             CliError {
