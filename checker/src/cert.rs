@@ -163,6 +163,23 @@ pub struct Cert {
     pub order: Vec<u64>,
     /// lmi.pivots.
     pub pivots: Vec<Q>,
+    /// A central certificate's own parts (then `nodes`, `order`, `pivots` are empty, s = 1).
+    pub central: Option<Central>,
+}
+
+/// The parts of a central certificate (`"kind": "central"`) beyond the shared header.
+#[derive(Debug)]
+pub struct Central {
+    /// V(x) = xᵀPx over the stacked state x (quadratic).
+    pub storage: Storage,
+    /// α.
+    pub alpha: Q,
+    /// K, n_v × n.
+    pub gain: Mat,
+    /// (Z2): box and tree.
+    pub decrease: Proof,
+    /// The basis B of its `TB`/`HB` leaves.
+    pub basis: Option<Mat>,
 }
 
 fn num(s: WNum, at: &str) -> Result<Q, String> {
@@ -217,23 +234,71 @@ fn proof(b: WBox, tree: WTree, at: &str, v1: bool) -> Result<Proof, String> {
     Ok(Proof { bx: qbox(b, &format!("{at}.box"))?, tree: tree.toks })
 }
 
+/// The checks of the top level both kinds share: `format_version` (2 for a central
+/// certificate), `problem.sha256`'s form, and `mode` (not `bounded` for a central one).
+fn header(version: u64, sha: &str, mode: &str, central: bool) -> Result<Mode, String> {
+    if !matches!(version, 1 | 2) || (central && version != 2) {
+        let want = if central { "2 (a central certificate)" } else { "1 or 2" };
+        return Err(format!("format_version: expected {want}, got {version}"));
+    }
+    if sha.len() != 64 || !sha.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
+        return Err("problem.sha256: expected 64 lowercase hex digits".into());
+    }
+    match (mode, central) {
+        ("exact", _) => Ok(Mode::Exact),
+        ("linearized", _) => Ok(Mode::Linearized),
+        ("bounded", false) => Ok(Mode::Bounded),
+        (m, false) => Err(format!("mode: unknown mode {m:?} (expected exact, linearized or bounded)")),
+        (m, true) => Err(format!("mode: {m:?} is not a mode of central certificates (expected exact or linearized)")),
+    }
+}
+
+/// Wire → domain, either kind.
+pub fn interp(w: WDoc) -> Result<Cert, String> {
+    match w {
+        WDoc::Compositional(w) => interp_cert(w),
+        WDoc::Central(w) => interp_central(w),
+    }
+}
+
+/// A central certificate, wire → domain (a [`Cert`] with `central` set). Errors name the
+/// JSON field.
+pub fn interp_central(w: WCentral) -> Result<Cert, String> {
+    let mode = header(w.format_version, &w.problem.sha256, &w.mode, true)?;
+    let (s, d) = (w.storage.0, w.decrease.0);
+    match (s.kind.as_str(), &s.w1, &s.w2) {
+        ("quadratic", None, None) => {}
+        ("quadratic" | "neural", _, _) => return Err("storage: a central certificate's storage is quadratic, with only P".into()),
+        (k, _, _) => return Err(format!("storage.type: unknown type {k:?}")),
+    }
+    let central = Central {
+        storage: Storage::Quadratic { p: mat(s.p, "storage.P")? },
+        alpha: num(w.alpha, "alpha")?,
+        gain: mat(w.gain, "gain")?,
+        decrease: proof(d.bx, d.tree, "decrease", false)?,
+        basis: d.basis.map(|b| mat(b, "decrease.basis")).transpose()?,
+    };
+    Ok(Cert {
+        problem_name: w.problem.0.name,
+        sha256: w.problem.0.sha256,
+        mode,
+        scale: Q::from_integer(1.into()),
+        level: num(w.level, "level")?,
+        epsilon: num(w.epsilon, "epsilon")?,
+        nodes: Vec::new(),
+        lin_m: w.linearized.map(|l| mat(l.0.m, "linearized.M")).transpose()?,
+        bounded: None,
+        order: Vec::new(),
+        pivots: Vec::new(),
+        central: Some(central),
+    })
+}
+
 /// Wire → domain (consuming the wire form, so no number is held twice). Errors name the
 /// JSON field.
 pub fn interp_cert(w: WCert) -> Result<Cert, String> {
-    if !matches!(w.format_version, 1 | 2) {
-        return Err(format!("format_version: expected 1 or 2, got {}", w.format_version));
-    }
+    let mode = header(w.format_version, &w.problem.sha256, &w.mode, false)?;
     let v1 = w.format_version == 1;
-    let h = &w.problem.sha256;
-    if h.len() != 64 || !h.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
-        return Err("problem.sha256: expected 64 lowercase hex digits".into());
-    }
-    let mode = match w.mode.as_str() {
-        "exact" => Mode::Exact,
-        "linearized" => Mode::Linearized,
-        "bounded" => Mode::Bounded,
-        m => return Err(format!("mode: unknown mode {m:?} (expected exact, linearized or bounded)")),
-    };
     let mut nodes = Vec::new();
     for (i, n) in w.nodes.into_iter().enumerate() {
         let n = n.0;
@@ -299,5 +364,6 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
         bounded,
         order: w.lmi.0.order,
         pivots: w.lmi.0.pivots.into_iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,
+        central: None,
     })
 }

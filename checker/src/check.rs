@@ -1,15 +1,16 @@
 //! `check_*`: the conditions of docs/design.md §3 against the problem, in order — the
 //! header, per node (C1) (C2) (C3) (C4), the mode's extra conditions ((C4) exactly and the
 //! Jacobian tolerance of M in linearized mode; (C6) in bounded mode), and the network LMI
-//! (C5 / C5'). Every error is `where: what`.
+//! (C5 / C5'); for a central certificate (Z1), (Z2) and (Z3) instead of the per-node
+//! conditions and the LMI. Every error is `where: what`.
 
 use crate::ad::Ad;
-use crate::cert::{Cert, Mat, Mode, NodeCert, Proof, QBox};
+use crate::cert::{Central, Cert, Mat, Mode, NodeCert, Proof, QBox};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
 use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite};
 use crate::num::{f64_to_q, q_up, qcmp, qeq, show, Work, MAX_WORK, Q};
-use crate::problem::Problem;
+use crate::problem::{Arg, Problem};
 use crate::query::{Drift, Inputs, Outside, QuadForm, Query, StorageIv, TermEval};
 use crate::tree::{prove_leaf, replay, Rules};
 use num_traits::{One, Signed, Zero};
@@ -121,7 +122,8 @@ impl<'a> Net<'a> {
         let pos = |k: usize| (0..self.dim(k)).map(|o| coords.iter().position(|&c| c == (k, o))).collect::<Option<Vec<_>>>();
         let parts: Vec<(usize, Vec<usize>)> = nodes.into_iter().filter_map(|k| Some((k, pos(k)?))).collect();
         let names = parts.iter().map(|(k, _)| self.p.nodes[*k].name.as_str()).collect::<Vec<_>>().join(", ");
-        Outside { parts: parts.into_iter().map(|(k, ps)| (&self.sts[k], ps)).collect(), names, c: q_up(&self.c.level) }
+        let what = format!("the sum of V_k over K = {{{names}}}");
+        Outside { parts: parts.into_iter().map(|(k, ps)| (&self.sts[k], ps)).collect(), what, c: q_up(&self.c.level) }
     }
 
     fn prove(&self, q: &Query, proof: &Proof, w: &str, rules: Rules) -> Result<(), String> {
@@ -148,7 +150,7 @@ fn check_box(got: &QBox, want: &QBox, w: &str) -> Result<(), String> {
     Ok(())
 }
 
-fn ivm(m: &Mat) -> Vec<Vec<Iv>> {
+fn ivm(m: &[Vec<Q>]) -> Vec<Vec<Iv>> {
     m.iter().map(|r| r.iter().map(Iv::from_q).collect()).collect()
 }
 
@@ -173,11 +175,11 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
         (Mode::Exact, false, false) | (Mode::Linearized, true, false) | (Mode::Bounded, false, true) => {}
         _ => return Err("mode: `linearized` must be present iff mode is linearized, `bounded` iff bounded".into()),
     }
-    if c.nodes.len() != p.nodes.len() {
+    if c.central.is_none() && c.nodes.len() != p.nodes.len() {
         return Err(format!("nodes: {} entries, the problem has {} nodes", c.nodes.len(), p.nodes.len()));
     }
-    for (nc, nd) in c.nodes.iter().zip(&p.nodes) {
-        if nc.name != nd.name {
+    for (i, nd) in p.nodes.iter().enumerate() {
+        if let Some(nc) = c.nodes.get(i).filter(|nc| nc.name != nd.name) {
             return Err(format!("nodes: entry {:?} where node {:?} was expected (problem order)", nc.name, nd.name));
         }
         if !nd.output_is_state {
@@ -187,6 +189,9 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
     let net = Net::new(p, c)?;
     if let Some(m) = &c.lin_m {
         check_shape(m, net.nu, net.ny, "linearized.M")?;
+    }
+    if let Some(z) = &c.central {
+        return check_central(&net, z);
     }
     if let Some(b) = &c.bounded {
         if b.len() != p.terms.len() {
@@ -224,14 +229,67 @@ fn check_storage(net: &Net, i: usize) -> Result<(), String> {
         check_shape(w1, w1.len(), d, &format!("{w} storage.W1"))?;
         check_shape(w2, w2.len(), w1.len(), &format!("{w} storage.W2"))?;
     }
-    if !nc.alpha.is_positive() {
-        return Err(format!("{w} alpha: {} must be > 0", nc.alpha));
+    check_alpha(pm, &nc.alpha, &format!("{w} alpha"), "(C1)")
+}
+
+/// α > 0 and P − αI ≻ 0 by exact LDLᵀ ((C1), (Z1)); `w` names the place.
+fn check_alpha(pm: &Mat, alpha: &Q, w: &str, tag: &str) -> Result<(), String> {
+    if !alpha.is_positive() {
+        return Err(format!("{w}: {alpha} must be > 0"));
     }
     let mut shifted = pm.clone();
     for (j, row) in shifted.iter_mut().enumerate() {
-        row[j] -= &nc.alpha;
+        row[j] -= alpha;
     }
-    positive_definite(&shifted, "(C1)").map_err(|e| format!("{w} alpha: P - alpha*I {e}"))
+    positive_definite(&shifted, tag).map_err(|e| format!("{w}: P - alpha*I {e}"))
+}
+
+/// Per input of a node, the terms of `ts` feeding it (in `ts` order), each argument read
+/// from z at `pos(arg)`.
+fn per_input(p: &Problem, ts: &[usize], inputs: usize, pos: impl Fn(&Arg) -> usize) -> Vec<Vec<TermEval>> {
+    let terms = |inp| ts.iter().filter(move |&&t| p.terms[t].input == inp);
+    (0..inputs).map(|inp| terms(inp).map(|&t| TermEval::new(p, t, p.terms[t].args.iter().map(&pos).collect())).collect()).collect()
+}
+
+/// A central certificate (certificates/README.md, "Central certificates"): (Z1), the shapes of
+/// K (and M, whose Jacobian check is the linearized mode's), (Z2) over D, (Z3) per face of D.
+fn check_central(net: &Net, z: &Central) -> Result<(), String> {
+    let (p, c, n) = (net.p, net.c, net.ny);
+    let pm = z.storage.p();
+    check_symmetric(pm, n, "storage: P")?;
+    check_alpha(pm, &z.alpha, "storage: alpha", "(Z1)")?;
+    check_shape(&z.gain, p.nodes.iter().map(|nd| nd.secondary.len()).sum(), n, "gain")?;
+    check_jacobian(net)?;
+    // (Z2): G = −ε xᵀx − ∇V·F over D (s = 1, so X_i = D_i); F as the problem writes f_i, with
+    // c_i the terms feeding node i summed in problem order (exact) or node i's rows of M x.
+    let d: QBox = net.xbox.concat();
+    check_box(&z.decrease.bx, &d, "decrease")?;
+    let rows = z.basis.as_ref().map(|b| basis_rows(net, b, n, "decrease")).transpose()?;
+    let (st, gain) = (StorageIv::new(&z.storage), ivm(&z.gain));
+    let (mut v0, mut nodes) = (0, Vec::new());
+    for (i, nd) in p.nodes.iter().enumerate() {
+        let inputs = match &c.lin_m {
+            Some(m) => Inputs::Linear(ivm(&m[net.uoff[i]..net.uoff[i] + nd.inputs.len()])),
+            None => Inputs::Terms(per_input(p, &net.feeds[i], nd.inputs.len(), |a| net.yoff[a.node] + a.output)),
+        };
+        nodes.push((net.yoff[i], gain[v0..v0 + nd.secondary.len()].to_vec(), inputs));
+        v0 += nd.secondary.len();
+    }
+    let eps: Mat = (0..n).map(|j| unit(n, j).into_iter().map(|e| -e * &c.epsilon).collect()).collect();
+    let qy = Query::Central { st: &st, quad: QuadForm::new(&eps), nodes };
+    let out = Outside { parts: vec![(&st, (0..n).collect())], what: "V(x) = x^T P x".into(), c: q_up(&c.level) };
+    net.prove(&qy, &z.decrease, "decrease", Rules { strict: false, taylor: true, basis: rows.as_deref(), outside: Some(&out) })?;
+    // (Z3): [[P, e_j], [e_jᵀ, b²/c]] ≻ 0, i.e. b² > c (P⁻¹)_jj: V > c on the face's hyperplane.
+    for (j, ((lo, hi), name)) in d.iter().zip(p.nodes.iter().flat_map(|nd| &nd.states)).enumerate() {
+        for (b, face) in [(lo, "lower"), (hi, "upper")] {
+            let w = format!("containment state {name} {face} face");
+            let t = mul(&net.work, b, b).and_then(|b2| net.work.op(&b2, &c.level, |a, l| a / l)).map_err(|e| format!("{w}: b^2/c: {e}"))?;
+            let mut m: Mat = pm.iter().zip(unit(n, j)).map(|(r, e)| r.iter().cloned().chain([e]).collect()).collect();
+            m.push(unit(n, j).into_iter().chain([t]).collect());
+            positive_definite(&m, "(Z3: V <= c somewhere on the face)").map_err(|e| format!("{w}: [[P, e_j], [e_j^T, b^2/c]] {e}"))?;
+        }
+    }
+    Ok(())
 }
 
 fn check_node(net: &Net, i: usize) -> Result<(), String> {
@@ -381,14 +439,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         check_box(&pc.proof.bx, &want, &wk)?;
         let rows = pc.basis.as_ref().map(|b| basis_rows(net, b, want.len(), &wk)).transpose()?;
         let coords: Vec<(usize, usize)> = np.iter().chain([&i]).flat_map(|&kk| (0..net.dim(kk)).map(move |o| (kk, o))).collect();
-        let per: Vec<Vec<TermEval>> = (0..nd.inputs.len())
-            .map(|inp| {
-                ts.iter()
-                    .filter(|&&t| p.terms[t].input == inp)
-                    .map(|&t| TermEval::new(p, t, p.terms[t].args.iter().map(|a| zpos[a.node] + a.output).collect()))
-                    .collect()
-            })
-            .collect();
+        let per = per_input(p, ts, nd.inputs.len(), |a| zpos[a.node] + a.output);
         let drift = match (pc.drift.is_one(), ts.is_empty()) {
             (true, _) => Drift::Full,
             (_, true) => Drift::Only(Iv::from_q(&pc.drift)),
@@ -696,6 +747,9 @@ fn check_lmi(net: &Net) -> Result<(), String> {
 pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
     let xbox: Vec<QBox> = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| (l * &c.scale, h * &c.scale)).collect()).collect();
     let mut s = format!("problem: {} (sha256 {sha})\n", p.name);
+    if c.central.is_some() {
+        s += "kind: central -- ONE Lyapunov function V(x) = x^T P x of the whole network (P from the certificate), not per-node storage functions\n";
+    }
     s += match c.mode {
         Mode::Exact => "mode: exact -- about the true nonlinear network, every coupling term exactly as in the problem file\n",
         Mode::Bounded => "mode: bounded -- about the true nonlinear network (coupling c(y) = M y + e(y), e bounded by certified sector bounds)\n",
@@ -703,21 +757,37 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
     };
     let xs = p.nodes.iter().map(|n| format!("X_{}", n.name)).collect::<Vec<_>>().join(" x ");
     let vs = p.nodes.iter().map(|n| format!("V_{0}(x_{0})", n.name)).collect::<Vec<_>>().join(" + ");
-    s += &format!("claim: the origin of that network is asymptotically stable, and the set\n  Omega_c = {{ x in {xs} : {vs} <= c }}\n  lies in its region of attraction, where V_i are the storage functions in the certificate,\n");
-    s += &format!("  c = {}, network margin epsilon = {}, scale s = {} of the problem's domains, and\n", c.level, c.epsilon, c.scale);
     let zero = |m: &[Vec<Q>]| m.iter().flatten().all(Q::is_zero);
-    if c.nodes.iter().all(|n| zero(&n.gain)) {
-        s += "  with every secondary input v_i = K_i y_i = 0 (all gains in the certificate are zero),\n";
+    let states = p.nodes.iter().flat_map(|n| &n.states).map(String::as_str).collect::<Vec<_>>().join(", ");
+    if let Some(z) = &c.central {
+        s += &format!("claim: the origin of that network is asymptotically stable, and the ellipsoid\n  Omega_c = {{ x : x^T P x <= c }}, x = ({states}),\n  lies inside D and in its region of attraction, where P is the matrix in the certificate,\n");
+        s += &format!("  c = {}, decrease margin epsilon = {} (dV/dt <= -epsilon |x|^2 on Omega_c), and\n", c.level, c.epsilon);
+        let vs: Vec<String> = p.nodes.iter().flat_map(|n| n.secondary.iter().map(move |v| format!("{}.{v}", n.name))).collect();
+        s += &match (vs.is_empty(), zero(&z.gain)) {
+            (true, _) => "  the network has no secondary inputs (K has no rows),\n".to_string(),
+            (_, true) => "  with every secondary input v = K x = 0 (K in the certificate is all zero: no controller),\n".to_string(),
+            _ => {
+                format!(
+                    "  with the secondary inputs closed by the certificate's gain v = K x, exactly, row by row (columns x = ({states})):\n"
+                ) + &vs.iter().zip(&z.gain).map(|(v, r)| format!("    {v} = {}\n", fmt_row(r))).collect::<String>()
+            }
+        };
     } else {
-        s += "  with the secondary inputs closed by the certificate's gains v_i = K_i y_i, exactly (the network certified includes that controller):\n";
-        for (nd, nc) in p.nodes.iter().zip(&c.nodes) {
-            let (v, y) = (nd.secondary.join(", "), nd.outputs.join(", "));
-            let rows = nc.gain.iter().map(|r| fmt_row(r)).collect::<Vec<_>>().join(", ");
-            s += &match (nd.secondary.is_empty(), zero(&nc.gain)) {
-                (true, _) => format!("    K_{}: none (no secondary inputs)\n", nd.name),
-                (_, true) => format!("    K_{} = 0 ({v} = 0)\n", nd.name),
-                _ => format!("    K_{} = [{rows}] (rows {v}; columns {y})\n", nd.name),
-            };
+        s += &format!("claim: the origin of that network is asymptotically stable, and the set\n  Omega_c = {{ x in {xs} : {vs} <= c }}\n  lies in its region of attraction, where V_i are the storage functions in the certificate,\n");
+        s += &format!("  c = {}, network margin epsilon = {}, scale s = {} of the problem's domains, and\n", c.level, c.epsilon, c.scale);
+        if c.nodes.iter().all(|n| zero(&n.gain)) {
+            s += "  with every secondary input v_i = K_i y_i = 0 (all gains in the certificate are zero),\n";
+        } else {
+            s += "  with the secondary inputs closed by the certificate's gains v_i = K_i y_i, exactly (the network certified includes that controller):\n";
+            for (nd, nc) in p.nodes.iter().zip(&c.nodes) {
+                let (v, y) = (nd.secondary.join(", "), nd.outputs.join(", "));
+                let rows = nc.gain.iter().map(|r| fmt_row(r)).collect::<Vec<_>>().join(", ");
+                s += &match (nd.secondary.is_empty(), zero(&nc.gain)) {
+                    (true, _) => format!("    K_{}: none (no secondary inputs)\n", nd.name),
+                    (_, true) => format!("    K_{} = 0 ({v} = 0)\n", nd.name),
+                    _ => format!("    K_{} = [{rows}] (rows {v}; columns {y})\n", nd.name),
+                };
+            }
         }
     }
     if let Some(m) = &c.lin_m {
@@ -737,8 +807,306 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
             s += &format!("  rows of M for inputs {} are 0: those inputs are uncoupled in the certified model\n", zr.join(", "));
         }
     }
+    if c.central.is_some() {
+        return s + &format!("  D = {} for ({states}), the problem's domains\n", fmt_box(&xbox.concat()));
+    }
     for (nd, b) in p.nodes.iter().zip(&xbox) {
         s += &format!("  X_{} = {} for ({})\n", nd.name, fmt_box(b), nd.states.join(", "));
     }
     s
+}
+
+#[cfg(test)]
+mod central_tests {
+    //! Central certificates (`"kind": "central"`) by hand: tiny problems where G, (Z3) and
+    //! the claim are known in closed form, each check with a true and a false case.
+    use crate::{check_bytes, sha256_hex, Outcome};
+    use serde_json::{json, Value};
+
+    /// ẋ = −x + u, u = −x/2 (a self-reading term): F = −3x/2, with V = x², ε = 1/2 the
+    /// query is G = 5x²/2 (a `T` leaf proves it, a natural one does not: G([−1, 1]) ∋ −7/2).
+    const ONE: &str = r#"format = "netlyap-problem/1"
+name = "one"
+
+[parameters]
+k = "1/2"
+
+[[node]]
+name = "n1"
+states = ["x"]
+inputs = ["u"]
+outputs = ["y"]
+[node.dynamics]
+x = "-x + u"
+[node.output]
+y = "x"
+[node.domain]
+x = ["-1", "1"]
+
+[[coupling]]
+name = "shunt"
+feeds = "n1.u"
+F = "-k*a"
+args = [ { name = "a", output = "n1.y", at = "0" } ]
+"#;
+
+    /// a: ẋa = −xa + ua + va, ua = sin(xb)/2; b: ẋb = −xb. With V = |x|², K = [−1/2, 0],
+    /// ε = 1/4: G = 11/4 xa² − xa sin(xb) + 7/4 xb² (exact), − xa xb in place of the sine
+    /// (linearized, M = [0, 1/2]); both Hessians are ≻ 0 on [−1, 1]², so `T` proves.
+    const TWO: &str = r#"format = "netlyap-problem/1"
+name = "two"
+
+[[node]]
+name = "a"
+states = ["xa"]
+inputs = ["ua"]
+secondary = ["va"]
+outputs = ["ya"]
+[node.dynamics]
+xa = "-xa + ua + va"
+[node.output]
+ya = "xa"
+[node.domain]
+xa = [-1, 1]
+
+[[node]]
+name = "b"
+states = ["xb"]
+outputs = ["yb"]
+[node.dynamics]
+xb = "-xb"
+[node.output]
+yb = "xb"
+[node.domain]
+xb = [-1, 1]
+
+[[coupling]]
+name = "t"
+feeds = "a.ua"
+F = "sin(w)/2"
+args = [ { name = "w", output = "b.yb", at = "0" } ]
+"#;
+
+    fn cert(problem: &str, name: &str, p: Value, gain: Value, bx: Value, tree: Value) -> Value {
+        json!({"format_version": 2, "kind": "central", "problem": {"name": name, "sha256": sha256_hex(problem.as_bytes())},
+            "mode": "exact", "level": "1/2", "epsilon": "1/2", "storage": {"type": "quadratic", "P": p}, "alpha": "1/2",
+            "gain": gain, "decrease": {"box": bx, "tree": tree}, "meta": {"producer": "hand"}})
+    }
+    fn one() -> Value {
+        cert(ONE, "one", json!([["1"]]), json!([]), json!([["-1", "1"]]), json!(["T"]))
+    }
+    fn two(mode: &str) -> Value {
+        let mut c =
+            cert(TWO, "two", json!([["1", "0"], ["0", "1"]]), json!([["-1/2", "0"]]), json!([["-1", "1"], ["-1", "1"]]), json!(["T"]));
+        c["epsilon"] = json!("1/4");
+        if mode == "linearized" {
+            c["mode"] = json!(mode);
+            c["linearized"] = json!({"M": [["0", "1/2"]]});
+        }
+        c
+    }
+    fn run(problem: &str, c: &Value) -> Outcome {
+        check_bytes("problem.toml", problem.as_bytes(), "cert.json", c.to_string().as_bytes())
+    }
+    fn valid(problem: &str, c: &Value) -> String {
+        match run(problem, c) {
+            Outcome::Valid { claim } => claim,
+            o => panic!("expected VALID, got {o:?}"),
+        }
+    }
+    fn invalid(problem: &str, c: &Value) -> String {
+        match run(problem, c) {
+            Outcome::Invalid(m) => m,
+            o => panic!("expected INVALID, got {o:?}"),
+        }
+    }
+    fn malformed(problem: &str, c: &Value) -> String {
+        match run(problem, c) {
+            Outcome::Malformed(m) => m,
+            o => panic!("expected malformed, got {o:?}"),
+        }
+    }
+    fn with(mut c: Value, ptr: &str, v: Value) -> Value {
+        *c.pointer_mut(ptr).unwrap() = v;
+        c
+    }
+
+    #[test]
+    fn valid_one_node_and_its_claim() {
+        let claim = valid(ONE, &one());
+        let sha = sha256_hex(ONE.as_bytes());
+        assert_eq!(
+            claim,
+            format!(
+                "problem: one (sha256 {sha})\n\
+                 kind: central -- ONE Lyapunov function V(x) = x^T P x of the whole network (P from the certificate), not per-node storage functions\n\
+                 mode: exact -- about the true nonlinear network, every coupling term exactly as in the problem file\n\
+                 claim: the origin of that network is asymptotically stable, and the ellipsoid\n  Omega_c = {{ x : x^T P x <= c }}, x = (x),\n  \
+                 lies inside D and in its region of attraction, where P is the matrix in the certificate,\n  \
+                 c = 1/2, decrease margin epsilon = 1/2 (dV/dt <= -epsilon |x|^2 on Omega_c), and\n  \
+                 the network has no secondary inputs (K has no rows),\n  D = [-1, 1] for (x), the problem's domains\n"
+            )
+        );
+        // `O` leaves where V = x² > c = 1/2, i.e. |x| > 1/√2.
+        valid(ONE, &with(one(), "/decrease/tree", json!(["S 0 -3/4", "O", "S 0 3/4", "T", "O"])));
+    }
+
+    #[test]
+    fn a_leaf_that_does_not_prove() {
+        assert_eq!(invalid(ONE, &with(one(), "/decrease/tree", json!(["N"]))), "decrease leaf 0: natural lower bound -3.500e0 < 0");
+        let m = invalid(ONE, &with(one(), "/decrease/tree", json!(["S 0 0", "T", "C"])));
+        assert!(m.starts_with("decrease leaf 2: centered lower bound "), "{m}");
+        assert_eq!(
+            invalid(ONE, &with(one(), "/decrease/tree", json!(["S 0 1/2", "T"]))),
+            "decrease tree: incomplete, 1 subtree(s) missing after the last entry (a gap in the cover)"
+        );
+        // The coupling term is part of F: with ua = 4 xb instead of sin(xb)/2, G is indefinite.
+        let strong = TWO.replace("sin(w)/2", "4*w");
+        let c = with(two("exact"), "/problem/sha256", json!(sha256_hex(strong.as_bytes())));
+        assert!(invalid(&strong, &c).starts_with("decrease leaf 0: taylor2: Hc - delta*I is not positive definite"));
+    }
+
+    #[test]
+    fn an_outside_leaf_where_v_is_at_most_c() {
+        assert_eq!(
+            invalid(ONE, &with(one(), "/decrease/tree", json!(["S 0 1/2", "T", "O"]))),
+            "decrease leaf 2: outside: V(x) = x^T P x has lower bound 2.500e-1, not > c = 5.000e-1"
+        );
+    }
+
+    #[test]
+    fn containment_fails_for_a_level_too_large() {
+        // [[1, 1], [1, b²/c]] ≻ 0 iff b² > c: at c = 1 the lower face of [−1, 1] fails first.
+        assert_eq!(
+            invalid(ONE, &with(one(), "/level", json!("1"))),
+            "containment state x lower face: [[P, e_j], [e_j^T, b^2/c]] is not positive definite (Z3: V <= c somewhere on the face): LDLT pivot 1 = 0 <= 0"
+        );
+        // On [−2, 1], c = 1: the lower face holds (4 > 1), the upper one does not.
+        let wide = ONE.replace("x = [\"-1\", \"1\"]", "x = [\"-2\", \"1\"]");
+        let c = with(with(one(), "/problem/sha256", json!(sha256_hex(wide.as_bytes()))), "/decrease/box", json!([["-2", "1"]]));
+        valid(&wide, &c);
+        let m = invalid(&wide, &with(c, "/level", json!("1")));
+        assert!(m.starts_with("containment state x upper face: "), "{m}");
+        // Two states, P = I: (P⁻¹)_jj = 1, so c = 1 fails at xa's lower face (pivot 2).
+        let m = invalid(TWO, &with(two("exact"), "/level", json!("1")));
+        assert!(m.starts_with("containment state xa lower face: ") && m.ends_with("LDLT pivot 2 = 0 <= 0"), "{m}");
+    }
+
+    #[test]
+    fn storage_must_be_positive_definite() {
+        assert_eq!(
+            invalid(ONE, &with(one(), "/storage/P", json!([["-1"]]))),
+            "storage: alpha: P - alpha*I is not positive definite (Z1): LDLT pivot 0 = -3/2 <= 0"
+        );
+        assert_eq!(invalid(ONE, &with(one(), "/alpha", json!("0"))), "storage: alpha: 0 must be > 0");
+        assert_eq!(
+            invalid(ONE, &with(one(), "/alpha", json!("1"))),
+            "storage: alpha: P - alpha*I is not positive definite (Z1): LDLT pivot 0 = 0 <= 0"
+        );
+        assert_eq!(
+            invalid(TWO, &with(two("exact"), "/storage/P", json!([["1", "0"], ["1/2", "1"]]))),
+            "storage: P: not symmetric: entry [1][0] = 1/2 but [0][1] = 0"
+        );
+        assert_eq!(invalid(TWO, &with(two("exact"), "/storage/P", json!([["1"]]))), "storage: P: expected 2 rows, got 1");
+    }
+
+    #[test]
+    fn the_box_must_be_d_exactly() {
+        assert_eq!(
+            invalid(ONE, &with(one(), "/decrease/box", json!([["-1", "2"]]))),
+            "decrease box: variable 0 is [-1, 2], expected [-1, 1] (the query box must be covered exactly)"
+        );
+        assert_eq!(
+            invalid(TWO, &with(two("exact"), "/decrease/box", json!([["-1", "1"]]))),
+            "decrease box: 1 variables, expected 2 (the query box)"
+        );
+        // n ≤ 64: 65 one-state nodes ẋ = −x.
+        let mut big = "format = \"netlyap-problem/1\"\nname = \"big\"\n".to_string();
+        for k in 0..65 {
+            big += &format!("[[node]]\nname = \"n{k}\"\nstates = [\"x{k}\"]\noutputs = [\"y{k}\"]\n[node.dynamics]\nx{k} = \"-x{k}\"\n[node.output]\ny{k} = \"x{k}\"\n[node.domain]\nx{k} = [-1, 1]\n");
+        }
+        let eye: Vec<Vec<String>> = (0..65).map(|j| (0..65).map(|k| if j == k { "1".into() } else { "0".into() }).collect()).collect();
+        let c = cert(&big, "big", json!(eye), json!([]), json!(vec![["-1", "1"]; 65]), json!(["T"]));
+        assert_eq!(invalid(&big, &c), "decrease box: the query has 65 variables, beyond the limit of 64");
+    }
+
+    #[test]
+    fn two_nodes_exact_and_linearized() {
+        let claim = valid(TWO, &two("exact"));
+        assert!(claim.contains("mode: exact -- about the true nonlinear network"), "{claim}");
+        assert!(claim.contains("gain v = K x, exactly, row by row (columns x = (xa, xb)):\n    a.va = [-1/2, 0]\n"), "{claim}");
+        assert!(claim.ends_with("  D = [-1, 1] x [-1, 1] for (xa, xb), the problem's domains\n"), "{claim}");
+        let claim = valid(TWO, &with(two("exact"), "/gain", json!([["0", "0"]])));
+        assert!(claim.contains("with every secondary input v = K x = 0 (K in the certificate is all zero: no controller)"), "{claim}");
+        let claim = valid(TWO, &two("linearized"));
+        assert!(claim.contains("mode: linearized -- ONLY about the network with linearised coupling u = M y"), "{claim}");
+        assert!(claim.contains("columns y = (ya, yb)):\n    a.ua = [0, 1/2]\n"), "{claim}");
+        let m = invalid(TWO, &with(two("linearized"), "/linearized/M/0/1", json!("1/3")));
+        assert!(m.starts_with("linearized.M[0][1]: 1/3 is not within 1e-9 of dc/dy(0)"), "{m}");
+        assert_eq!(
+            invalid(TWO, &with(two("linearized"), "/linearized/M", json!([["0"]]))),
+            "linearized.M: expected 2 columns, row 0 has 1"
+        );
+        let mut c = two("linearized");
+        c.as_object_mut().unwrap().remove("linearized");
+        assert_eq!(invalid(TWO, &c), "mode: `linearized` must be present iff mode is linearized, `bounded` iff bounded");
+        assert_eq!(invalid(TWO, &with(two("exact"), "/gain", json!([["0"]]))), "gain: expected 2 columns, row 0 has 1");
+        assert_eq!(invalid(TWO, &with(two("exact"), "/gain", json!([]))), "gain: expected 1 rows, got 0");
+    }
+
+    #[test]
+    fn a_basis_for_tb_and_hb() {
+        let c = with(two("exact"), "/decrease/tree", json!(["S 1 1/2", "TB", "HB"]));
+        let mut b = c.clone();
+        b["decrease"]["basis"] = json!([["1/2", "0"], ["1/4", "1"]]);
+        valid(TWO, &b);
+        assert_eq!(invalid(TWO, &c), "decrease leaf 1: taylor2 in a basis (TB) needs the piece's basis, and the piece has none");
+        b["decrease"]["basis"] = json!([["1", "1"], ["1", "1"]]);
+        assert_eq!(invalid(TWO, &b), "decrease basis: B^T B is not positive definite (B is singular): LDLT pivot 1 = 0 <= 0");
+    }
+
+    #[test]
+    fn wire_rules() {
+        for (k, v) in [("nodes", json!([])), ("scale", json!("1")), ("lmi", json!({})), ("bounded", json!({}))] {
+            let mut c = one();
+            c[k] = v;
+            let m = malformed(ONE, &c);
+            assert!(m.starts_with("cert.json:1:") && m.contains(&format!("unknown field `{k}`")), "{m}");
+        }
+        let cases = [
+            ("/mode", json!("bounded"), "cert.json: mode: \"bounded\" is not a mode of central certificates (expected exact or linearized)"),
+            ("/format_version", json!(1), "cert.json: format_version: expected 2 (a central certificate), got 1"),
+            ("/kind", json!("global"), "cert.json: kind: unknown kind \"global\" (expected compositional or central)"),
+            ("/storage", json!({"type": "neural", "W1": [["1"]], "W2": [["1"]], "P": [["1"]]}), "cert.json: storage: a central certificate's storage is quadratic, with only P"),
+            ("/storage/type", json!("cubic"), "cert.json: storage.type: unknown type \"cubic\""),
+            ("/level", json!("x"), "cert.json: level: not an exact number: \"x\" (expected an integer, a decimal or p/q): malformed digits"),
+            ("/decrease/tree", json!(["TB", "O", "X"]), "cert.json: decrease.tree[2]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")"),
+            ("/meta", Value::Null, "cert.json: meta: null is not a value (leave an absent field out)"),
+        ];
+        for (ptr, v, want) in cases {
+            assert_eq!(malformed(ONE, &with(one(), ptr, v)), want, "{ptr}");
+        }
+        let mut c = one();
+        c.as_object_mut().unwrap().remove("decrease");
+        assert!(malformed(ONE, &c).contains("missing field `decrease`"));
+        assert_eq!(malformed(ONE, &with(one(), "/kind", json!(2))), "cert.json: kind: unknown kind 2 (expected compositional or central)");
+    }
+
+    #[test]
+    fn compositional_documents_are_unchanged() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../certificates/mg3/");
+        let (Ok(p), Ok(c)) = (std::fs::read(format!("{dir}problem.toml")), std::fs::read(format!("{dir}quadratic.cert.json"))) else {
+            panic!("committed mg3 files")
+        };
+        let Outcome::Valid { claim } = check_bytes("p", &p, "c", &c) else { panic!("mg3 quadratic is valid") };
+        let mut v: Value = serde_json::from_slice(&c).unwrap();
+        v["kind"] = json!("compositional");
+        assert_eq!(check_bytes("p", &p, "c", v.to_string().as_bytes()), Outcome::Valid { claim });
+        v["kind"] = json!("central");
+        let m = match check_bytes("p", &p, "c", v.to_string().as_bytes()) {
+            Outcome::Malformed(m) => m,
+            o => panic!("{o:?}"),
+        };
+        assert!(m.starts_with("c:1:") && m.contains("unknown field `"), "{m}");
+    }
 }

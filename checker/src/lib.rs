@@ -87,6 +87,18 @@ pub fn run(problem_path: &Path, cert_path: &Path) -> Outcome {
     check_bytes(&problem_path.display().to_string(), &pb, &cert_path.display().to_string(), &cb)
 }
 
+/// The JSON document as `T`, or the malformed-input outcome naming the position.
+fn read_json<T: serde::de::DeserializeOwned>(cert_name: &str, cert: &[u8]) -> Result<T, Outcome> {
+    serde_json::from_slice(cert).map_err(|e| match e.line() {
+        0 => Outcome::Malformed(format!("{cert_name}: {e}")),
+        _ => {
+            let msg = e.to_string();
+            let msg = msg.strip_suffix(&format!(" at line {} column {}", e.line(), e.column())).unwrap_or(&msg);
+            Outcome::Malformed(format!("{cert_name}:{}:{}: {msg}", e.line(), e.column()))
+        }
+    })
+}
+
 /// Checks certificate bytes against problem bytes; the names are used in messages.
 pub fn check_bytes(problem_name: &str, problem: &[u8], cert_name: &str, cert: &[u8]) -> Outcome {
     let sha = sha256_hex(problem);
@@ -97,21 +109,26 @@ pub fn check_bytes(problem_name: &str, problem: &[u8], cert_name: &str, cert: &[
         Ok(p) => p,
         Err(e) => return Outcome::Malformed(e.render(problem_name, text)),
     };
-    let wire: wire::Obj<wire::WCert> = match serde_json::from_slice(cert) {
-        Ok(w) => w,
-        Err(e) if e.line() > 0 => {
-            let msg = e.to_string();
-            let msg = msg.strip_suffix(&format!(" at line {} column {}", e.line(), e.column())).unwrap_or(&msg);
-            return Outcome::Malformed(format!("{cert_name}:{}:{}: {msg}", e.line(), e.column()));
+    // The kind decides which document to read: `kind` alone first (every other field skipped).
+    let kind = serde_json::from_slice::<wire::Obj<wire::WKind>>(cert).ok().and_then(|k| k.0.kind);
+    let wire = match kind.as_ref().map(|k| k.as_str()) {
+        Some(Some("central")) => read_json(cert_name, cert).map(|w: wire::Obj<wire::WCentral>| wire::WDoc::Central(w.0)),
+        None | Some(Some("compositional")) => read_json(cert_name, cert).map(|w: wire::Obj<wire::WCert>| wire::WDoc::Compositional(w.0)),
+        Some(_) => {
+            let k: String = kind.map(|k| k.to_string()).unwrap_or_default().chars().take(60).collect();
+            return Outcome::Malformed(format!("{cert_name}: kind: unknown kind {k} (expected compositional or central)"));
         }
-        Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),
+    };
+    let wire = match wire {
+        Ok(w) => w,
+        Err(e) => return e,
     };
     if wire::may_hold_null(cert) {
         if let Some(at) = serde_json::from_slice(cert).ok().and_then(|v| wire::null_at(&v, "")) {
             return Outcome::Malformed(format!("{cert_name}: {at}: null is not a value (leave an absent field out)"));
         }
     }
-    let c = match cert::interp_cert(wire.0) {
+    let c = match cert::interp(wire) {
         Ok(c) => c,
         Err(e) => return Outcome::Malformed(format!("{cert_name}: {e}")),
     };

@@ -120,8 +120,8 @@ impl StorageIv {
 pub struct Outside<'a> {
     /// V_k and the z-position of each of node k's states, for k in K.
     pub parts: Vec<(&'a StorageIv, Vec<usize>)>,
-    /// The names of K's nodes, for messages.
-    pub names: String,
+    /// What S is, for messages: `the sum of V_k over K = {…}` (or the central V).
+    pub what: String,
     /// An upper bound of the level c (f64, rounded up).
     pub c: f64,
 }
@@ -166,6 +166,30 @@ pub enum Inputs {
     Free,
     /// c_j = Σ of these terms (exact mode; one list per input).
     Terms(Vec<Vec<TermEval>>),
+    /// c_j = row j · z (a central certificate's linearized mode: node i's rows of M).
+    Linear(Vec<Vec<Iv>>),
+}
+
+impl Inputs {
+    /// c from z (`Free`: its first m coordinates).
+    fn eval(&self, p: &Problem, z: &[Ad], m: usize) -> Vec<Ad> {
+        match self {
+            Inputs::Free => z[..m].to_vec(),
+            Inputs::Terms(per) => per.iter().map(|ts| ts.iter().fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, z)))).collect(),
+            Inputs::Linear(rows) => rows.iter().map(|r| lin(r, z)).collect(),
+        }
+    }
+}
+
+/// f_i(x, c, v), component by component as the problem file writes it.
+fn field(p: &Problem, node: usize, x: &[Ad], c: &[Ad], v: &[Ad]) -> Vec<Ad> {
+    let env = Env { params: &p.params, state: x, input: c, secondary: v, arg: &[] };
+    p.nodes[node].dynamics.iter().map(|e| eval_ad(e, &env)).collect()
+}
+
+/// Σ_j a_j b_j, in order from 0.
+fn dot(s: Ad, a: &[Ad], b: &[Ad]) -> Ad {
+    a.iter().zip(b).fold(s, |s, (a, b)| s.add(&a.mul(b)))
 }
 
 /// How the drift w_p enters: w f(x,0,v) + f(x,c_p,v) − f(x,0,v), simplified exactly.
@@ -195,6 +219,15 @@ pub enum Query<'a> {
         inputs: Inputs,
         /// w_p.
         drift: Drift,
+    },
+    /// (Z2) of a central certificate: G = −ε xᵀx − ∇V(x)·F(x), z = x stacked.
+    Central {
+        /// V.
+        st: &'a StorageIv,
+        /// −εI.
+        quad: QuadForm,
+        /// Per node: the offset of its states in x, its rows of K (over x), c_i from x.
+        nodes: Vec<(usize, Vec<Vec<Iv>>, Inputs)>,
     },
     /// (C3): G = V(x) − c.
     Level {
@@ -248,14 +281,8 @@ impl Query<'_> {
                 };
                 let x = &z[m..];
                 let v: Vec<Ad> = gain.iter().map(|r| lin(r, x)).collect();
-                let c: Vec<Ad> = match inputs {
-                    Inputs::Free => z[..m].to_vec(),
-                    Inputs::Terms(per) => per.iter().map(|ts| ts.iter().fold(Ad::cst(Iv::ZERO), |s, t| s.add(&t.phi(p, &z)))).collect(),
-                };
-                let f = |c: &[Ad]| -> Vec<Ad> {
-                    let env = Env { params: &p.params, state: x, input: c, secondary: &v, arg: &[] };
-                    nd.dynamics.iter().map(|e| eval_ad(e, &env)).collect()
-                };
+                let c = inputs.eval(p, &z, m);
+                let f = |c: &[Ad]| field(p, *node, x, c, &v);
                 let fc = f(&c);
                 let fv: Vec<Ad> = match drift {
                     Drift::Full => fc,
@@ -270,9 +297,21 @@ impl Query<'_> {
                             .collect()
                     }
                 };
-                let g = st.grad(x);
-                let dot = g.iter().zip(&fv).fold(Ad::cst(Iv::ZERO), |s, (a, b)| s.add(&a.mul(b)));
-                quad.eval(&z).sub(&dot)
+                quad.eval(&z).sub(&dot(Ad::cst(Iv::ZERO), &st.grad(x), &fv))
+            }
+            Query::Central { st, quad, nodes } => {
+                let z = vars(order);
+                let g = st.grad(&z);
+                let mut s = Ad::cst(Iv::ZERO);
+                for (i, (off, gain, inputs)) in nodes.iter().enumerate() {
+                    let r = *off..off + p.nodes.get(i).map_or(0, |nd| nd.states.len());
+                    let (Some(x), Some(gx)) = (z.get(r.clone()), g.get(r)) else {
+                        return Ad::cst(Iv::NAN);
+                    };
+                    let v: Vec<Ad> = gain.iter().map(|r| lin(r, &z)).collect();
+                    s = dot(s, gx, &field(p, i, x, &inputs.eval(p, &z, 0), &v));
+                }
+                quad.eval(&z).sub(&s)
             }
             Query::Level { st, c } => st.value(&vars(order)).add_cst(-*c),
             Query::InputBound { terms, bound, upper } => {

@@ -156,11 +156,8 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], 
             let s = o.eval(fb).lo;
             match s > o.c {
                 true => Ok(()),
-                false if s.is_nan() => Err(format!("leaf {i}: outside: the sum of V_k over K = {{{}}} is undefined on the leaf", o.names)),
-                false => Err(format!(
-                    "leaf {i}: outside: the sum of V_k over K = {{{}}} has lower bound {s:.3e}, not > c = {:.3e}",
-                    o.names, o.c
-                )),
+                false if s.is_nan() => Err(format!("leaf {i}: outside: {} is undefined on the leaf", o.what)),
+                false => Err(format!("leaf {i}: outside: {} has lower bound {s:.3e}, not > c = {:.3e}", o.what, o.c)),
             }
         }
         Method::Taylor2 | Method::HullTaylor2 | Method::TaylorBasis | Method::HullTaylorBasis => {

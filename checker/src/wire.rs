@@ -163,6 +163,54 @@ pub struct WCert {
     pub lmi: Obj<WLmi>,
     /// Free-form, ignored; must be an object.
     pub meta: Option<serde_json::Map<String, serde_json::Value>>,
+    /// Absent or `compositional` (read first, alone, by [`WKind`]).
+    pub kind: Option<String>,
+}
+
+/// The top-level `kind` alone (every other field ignored): which document to read.
+#[derive(Deserialize)]
+pub struct WKind {
+    /// `compositional`, `central`, or absent (any JSON value, so that reading it fails only
+    /// where reading the whole document does).
+    pub kind: Option<Value>,
+}
+
+/// A certificate document of either kind.
+pub enum WDoc {
+    /// The per-node certificate.
+    Compositional(WCert),
+    /// One Lyapunov function of the whole network (`"kind": "central"`).
+    Central(WCentral),
+}
+
+/// The top-level object of a central certificate.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WCentral {
+    /// The integer 2.
+    pub format_version: u64,
+    /// `central`.
+    pub kind: String,
+    /// The problem it is about.
+    pub problem: Obj<WProblem>,
+    /// `exact` or `linearized`.
+    pub mode: String,
+    /// c.
+    pub level: WNum,
+    /// ε.
+    pub epsilon: WNum,
+    /// V(x) = xᵀPx (quadratic only).
+    pub storage: Obj<WStorage>,
+    /// α.
+    pub alpha: WNum,
+    /// K, n_v × n.
+    pub gain: WMat,
+    /// Present iff mode is linearized.
+    pub linearized: Option<Obj<WLinearized>>,
+    /// (Z2).
+    pub decrease: Obj<WDecrease>,
+    /// Free-form, ignored; must be an object.
+    pub meta: Option<serde_json::Map<String, serde_json::Value>>,
 }
 
 /// `problem`.
@@ -234,6 +282,19 @@ pub struct WPiece {
     /// Preorder proof tree.
     pub tree: WTree,
     /// The basis of its `TB`/`HB` leaves (format 2).
+    pub basis: Option<WMat>,
+}
+
+/// A central certificate's (Z2) entry.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WDecrease {
+    /// Query box (D).
+    #[serde(rename = "box")]
+    pub bx: WBox,
+    /// Preorder proof tree.
+    pub tree: WTree,
+    /// The basis of its `TB`/`HB` leaves.
     pub basis: Option<WMat>,
 }
 

@@ -244,3 +244,59 @@ impl StorageCert {
         })
     }
 }
+
+/// A central certificate (certificates/README.md, "Central certificates"): one quadratic
+/// Lyapunov function of the whole network.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CentralCertificate {
+    /// Always [`FORMAT_VERSION`].
+    pub format_version: u32,
+    /// Always `central`.
+    pub kind: String,
+    /// The problem it is about.
+    pub problem: ProblemRef,
+    /// `exact` or `linearized`.
+    pub mode: String,
+    /// c.
+    pub level: Num,
+    /// ε of (Z2).
+    pub epsilon: Num,
+    /// V(x) = xᵀPx over the stacked states.
+    pub storage: StorageCert,
+    /// α of (Z1).
+    pub alpha: Num,
+    /// K (n_v × n): v = Kx.
+    pub gain: WireMatrix,
+    /// Linearized mode only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub linearized: Option<LinearizedCert>,
+    /// (Z2).
+    pub decrease: DecreaseCert,
+    /// Producer information (ignored by the checker).
+    pub meta: serde_json::Value,
+}
+
+/// The (Z2) decrease proof of a central certificate.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DecreaseCert {
+    /// D.
+    #[serde(rename = "box")]
+    pub bx: WireBox,
+    /// Proof tree (preorder).
+    pub tree: Vec<String>,
+    /// The basis of `TB`/`HB` leaves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub basis: Option<WireMatrix>,
+}
+
+impl CentralCertificate {
+    /// Serialise deterministically (pretty, fixed field order, trailing newline).
+    pub fn to_json(&self) -> String {
+        let mut s =
+            serde_json::to_string_pretty(self).expect("certificate serialisation cannot fail");
+        s.push('\n');
+        s
+    }
+}

@@ -147,7 +147,7 @@ pub fn log_volume(problem: &Problem, storage: &[Storage], scale: &BigRational, c
 }
 
 /// ln Γ(x) for x > 0 (Lanczos, g = 7; relative error below 1e-13).
-fn ln_gamma(x: f64) -> f64 {
+pub(crate) fn ln_gamma(x: f64) -> f64 {
     const C: [f64; 9] = [
         0.999_999_999_999_809_9,
         676.520_368_121_885_1,

@@ -25,6 +25,7 @@
 //! thing: propose a candidate in floating point for a target, given the feedback of the
 //! proofs so far. Everything else is here, and nothing here knows which method it runs.
 
+pub mod central;
 pub mod certificate;
 pub mod finish;
 pub mod lmi;

@@ -11,16 +11,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-use super::certificate::Certificate;
-
-/// Replay `cert` with the independent checker against the problem file's bytes; the
-/// checker's time in seconds, or the reason it rejects the certificate.
-pub fn self_check(
-    problem_name: &str,
-    problem_bytes: &[u8],
-    cert: &Certificate,
-) -> Result<f64, String> {
-    let json = cert.to_json();
+/// Replay a certificate (its JSON, either kind) with the independent checker against the
+/// problem file's bytes; the checker's time in seconds, or the reason it rejects it.
+pub fn self_check(problem_name: &str, problem_bytes: &[u8], json: &str) -> Result<f64, String> {
     let t = Instant::now();
     let verdict =
         netlyap_check::check_bytes(problem_name, problem_bytes, "certificate", json.as_bytes());
@@ -45,20 +38,20 @@ pub fn rejected_path(out: &Path) -> std::path::PathBuf {
     out.with_file_name(format!("{base}.rejected.json"))
 }
 
-/// Self-check `cert` and write it to `out` atomically. Returns the checker's time. When the
+/// Self-check a certificate's JSON and write it to `out` atomically. Returns the checker's time. When the
 /// checker rejects the certificate, nothing is written at `out`; the certificate is kept
 /// at [`rejected_path`] for inspection, and the error names it and the checker's message.
 pub fn check_and_write(
     problem_name: &str,
     problem_bytes: &[u8],
-    cert: &Certificate,
+    json: &str,
     out: &Path,
 ) -> Result<f64, String> {
-    let t = match self_check(problem_name, problem_bytes, cert) {
+    let t = match self_check(problem_name, problem_bytes, json) {
         Ok(t) => t,
         Err(e) => {
             let rej = rejected_path(out);
-            let kept = match write_atomic(&rej, cert.to_json().as_bytes()) {
+            let kept = match write_atomic(&rej, json.as_bytes()) {
                 Ok(()) => format!("; the rejected certificate is kept as {}", rej.display()),
                 Err(w) => format!("; it could not be kept ({w})"),
             };
@@ -67,7 +60,7 @@ pub fn check_and_write(
             ));
         }
     };
-    write_atomic(out, cert.to_json().as_bytes())
+    write_atomic(out, json.as_bytes())
         .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
     Ok(t)
 }

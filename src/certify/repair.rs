@@ -138,7 +138,7 @@ pub fn check_and_repair(
     opts: &ProverOptions,
 ) -> Result<usize, String> {
     for repairs in 0..=MAX_REPAIRS {
-        let msg = match self_check(&problem.file, problem.text.as_bytes(), cert) {
+        let msg = match self_check(&problem.file, problem.text.as_bytes(), &cert.to_json()) {
             Ok(_) => return Ok(repairs),
             Err(m) => m,
         };

@@ -695,3 +695,106 @@ pub fn c6_term(
         basis: None,
     })
 }
+
+/// The whole network's field for a central certificate (certificates/README.md, "Central
+/// certificates"): variables 0..n are the stacked states x, F(x) component (i, j) =
+/// f_ij(x_i, c_i(x), v_i) with v = Kx (`gain`: n_v × n, `None` for free secondary inputs,
+/// which then are the variables n..n + n_v) and c_i the sum of the terms feeding node i
+/// (`m = None`, exact mode) or node i's rows of Mx (linearized mode). The box is D.
+pub fn network_field(
+    problem: &Problem,
+    gain: Option<&QMat>,
+    m: Option<&QMat>,
+) -> Result<Field, String> {
+    let n = problem.n_states();
+    let nv: usize = problem.nodes.iter().map(|nd| nd.secondary.len()).sum();
+    let mut pool = Pool::new();
+    let mut states = HashMap::new();
+    let mut bx = QBox::new();
+    let mut names = Vec::new();
+    let mut nodes = Vec::new();
+    let mut next = 0u32;
+    for (i, node) in problem.nodes.iter().enumerate() {
+        let mut vars = Vec::new();
+        for (j, &s) in node.states.iter().enumerate() {
+            states.insert(s, pool.var(next));
+            names.push(problem.vars[s as usize].name.clone());
+            bx.push(node.domain[j].clone());
+            vars.push(next);
+            next += 1;
+        }
+        nodes.push((i, vars));
+    }
+    let x: Vec<Id> = (0..n as u32).map(|k| pool.var(k)).collect();
+    let v: Vec<Id> = match gain {
+        Some(k) => {
+            if k.len() != nv || k.iter().any(|r| r.len() != n) {
+                return Err(format!("the central gain must be {nv}x{n}"));
+            }
+            gain_times(&mut pool, k, &x)
+        }
+        None => (0..nv as u32).map(|c| pool.var(n as u32 + c)).collect(),
+    };
+    let mx: Option<Vec<Id>> = match m {
+        Some(m) => {
+            if m.len() != problem.n_inputs() || m.iter().any(|r| r.len() != n) {
+                return Err(format!("M must be {}x{n}", problem.n_inputs()));
+            }
+            Some(gain_times(&mut pool, m, &x))
+        }
+        None => None,
+    };
+    let (mut f, mut voff, mut uoff) = (Vec::new(), 0, 0);
+    for (i, node) in problem.nodes.iter().enumerate() {
+        let ni = node.inputs.len();
+        let ci = match &mx {
+            Some(mx) => mx[uoff..uoff + ni].to_vec(),
+            None => input_sums(problem, i, &problem.terms_feeding(i), &mut pool, &states)?,
+        };
+        let vi = &v[voff..voff + node.secondary.len()];
+        f.extend(dynamics(problem, i, &mut pool, &states, &ci, vi));
+        voff += node.secondary.len();
+        uoff += ni;
+    }
+    Ok(Field {
+        pool,
+        f,
+        x_vars: (0..n as u32).collect(),
+        bx,
+        names,
+        nodes,
+    })
+}
+
+/// The (Z2) decrease query of a central certificate: G = −ε xᵀx − ∇V(x)·F(x) on D, with
+/// `outside` leaves at level c (S = V, the whole V).
+pub fn central_decrease(
+    field: &Field,
+    p: &QMat,
+    epsilon: &BigRational,
+    level: &BigRational,
+) -> Result<Query, String> {
+    let n = field.dim();
+    let q: QMat = (0..n)
+        .map(|j| {
+            (0..n)
+                .map(|k| {
+                    if j == k {
+                        -epsilon.clone()
+                    } else {
+                        BigRational::zero()
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let storage = Storage::Quadratic { p: p.clone() };
+    let mut query = field.c2_query("decrease".into(), &storage, &q, None)?;
+    let x: Vec<Id> = (0..n as u32).map(|k| query.pool.var(k)).collect();
+    let s = storage.value_expr(&mut query.pool, &x);
+    query.outside = Some(Outside {
+        s,
+        level: level.clone(),
+    });
+    Ok(query)
+}

@@ -65,7 +65,7 @@ pub fn bench(
                 opts.prover.deadline = deadline_after(t0, time_limit)?;
                 let outcome = crate::certify::run(&p, &*method, &opts).and_then(|c| {
                     let total = t0.elapsed().as_secs_f64();
-                    let tc = self_check(case, text.as_bytes(), &c.cert)
+                    let tc = self_check(case, text.as_bytes(), &c.cert.to_json())
                         .map_err(|e| format!("checker: {e}"))?;
                     let bytes = c.cert.to_json().len();
                     let vol = domain_share(&p, &c.cert)?;

@@ -498,7 +498,7 @@ fn method_of(p: &Problem, a: &CertifyArgs) -> Result<Box<dyn Method>, CliError> 
         m if crate::methods::neural::Kind::parse(m).is_some() => true,
         m => {
             return Err(CliError::input(format!(
-                "--method {m}: expected quadratic, dnl or dncl"
+                "--method {m}: expected quadratic, dnl, dncl, ql or qcl"
             )))
         }
     };
@@ -626,6 +626,9 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
             a.mode
         ))
     })?;
+    if let Some(kind) = crate::certify::central::Kind::parse(&a.method) {
+        return certify_central(path, &p, kind, m, a, output);
+    }
     let method = method_of(&p, a)?;
     let t0 = std::time::Instant::now();
     let mut opts = CertifyOptions {
@@ -662,7 +665,7 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     };
     // Self-check with the independent checker before anything is written.
     let bytes = std::fs::read(path).map_err(|e| CliError::input(e.to_string()))?;
-    let t_check = crate::certify::output::check_and_write(&p.file, &bytes, &c.cert, &out)
+    let t_check = crate::certify::output::check_and_write(&p.file, &bytes, &c.cert.to_json(), &out)
         .map_err(CliError::failed)?;
     eprintln!("checker: VALID in {t_check:.2}s");
     eprintln!("{}", summary(&p, &c));
@@ -673,6 +676,78 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
         rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3, rep.methods,
         if rep.repairs > 0 { format!(", {} leaves repaired after the checker refuted them", rep.repairs) } else { String::new() },
         rep.t_synth, rep.t_prove, t0.elapsed().as_secs_f64(), out.display()
+    );
+    Ok(())
+}
+
+/// `netlyap certify PROBLEM --method ql|qcl`: a central certificate (the paper's baselines).
+fn certify_central(
+    path: &Path,
+    p: &Problem,
+    kind: crate::certify::central::Kind,
+    mode: Mode,
+    a: &CertifyArgs,
+    output: Option<&Path>,
+) -> R {
+    use crate::certify::central;
+    if a.storage.as_deref().is_some_and(|s| s != "quadratic") {
+        return Err(CliError::input(format!(
+            "--storage {}: --method {} is quadratic",
+            a.storage.as_deref().unwrap_or(""),
+            kind.name()
+        )));
+    }
+    let t0 = std::time::Instant::now();
+    let mut opts = central::CentralOptions {
+        mode,
+        progress: !a.quiet,
+        ..Default::default()
+    };
+    opts.prover.deadline = deadline_after(t0, a.time_limit)?;
+    let c = central::run(p, kind, &opts).map_err(|e| {
+        if e.contains("time limit") {
+            CliError {
+                code: 3,
+                message: format!(
+                    "{e} (--time-limit {}s; no certificate written)",
+                    a.time_limit.unwrap_or(0.0)
+                ),
+            }
+        } else {
+            CliError::failed(e)
+        }
+    })?;
+    let out = match output {
+        Some(o) => o.to_path_buf(),
+        None => {
+            let dir = path.parent().unwrap_or(Path::new("."));
+            let suffix = if mode == Mode::Exact {
+                String::new()
+            } else {
+                format!("-{}", mode.name())
+            };
+            dir.join(format!("{}{suffix}.cert.json", kind.name()))
+        }
+    };
+    let r = &c.report;
+    let tried: Vec<String> = r
+        .tried
+        .iter()
+        .map(|(c, ok)| format!("{} {}", sig(*c), if *ok { "✓" } else { "✗" }))
+        .collect();
+    eprintln!(
+        "proved {} ({}, {} mode, central): c = {} (face bound {}), eps = {:.3e}, inner ball {}, volume {} of the domain; |K| = {}; leaves {} (N/C/T/O {:?}); levels tried: {}; design {:.2}s, proofs {:.2}s",
+        p.name, kind.name(), mode.name(), sig(r.level), sig(r.face_level), r.epsilon, sig(r.inner_ball), sig(r.share),
+        sig(r.gain_norm), r.leaves, r.methods, tried.join(", "), r.t_design, r.t_prove
+    );
+    // Self-check with the independent checker before anything is written.
+    let bytes = std::fs::read(path).map_err(|e| CliError::input(e.to_string()))?;
+    let t_check = crate::certify::output::check_and_write(&p.file, &bytes, &c.cert.to_json(), &out)
+        .map_err(CliError::failed)?;
+    eprintln!(
+        "checker: VALID in {t_check:.2}s; total {:.2}s; wrote {}",
+        t0.elapsed().as_secs_f64(),
+        out.display()
     );
     Ok(())
 }

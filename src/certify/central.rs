@@ -1,0 +1,406 @@
+//! Central certificates: the paper's baselines QL and QCL (§IV). One quadratic Lyapunov
+//! function V(x) = xᵀPx of the whole network, from the Lyapunov equation of the linearised
+//! network (QCL: closed by an LQR gain v = Kx on the secondary inputs), certified on the true
+//! network (or the linearised model) by the same interval prover: the decrease query (Z2)
+//! over the whole domain D with `outside` leaves at the level c, containment (Z3) exactly.
+//! certificates/README.md, "Central certificates", is the normative form.
+//!
+//! The level search: c starts just below the face bound min_j b_j²/(P⁻¹)_jj (the largest
+//! level whose ellipsoid stays in D), halves after each failure and, after the first
+//! success, bisects (geometrically) between the best proved and the lowest failed level.
+
+use std::time::Instant;
+
+use nalgebra::DMatrix;
+use num_rational::BigRational;
+
+use super::certificate::{
+    mat_to_wire, CentralCertificate, DecreaseCert, LinearizedCert, ProblemRef, StorageCert,
+    FORMAT_VERSION,
+};
+use super::round::dyadic;
+use super::Mode;
+use crate::model::expr::{Id, Tape};
+use crate::model::network;
+use crate::model::problem::{sha256_hex, Problem};
+use crate::sound::exact::format_rational;
+use crate::sound::prover::{self, ProverOptions, Tree, Verdict};
+use crate::sound::query::{self, Field};
+use crate::sound::storage::QMat;
+
+/// Which baseline.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// One quadratic Lyapunov function of the linearised network, no controller.
+    Ql,
+    /// The same with an LQR secondary controller v = Kx (Q = I, R = I).
+    Qcl,
+}
+
+impl Kind {
+    /// Parse a method name (`ql`, `qcl`).
+    pub fn parse(s: &str) -> Option<Kind> {
+        match s {
+            "ql" => Some(Kind::Ql),
+            "qcl" => Some(Kind::Qcl),
+            _ => None,
+        }
+    }
+
+    /// The method name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Ql => "ql",
+            Kind::Qcl => "qcl",
+        }
+    }
+}
+
+/// Options of a central run.
+#[derive(Clone, Debug)]
+pub struct CentralOptions {
+    /// Exact (the true network) or linearized (the paper's model).
+    pub mode: Mode,
+    /// Prover limits of each attempt (and the deadline).
+    pub prover: ProverOptions,
+    /// Bisection steps after the first proved level.
+    pub refine: usize,
+    /// Print progress lines on stderr.
+    pub progress: bool,
+}
+
+impl Default for CentralOptions {
+    fn default() -> Self {
+        CentralOptions {
+            mode: Mode::Exact,
+            prover: ProverOptions {
+                max_leaves: 200_000,
+                ..ProverOptions::default()
+            },
+            refine: 4,
+            progress: false,
+        }
+    }
+}
+
+/// What a central run measured.
+#[derive(Clone, Debug, Default)]
+pub struct CentralReport {
+    /// c.
+    pub level: f64,
+    /// The face bound of c (the largest level inside D).
+    pub face_level: f64,
+    /// ε.
+    pub epsilon: f64,
+    /// Largest Euclidean ball in Ω_c.
+    pub inner_ball: f64,
+    /// vol(Ω_c)/vol(D) (exact formula: Ω_c is an ellipsoid inside D).
+    pub share: f64,
+    /// Leaves of the decrease tree, and per method (natural, centered, taylor2, outside).
+    pub leaves: usize,
+    /// Leaf methods (natural, centered, taylor2 family, outside).
+    pub methods: (usize, usize, usize, usize),
+    /// Levels tried, with the outcome.
+    pub tried: Vec<(f64, bool)>,
+    /// Seconds in the design (linearisation, Riccati, Lyapunov).
+    pub t_design: f64,
+    /// Seconds in the proofs.
+    pub t_prove: f64,
+    /// ‖K‖_F (QCL).
+    pub gain_norm: f64,
+}
+
+/// A certified central result.
+#[derive(Clone, Debug)]
+pub struct CentralCertified {
+    /// The certificate (not yet self-checked or written).
+    pub cert: CentralCertificate,
+    /// What was measured.
+    pub report: CentralReport,
+}
+
+/// ∂F/∂(variables 0..cols) at 0, rows = components of F, in f64.
+fn jacobian(field: &Field, cols: usize) -> DMatrix<f64> {
+    let mut pool = field.pool.clone();
+    let ids: Vec<Id> = field
+        .f
+        .iter()
+        .flat_map(|&f| (0..cols as u32).map(move |k| (f, k)))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .map(|(f, k)| pool.deriv(f, k))
+        .collect();
+    let v = Tape::new(&pool, &ids).eval_f64(&vec![0.0; cols]);
+    DMatrix::from_row_slice(field.f.len(), cols, &v)
+}
+
+/// The solution P of AᵀP + PA + Q = 0 (Kronecker form, column-major vec), symmetrised;
+/// `None` if the system is singular (A has eigenvalues λ, μ with λ + μ = 0).
+pub fn lyapunov(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = a.nrows();
+    let at = a.transpose();
+    let mut k = DMatrix::<f64>::zeros(n * n, n * n);
+    // vec(AᵀP) = (I ⊗ Aᵀ) vec(P), vec(PA) = (Aᵀ ⊗ I) vec(P).
+    for j in 0..n {
+        for r in 0..n {
+            for c in 0..n {
+                k[(j * n + r, j * n + c)] += at[(r, c)];
+                k[(r * n + j, c * n + j)] += at[(r, c)];
+            }
+        }
+    }
+    let rhs = DMatrix::from_iterator(n * n, 1, q.iter().map(|v| -v));
+    let sol = k.lu().solve(&rhs)?;
+    let p = DMatrix::from_column_slice(n, n, sol.as_slice());
+    Some((&p + p.transpose()) * 0.5)
+}
+
+/// The LQR gain K (v = Kx) of ẋ = Ax + Bv with cost ∫ xᵀx + vᵀv, by Newton–Kleinman from
+/// K = 0 (A must be Hurwitz, which `certify` checks through the Lyapunov equation).
+pub fn lqr(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = a.nrows();
+    let mut k = DMatrix::<f64>::zeros(b.ncols(), n);
+    for _ in 0..50 {
+        let acl = a + b * &k;
+        let q = DMatrix::<f64>::identity(n, n) + k.transpose() * &k;
+        let x = lyapunov(&acl, &q)?;
+        let next = -(b.transpose() * &x);
+        let step = (&next - &k).norm();
+        k = next;
+        if step <= 1e-12 * (1.0 + k.norm()) {
+            break;
+        }
+    }
+    k.iter().all(|v| v.is_finite()).then_some(k)
+}
+
+/// A short dyadic rational at most `x` (12 significant bits).
+fn short_below(x: f64) -> BigRational {
+    let e = x.log2().floor() as i32 - 12;
+    let u = 2f64.powi(e);
+    BigRational::from_float((x / u).floor() * u).unwrap_or_default()
+}
+
+fn q_f64(q: &BigRational) -> f64 {
+    use num_traits::ToPrimitive;
+    q.to_f64().unwrap_or(f64::NAN)
+}
+
+fn say(opts: &CentralOptions, msg: &str) {
+    if opts.progress {
+        eprintln!("{msg}");
+    }
+}
+
+/// Certify `problem` with the central baseline `kind`: the design, the level search, and
+/// the certificate (not yet checked or written: [`super::output::check_and_write`]).
+pub fn run(
+    problem: &Problem,
+    kind: Kind,
+    opts: &CentralOptions,
+) -> Result<CentralCertified, String> {
+    problem.check_identity_outputs()?;
+    let t0 = Instant::now();
+    let mq: Option<QMat> = match opts.mode {
+        Mode::Exact => None,
+        Mode::Linearized => {
+            let m = network::coupling_jacobian(problem);
+            Some(
+                (0..m.nrows())
+                    .map(|r| (0..m.ncols()).map(|c| dyadic(m[(r, c)], 40)).collect())
+                    .collect(),
+            )
+        }
+        Mode::Bounded => {
+            return Err("central certificates take --mode exact or linearized".into());
+        }
+    };
+    let n = problem.n_states();
+    let nv: usize = problem.nodes.iter().map(|nd| nd.secondary.len()).sum();
+    let free = query::network_field(problem, None, mq.as_ref())?;
+    let jac = jacobian(&free, n + nv);
+    let a = jac.columns(0, n).into_owned();
+    let b = jac.columns(n, nv).into_owned();
+    let k = match kind {
+        Kind::Ql => DMatrix::zeros(nv, n),
+        Kind::Qcl => {
+            if nv == 0 {
+                return Err("qcl needs secondary inputs (the problem has none)".into());
+            }
+            lqr(&a, &b).ok_or("the Riccati iteration failed (is the linearisation Hurwitz?)")?
+        }
+    };
+    let kq: QMat = (0..nv)
+        .map(|r| (0..n).map(|c| dyadic(k[(r, c)], 20)).collect())
+        .collect();
+    let kf = DMatrix::from_fn(nv, n, |r, c| q_f64(&kq[r][c]));
+    let acl = &a + &b * &kf;
+    let qw = DMatrix::<f64>::identity(n, n) + kf.transpose() * &kf;
+    let p = lyapunov(&acl, &qw).ok_or("the Lyapunov equation is singular")?;
+    let chol = p.clone().cholesky().ok_or(
+        "the Lyapunov equation's P is not positive definite: the linearised network is not Hurwitz",
+    )?;
+    let pmax = p.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let bits = (40.0 - pmax.log2().ceil()).clamp(8.0, 60.0) as u32;
+    let rows: Vec<Vec<f64>> = (0..n)
+        .map(|r| (0..n).map(|c| p[(r, c)]).collect())
+        .collect();
+    let pq = crate::sound::exact::round_symmetric_dyadic(&rows, bits)
+        .map_err(|e| format!("P: {e:?}"))?;
+    let pf = crate::sound::storage::qmat_f64(&pq);
+    let eig = pf.clone().symmetric_eigen();
+    let (lmin, lmax) = eig
+        .eigenvalues
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &l| (a.min(l), b.max(l)));
+    let alpha = short_below(0.5 * lmin);
+    let epsilon = BigRational::new(1.into(), 256.into());
+    let pinv = chol.inverse();
+    let field = query::network_field(problem, Some(&kq), mq.as_ref())?;
+    let face_level = field
+        .bx
+        .iter()
+        .enumerate()
+        .flat_map(|(j, [lo, hi])| [q_f64(lo), q_f64(hi)].map(move |b| (j, b)))
+        .map(|(j, b)| b * b / pinv[(j, j)])
+        .fold(f64::INFINITY, f64::min);
+    let mut report = CentralReport {
+        face_level,
+        epsilon: q_f64(&epsilon),
+        t_design: t0.elapsed().as_secs_f64(),
+        gain_norm: kf.norm(),
+        ..Default::default()
+    };
+    let search = ProverOptions {
+        fail_fast: true,
+        ..opts.prover.clone()
+    };
+    let t1 = Instant::now();
+    let last_reason = std::cell::RefCell::new(String::new());
+    let attempt = |c: &BigRational| -> Result<Option<(Tree, Option<QMat>)>, String> {
+        let mut q = query::central_decrease(&field, &pq, &epsilon, c)?;
+        q.basis = query::choose_basis(&q);
+        let basis = q.basis.clone();
+        Ok(match prover::prove(&q, &search) {
+            Verdict::Certified(t) => Some((t, basis)),
+            v => {
+                *last_reason.borrow_mut() = super::prove::describe(&v);
+                None
+            }
+        })
+    };
+    let deadline_passed = || opts.prover.deadline.is_some_and(|d| Instant::now() >= d);
+    let mut best: Option<(BigRational, Tree, Option<QMat>)> = None;
+    let mut failed: Option<f64> = None;
+    let mut c = 0.98 * face_level;
+    while best.is_none() && c > 1e-12 * face_level && !deadline_passed() {
+        let cq = short_below(c);
+        let ok = attempt(&cq)?;
+        say(
+            opts,
+            &format!(
+                "{}: level {:.4e}: {}",
+                kind.name(),
+                q_f64(&cq),
+                if ok.is_some() { "proved" } else { "not proved" }
+            ),
+        );
+        report.tried.push((q_f64(&cq), ok.is_some()));
+        match ok {
+            Some((t, bs)) => best = Some((cq, t, bs)),
+            None => {
+                failed = Some(c);
+                c *= 0.25;
+            }
+        }
+    }
+    let Some(mut best) = best else {
+        report.t_prove = t1.elapsed().as_secs_f64();
+        return Err(format!(
+            "{}: no level proved (face bound {face_level:.4e}, cond(P) = {:.3e}; levels tried {:?}; the last: {}){}",
+            kind.name(),
+            lmax / lmin,
+            report.tried.iter().map(|t| t.0).collect::<Vec<_>>(),
+            last_reason.borrow(),
+            if deadline_passed() { "; time limit reached" } else { "" }
+        ));
+    };
+    let mut lo = q_f64(&best.0);
+    if let Some(mut hi) = failed {
+        for _ in 0..opts.refine {
+            if deadline_passed() {
+                break;
+            }
+            let mid = (lo * hi).sqrt();
+            let cq = short_below(mid);
+            let ok = attempt(&cq)?;
+            say(
+                opts,
+                &format!(
+                    "{}: level {:.4e}: {}",
+                    kind.name(),
+                    q_f64(&cq),
+                    if ok.is_some() { "proved" } else { "not proved" }
+                ),
+            );
+            report.tried.push((q_f64(&cq), ok.is_some()));
+            match ok {
+                Some((t, bs)) => {
+                    lo = mid;
+                    best = (cq, t, bs);
+                }
+                None => hi = mid,
+            }
+        }
+    }
+    report.t_prove = t1.elapsed().as_secs_f64();
+    let (level, tree, basis) = best;
+    report.level = q_f64(&level);
+    report.inner_ball = (report.level / lmax).sqrt();
+    let log_ball =
+        0.5 * n as f64 * std::f64::consts::PI.ln() - super::measure::ln_gamma(0.5 * n as f64 + 1.0);
+    let log_det = eig.eigenvalues.iter().map(|l| l.ln()).sum::<f64>();
+    let log_box: f64 = field
+        .bx
+        .iter()
+        .map(|[l, h]| (q_f64(h) - q_f64(l)).ln())
+        .sum();
+    report.share = (log_ball + 0.5 * n as f64 * report.level.ln() - 0.5 * log_det - log_box).exp();
+    report.leaves = tree.leaves();
+    report.methods = tree.method_counts();
+    let mut meta = serde_json::Map::new();
+    meta.insert(
+        "producer".into(),
+        format!("netlyap {}", env!("CARGO_PKG_VERSION")).into(),
+    );
+    meta.insert("method".into(), kind.name().into());
+    meta.insert("face_level".into(), format!("{face_level:.6e}").into());
+    let cert = CentralCertificate {
+        format_version: FORMAT_VERSION,
+        kind: "central".into(),
+        problem: ProblemRef {
+            name: problem.name.clone(),
+            sha256: sha256_hex(problem.text.as_bytes()),
+        },
+        mode: opts.mode.name().into(),
+        level: format_rational(&level),
+        epsilon: format_rational(&epsilon),
+        storage: StorageCert::Quadratic {
+            p: mat_to_wire(&pq),
+        },
+        alpha: format_rational(&alpha),
+        gain: mat_to_wire(&kq),
+        linearized: mq.as_ref().map(|m| LinearizedCert { m: mat_to_wire(m) }),
+        decrease: DecreaseCert {
+            bx: field
+                .bx
+                .iter()
+                .map(|[l, h]| [format_rational(l), format_rational(h)])
+                .collect(),
+            tree: tree.to_wire(),
+            basis: basis.as_ref().map(mat_to_wire),
+        },
+        meta: serde_json::Value::Object(meta),
+    };
+    Ok(CentralCertified { cert, report })
+}
