@@ -88,8 +88,8 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
         n += 1;
     }
     assert_eq!(
-        n, 10,
-        "one golden certificate per defect of issue 3, two for format 2 (issue 11)"
+        n, 12,
+        "one golden certificate per defect of issue 3, two for format 2 (issue 11), two central (issue 9)"
     );
 }
 

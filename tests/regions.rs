@@ -1,9 +1,10 @@
 //! The certified regions against simulation (issue 11): points sampled uniformly in every
 //! committed certificate's Ω_c converge in a simulation of the true network (with the
-//! certificate's gains), and Σ V_i does not increase along any of them.
+//! certificate's gains), and Σ V_i (a central certificate's V) does not increase along any
+//! of them.
 
 use netlyap::model::problem::Problem;
-use netlyap::tools::basin::{coverage, read_certificate, BasinOptions, RegionF64};
+use netlyap::tools::basin::{coverage, read_any_certificate, BasinOptions, RegionF64};
 
 use crate::common::repo;
 
@@ -20,8 +21,8 @@ fn points_sampled_in_each_certified_region_converge() {
             .collect();
         certs.sort();
         for c in certs {
-            let cert = read_certificate(&c).unwrap();
-            let r = RegionF64::of(&p, &cert).unwrap();
+            let cert = read_any_certificate(&c).unwrap();
+            let r = RegionF64::of_any(&p, &cert).unwrap();
             let opts = BasinOptions {
                 inside: 16,
                 ..BasinOptions::default()

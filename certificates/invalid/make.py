@@ -2,7 +2,9 @@
 """Regenerates the golden invalid certificates: one defect each, applied to
 certificates/mg4/quadratic.cert.json (about problem certificates/mg4/problem.toml), written as
 certificates/invalid/<defect>.cert.json with the checker's verdict line in <defect>.expected.
-The last two defects set format_version 2 (leaf methods O and TB, a piece's basis).
+The last two defects set format_version 2 (leaf methods O and TB, a piece's basis). The
+central-* defects apply to certificates/mg4/qcl.cert.json, a central certificate (one
+Lyapunov function of the whole network) about the same problem.
 
 Run from the repository root after `cargo build --release -p netlyap-check`; review the
 .expected files by hand: each must name the defect. tests/certificates.rs replays them."""
@@ -135,6 +137,22 @@ def basis_singular(c):
     return i
 
 
+def central_level(c):
+    # (Z3): the level doubled, beyond the face bound min_j b_j^2/(P^-1)_jj.
+    c["level"] = str(2 * float(c["level"]))
+
+
+def central_outside_inside(c):
+    # (Z2): the first leaf whose box contains the origin rewritten as outside (O), but there
+    # V(0) = 0 <= c.
+    d = c["decrease"]
+    for i, b in leaf_boxes(d):
+        if all(l <= 0 <= h for l, h in b):
+            d["tree"][i] = "O"
+            return i
+    raise SystemExit("no leaf at the origin")
+
+
 DEFECTS = {
     "gap-in-cover": gap,
     "leaf-does-not-prove": leaf_fails,
@@ -146,10 +164,13 @@ DEFECTS = {
     "taylor2-leaf-without-origin": taylor2_off_origin,
     "outside-leaf-inside": outside_inside,
     "basis-singular": basis_singular,
+    "central-level-beyond-face": central_level,
+    "central-outside-leaf-inside": central_outside_inside,
 }
+central = json.load(open("certificates/mg4/qcl.cert.json"))
 
 for name, f in DEFECTS.items():
-    c = copy.deepcopy(base)
+    c = copy.deepcopy(central if name.startswith("central-") else base)
     f(c)
     path = f"certificates/invalid/{name}.cert.json"
     with open(path, "w") as out:

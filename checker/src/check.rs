@@ -260,9 +260,19 @@ fn check_central(net: &Net, z: &Central) -> Result<(), String> {
     check_alpha(pm, &z.alpha, "storage: alpha", "(Z1)")?;
     check_shape(&z.gain, p.nodes.iter().map(|nd| nd.secondary.len()).sum(), n, "gain")?;
     check_jacobian(net)?;
+    let d: QBox = net.xbox.concat();
+    // (Z3) first (exact, cheap): [[P, e_j], [e_jᵀ, b²/c]] ≻ 0, i.e. b² > c (P⁻¹)_jj: V > c on the face's hyperplane.
+    for (j, ((lo, hi), name)) in d.iter().zip(p.nodes.iter().flat_map(|nd| &nd.states)).enumerate() {
+        for (b, face) in [(lo, "lower"), (hi, "upper")] {
+            let w = format!("containment state {name} {face} face");
+            let t = mul(&net.work, b, b).and_then(|b2| net.work.op(&b2, &c.level, |a, l| a / l)).map_err(|e| format!("{w}: b^2/c: {e}"))?;
+            let mut m: Mat = pm.iter().zip(unit(n, j)).map(|(r, e)| r.iter().cloned().chain([e]).collect()).collect();
+            m.push(unit(n, j).into_iter().chain([t]).collect());
+            positive_definite(&m, "(Z3: V <= c somewhere on the face)").map_err(|e| format!("{w}: [[P, e_j], [e_j^T, b^2/c]] {e}"))?;
+        }
+    }
     // (Z2): G = −ε xᵀx − ∇V·F over D (s = 1, so X_i = D_i); F as the problem writes f_i, with
     // c_i the terms feeding node i summed in problem order (exact) or node i's rows of M x.
-    let d: QBox = net.xbox.concat();
     check_box(&z.decrease.bx, &d, "decrease")?;
     let rows = z.basis.as_ref().map(|b| basis_rows(net, b, n, "decrease")).transpose()?;
     let (st, gain) = (StorageIv::new(&z.storage), ivm(&z.gain));
@@ -279,16 +289,6 @@ fn check_central(net: &Net, z: &Central) -> Result<(), String> {
     let qy = Query::Central { st: &st, quad: QuadForm::new(&eps), nodes };
     let out = Outside { parts: vec![(&st, (0..n).collect())], what: "V(x) = x^T P x".into(), c: q_up(&c.level) };
     net.prove(&qy, &z.decrease, "decrease", Rules { strict: false, taylor: true, basis: rows.as_deref(), outside: Some(&out) })?;
-    // (Z3): [[P, e_j], [e_jᵀ, b²/c]] ≻ 0, i.e. b² > c (P⁻¹)_jj: V > c on the face's hyperplane.
-    for (j, ((lo, hi), name)) in d.iter().zip(p.nodes.iter().flat_map(|nd| &nd.states)).enumerate() {
-        for (b, face) in [(lo, "lower"), (hi, "upper")] {
-            let w = format!("containment state {name} {face} face");
-            let t = mul(&net.work, b, b).and_then(|b2| net.work.op(&b2, &c.level, |a, l| a / l)).map_err(|e| format!("{w}: b^2/c: {e}"))?;
-            let mut m: Mat = pm.iter().zip(unit(n, j)).map(|(r, e)| r.iter().cloned().chain([e]).collect()).collect();
-            m.push(unit(n, j).into_iter().chain([t]).collect());
-            positive_definite(&m, "(Z3: V <= c somewhere on the face)").map_err(|e| format!("{w}: [[P, e_j], [e_j^T, b^2/c]] {e}"))?;
-        }
-    }
     Ok(())
 }
 

@@ -74,7 +74,7 @@ impl Default for CentralOptions {
         CentralOptions {
             mode: Mode::Exact,
             prover: ProverOptions {
-                max_leaves: 200_000,
+                max_leaves: 60_000,
                 ..ProverOptions::default()
             },
             refine: 4,

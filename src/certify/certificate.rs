@@ -300,3 +300,45 @@ impl CentralCertificate {
         s
     }
 }
+
+/// A certificate of either kind, as read from a file.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AnyCertificate {
+    /// Per-node storage functions and the network LMI.
+    Compositional(Certificate),
+    /// One Lyapunov function of the whole network.
+    Central(CentralCertificate),
+}
+
+impl AnyCertificate {
+    /// Parse JSON text (the `kind` field decides the form).
+    pub fn from_json(text: &str) -> Result<AnyCertificate, serde_json::Error> {
+        #[derive(Deserialize)]
+        struct Kind {
+            #[serde(default)]
+            kind: Option<String>,
+        }
+        let k: Kind = serde_json::from_str(text)?;
+        Ok(match k.kind.as_deref() {
+            Some("central") => AnyCertificate::Central(serde_json::from_str(text)?),
+            _ => AnyCertificate::Compositional(serde_json::from_str(text)?),
+        })
+    }
+
+    /// The mode name.
+    pub fn mode(&self) -> &str {
+        match self {
+            AnyCertificate::Compositional(c) => &c.mode,
+            AnyCertificate::Central(c) => &c.mode,
+        }
+    }
+
+    /// The producer's method name (`meta.method`), if recorded.
+    pub fn method(&self) -> Option<&str> {
+        let meta = match self {
+            AnyCertificate::Compositional(c) => &c.meta,
+            AnyCertificate::Central(c) => &c.meta,
+        };
+        meta.get("method").and_then(|m| m.as_str())
+    }
+}

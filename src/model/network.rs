@@ -30,7 +30,8 @@ pub struct Network {
     pub names: Vec<String>,
 }
 
-/// The gain matrices K_i (secondary × outputs of node i); `None` means all zero.
+/// The gain matrices K_i (secondary × outputs of node i, or secondary × all outputs for a
+/// central controller); `None` means all zero.
 pub type Gains = Option<Vec<DMatrix<f64>>>;
 
 impl Network {
@@ -118,17 +119,26 @@ impl Network {
                 let mut acc = pool.zero();
                 if let Some(g) = gains {
                     let kmat = g.get(i).ok_or("missing gain matrix for a node")?;
-                    if kmat.nrows() != n.secondary.len() || kmat.ncols() != n.outputs.len() {
+                    // A node's K_i reads its own outputs, or (a central controller, the
+                    // QCL baseline) every output of the network.
+                    let ys: &[Id] = if kmat.ncols() == n.outputs.len() {
+                        &outputs[i]
+                    } else {
+                        &flat_y
+                    };
+                    if kmat.nrows() != n.secondary.len() || kmat.ncols() != ys.len() {
                         return Err(format!(
-                            "gain of node {} is {}x{}, expected {}x{}",
+                            "gain of node {} is {}x{}, expected {}x{} (or {}x{}, reading every output)",
                             n.name,
                             kmat.nrows(),
                             kmat.ncols(),
                             n.secondary.len(),
-                            n.outputs.len()
+                            n.outputs.len(),
+                            n.secondary.len(),
+                            flat_y.len()
                         ));
                     }
-                    for (c, &y) in outputs[i].iter().enumerate() {
+                    for (c, &y) in ys.iter().enumerate() {
                         let kv = kmat[(j, c)];
                         if kv != 0.0 {
                             let q = f64_exact(kv);

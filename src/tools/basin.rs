@@ -31,7 +31,9 @@ use num_traits::{One, ToPrimitive};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::certify::certificate::{mat_from_wire, Certificate};
+use crate::certify::certificate::{
+    mat_from_wire, AnyCertificate, CentralCertificate, Certificate, StorageCert,
+};
 use crate::certify::measure::log_volume;
 use crate::model::expr::Tape;
 use crate::model::network::{Coupling, Gains, Network};
@@ -72,21 +74,88 @@ pub enum Fate {
     Undecided,
 }
 
-/// A certificate's region in f64: Σ_i V_i(x_i) ≤ c inside the boxes X_i.
+/// A certificate's region in f64: Σ_i V_i(x_i) ≤ c inside the boxes X_i, or, for a central
+/// certificate, xᵀPx ≤ c.
 #[derive(Clone, Debug)]
 pub struct RegionF64 {
     storage: Vec<StorageF64>,
     exact: Vec<Storage>,
+    /// A central certificate's P (then `storage` and `exact` are empty).
+    central: Option<DMatrix<f64>>,
     boxes: Vec<[f64; 2]>,
     scale: BigRational,
     level: f64,
     gains: Gains,
+    /// The linearised model's M of a linearized-mode certificate (the inside check simulates
+    /// the model the certificate is about).
+    model: Option<DMatrix<f64>>,
 }
 
 impl RegionF64 {
+    /// The boxes X_i stacked (central: D), one `[lo, hi]` per state.
+    pub fn boxes(&self) -> &[[f64; 2]] {
+        &self.boxes
+    }
+
     /// The secondary gains of the closed loop the region is about (`None`: all zero).
     pub fn gains(&self) -> &Gains {
         &self.gains
+    }
+
+    /// The region and gains of a certificate of either kind (about `problem`).
+    pub fn of_any(problem: &Problem, cert: &AnyCertificate) -> Result<RegionF64, String> {
+        match cert {
+            AnyCertificate::Compositional(c) => RegionF64::of(problem, c),
+            AnyCertificate::Central(c) => RegionF64::of_central(problem, c),
+        }
+    }
+
+    /// The region and gains of a central certificate: xᵀPx ≤ c, v = Kx (node i's rows).
+    pub fn of_central(problem: &Problem, cert: &CentralCertificate) -> Result<RegionF64, String> {
+        let n = problem.n_states();
+        let StorageCert::Quadratic { p } = &cert.storage else {
+            return Err("a central certificate's storage is quadratic".into());
+        };
+        let p = qmat_f64(&mat_from_wire(p)?);
+        if p.nrows() != n || p.ncols() != n {
+            return Err(format!(
+                "P must be {n}x{n} (the certificate is about another problem)"
+            ));
+        }
+        let level = parse_rational(&cert.level)
+            .map_err(|e| e.to_string())?
+            .to_f64()
+            .unwrap_or(0.0);
+        let one = BigRational::one();
+        let boxes = (0..problem.nodes.len())
+            .flat_map(|i| box_f64(&node_box(problem, i, &one)))
+            .collect();
+        let k = mat_from_wire(&cert.gain)?;
+        let any = k.iter().flatten().any(|v| !num_traits::Zero::is_zero(v));
+        let k = qmat_f64(&k);
+        let mut gains = Vec::new();
+        let mut row = 0;
+        for node in &problem.nodes {
+            let r = node.secondary.len();
+            if row + r > k.nrows() || (r > 0 && k.ncols() != n) {
+                return Err("the gain does not fit the problem's secondary inputs".into());
+            }
+            gains.push(k.rows(row, r).into_owned());
+            row += r;
+        }
+        Ok(RegionF64 {
+            storage: vec![],
+            exact: vec![],
+            central: Some(p),
+            boxes,
+            scale: one,
+            level,
+            gains: any.then_some(gains),
+            model: match &cert.linearized {
+                Some(l) => Some(qmat_f64(&mat_from_wire(&l.m)?)),
+                None => None,
+            },
+        })
     }
 
     /// The region and gains of `cert` (about `problem`).
@@ -117,15 +186,24 @@ impl RegionF64 {
         Ok(RegionF64 {
             storage: exact.iter().map(Storage::to_f64).collect(),
             exact,
+            central: None,
             boxes,
             scale,
             level,
             gains: any.then_some(gains),
+            model: match &cert.linearized {
+                Some(l) => Some(qmat_f64(&mat_from_wire(&l.m)?)),
+                None => None,
+            },
         })
     }
 
-    /// Σ_i V_i(x_i).
+    /// Σ_i V_i(x_i) (central: xᵀPx).
     pub fn value(&self, problem: &Problem, x: &[f64]) -> f64 {
+        if let Some(p) = &self.central {
+            let xv = DVector::from_column_slice(x);
+            return xv.dot(&(p * &xv));
+        }
         let mut v = 0.0;
         let mut off = 0;
         for (i, node) in problem.nodes.iter().enumerate() {
@@ -144,13 +222,29 @@ impl RegionF64 {
             && self.value(problem, x) <= self.level
     }
 
-    /// ln vol(Ω_c).
+    /// ln vol(Ω_c) (central: the ellipsoid's volume, exactly; it lies inside D).
     pub fn log_volume(&self, problem: &Problem) -> f64 {
-        log_volume(problem, &self.exact, &self.scale, self.level)
+        match &self.central {
+            Some(p) => {
+                let n = p.nrows() as f64;
+                let Some(ch) = p.clone().cholesky() else {
+                    return f64::NEG_INFINITY;
+                };
+                let log_det: f64 = ch.l().diagonal().iter().map(|v| 2.0 * v.ln()).sum();
+                0.5 * n * std::f64::consts::PI.ln()
+                    - crate::certify::measure::ln_gamma(0.5 * n + 1.0)
+                    + 0.5 * n * self.level.ln()
+                    - 0.5 * log_det
+            }
+            None => log_volume(problem, &self.exact, &self.scale, self.level),
+        }
     }
 
-    /// `n` points uniform in Ω_c (rejection from the ellipsoid Σ x_iᵀP_ix_i ≤ c ⊇ Ω_c).
-    fn sample_inside(&self, problem: &Problem, n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+    /// The quadratic form of an ellipsoid containing Ω_c: Σ x_iᵀP_ix_i (central: P).
+    fn ellipsoid(&self, problem: &Problem) -> DMatrix<f64> {
+        if let Some(p) = &self.central {
+            return p.clone();
+        }
         let dim = problem.n_states();
         let mut p = DMatrix::zeros(dim, dim);
         let mut off = 0;
@@ -159,7 +253,13 @@ impl RegionF64 {
             p.view_mut((off, off), (d, d)).copy_from(&qmat_f64(st.p()));
             off += d;
         }
-        let Some(chol) = p.cholesky() else {
+        p
+    }
+
+    /// `n` points uniform in Ω_c (rejection from the ellipsoid Σ x_iᵀP_ix_i ≤ c ⊇ Ω_c).
+    fn sample_inside(&self, problem: &Problem, n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+        let dim = problem.n_states();
+        let Some(chol) = self.ellipsoid(problem).cholesky() else {
             return vec![];
         };
         let lt = chol.l().transpose();
@@ -199,7 +299,17 @@ pub struct Simulator<'a> {
 impl<'a> Simulator<'a> {
     /// The true network of `problem` with the gains `gains`.
     pub fn new(problem: &'a Problem, gains: &Gains) -> Result<Simulator<'a>, String> {
-        let net = Network::new(problem, gains, &Coupling::True)?;
+        Simulator::with_coupling(problem, gains, &Coupling::True)
+    }
+
+    /// The simulator of the network with the given coupling (the linearised model of a
+    /// linearized-mode certificate: `Coupling::Linear(M)`).
+    pub fn with_coupling(
+        problem: &'a Problem,
+        gains: &Gains,
+        coupling: &Coupling,
+    ) -> Result<Simulator<'a>, String> {
+        let net = Network::new(problem, gains, coupling)?;
         let n = net.dim();
         let mut pool = net.pool.clone();
         let ids: Vec<_> = net
@@ -422,7 +532,11 @@ pub fn coverage(
         .flat_map(|i| box_f64(&node_box(problem, i, &one)))
         .map(|[l, h]| (h - l).ln())
         .sum();
-    let sim = Simulator::new(problem, &region.gains)?;
+    let coupling = match &region.model {
+        Some(m) => Coupling::Linear(m.clone()),
+        None => Coupling::True,
+    };
+    let sim = Simulator::with_coupling(problem, &region.gains, &coupling)?;
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x696e_7369_6465);
     let pts = region.sample_inside(problem, opts.inside, &mut rng);
     use rayon::prelude::*;
@@ -441,11 +555,22 @@ pub fn coverage(
     })
 }
 
-/// Read a certificate file.
+/// Read a certificate file (per-node).
 pub fn read_certificate(path: &Path) -> Result<Certificate, String> {
+    match read_any_certificate(path)? {
+        AnyCertificate::Compositional(c) => Ok(c),
+        AnyCertificate::Central(_) => Err(format!(
+            "{}: a central certificate, where a per-node one is needed",
+            path.display()
+        )),
+    }
+}
+
+/// Read a certificate file of either kind.
+pub fn read_any_certificate(path: &Path) -> Result<AnyCertificate, String> {
     let f = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| format!("{f}: cannot read: {e}"))?;
-    serde_json::from_str(&text).map_err(|e| format!("{f}:{}:{}: {e}", e.line(), e.column()))
+    AnyCertificate::from_json(&text).map_err(|e| format!("{f}:{}:{}: {e}", e.line(), e.column()))
 }
 
 fn sci(x: f64) -> String {
@@ -469,15 +594,18 @@ pub fn command(
     let p = Problem::from_file(path)?;
     let mut regions = Vec::new();
     for c in certs {
-        let cert = read_certificate(c).map_err(CliError::input)?;
-        if cert.problem.sha256 != p.sha256 {
+        let cert = read_any_certificate(c).map_err(CliError::input)?;
+        let sha = match &cert {
+            AnyCertificate::Compositional(x) => &x.problem.sha256,
+            AnyCertificate::Central(x) => &x.problem.sha256,
+        };
+        if sha != &p.sha256 {
             return Err(CliError::input(format!(
-                "{}: the certificate is about another problem file (sha256 {})",
+                "{}: the certificate is about another problem file (sha256 {sha})",
                 c.display(),
-                cert.problem.sha256
             )));
         }
-        let r = RegionF64::of(&p, &cert)
+        let r = RegionF64::of_any(&p, &cert)
             .map_err(|e| CliError::input(format!("{}: {e}", c.display())))?;
         regions.push((c.display().to_string(), r));
     }
@@ -524,7 +652,7 @@ pub fn command(
         let ok = cov.inside.1 == cov.inside.0 && cov.inside.2 == cov.inside.0;
         failed |= !ok;
         out += &format!(
-            "{name}: vol(Ω_c)/vol(D) = {} (ln {:.3}); vol(Ω_c)/vol(basin ∩ D) = {} [{}, {}]; {}/{} points sampled in Ω_c converge, Σ V_i non-increasing along {}/{}{}\n",
+            "{name}: vol(Ω_c)/vol(D) = {} (ln {:.3}); vol(Ω_c)/vol(basin ∩ D) = {} [{}, {}]; {}/{} points sampled in Ω_c converge{}, {} non-increasing along {}/{}{}\n",
             sci(dom),
             cov.log_share_domain,
             sci(dom / b.share.0.max(1e-300)),
@@ -532,6 +660,8 @@ pub fn command(
             sci(dom / b.share.1.max(1e-300)),
             cov.inside.1,
             cov.inside.0,
+            if r.model.is_some() { " (in the linearised model the certificate is about)" } else { "" },
+            if r.central.is_some() { "V" } else { "Σ V_i" },
             cov.inside.2,
             cov.inside.0,
             if ok { "" } else { "  ← NOT CONFIRMED" }

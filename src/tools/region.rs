@@ -14,76 +14,29 @@ type R = Result<(), CliError>;
 /// only; the claim itself is the checker's).
 struct Region {
     label: String,
-    storages: Vec<crate::sound::storage::StorageF64>,
-    boxes: Vec<Vec<[f64; 2]>>,
-    level: f64,
+    /// A region of either kind in f64 (basin.rs).
+    r: crate::tools::basin::RegionF64,
 }
 
 impl Region {
     fn load(p: &Problem, path: &Path) -> Result<Region, CliError> {
         let f = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| CliError::input(format!("{f}: cannot read: {e}")))?;
-        let cert: crate::certify::certificate::Certificate = serde_json::from_str(&text)
-            .map_err(|e| CliError::input(format!("{f}:{}:{}: {e}", e.line(), e.column())))?;
-        let num = |s: &str| -> Result<f64, CliError> {
-            crate::sound::exact::parse_rational(s)
-                .map(|q| num_traits::ToPrimitive::to_f64(&q).unwrap_or(f64::NAN))
-                .map_err(|e| CliError::input(format!("{f}: {e}")))
-        };
-        let scale = num(&cert.scale)?;
-        let level = num(&cert.level)?;
-        let storages = cert
-            .nodes
-            .iter()
-            .map(|n| {
-                n.storage
-                    .to_storage()
-                    .map(|s| s.to_f64())
-                    .map_err(|e| CliError::input(format!("{f}: {e}")))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let boxes = p
-            .nodes
-            .iter()
-            .map(|n| {
-                n.domain
-                    .iter()
-                    .map(|[l, h]| {
-                        let v = |q: &num_rational::BigRational| {
-                            num_traits::ToPrimitive::to_f64(q).unwrap_or(0.0) * scale
-                        };
-                        [v(l), v(h)]
-                    })
-                    .collect()
-            })
-            .collect();
+        let cert = crate::tools::basin::read_any_certificate(path).map_err(CliError::input)?;
+        let r = crate::tools::basin::RegionF64::of_any(p, &cert)
+            .map_err(|e| CliError::input(format!("{f}: {e}")))?;
         Ok(Region {
             label: format!(
                 "{} ({})",
-                cert.mode,
+                cert.mode(),
                 path.file_name()
                     .map_or(f.clone(), |n| n.to_string_lossy().into_owned())
             ),
-            storages,
-            boxes,
-            level,
+            r,
         })
     }
 
     fn contains(&self, p: &Problem, x: &[f64]) -> bool {
-        let mut v = 0.0;
-        for (i, n) in p.nodes.iter().enumerate() {
-            let off = p.state_offset(i);
-            let xi = &x[off..off + n.states.len()];
-            for (j, b) in self.boxes[i].iter().enumerate() {
-                if xi[j] < b[0] || xi[j] > b[1] {
-                    return false;
-                }
-            }
-            v += self.storages[i].eval(xi);
-        }
-        v <= self.level
+        self.r.contains(p, x)
     }
 }
 
@@ -193,12 +146,7 @@ pub fn region(
             traj.x.iter().map(|x| (x[ix], x[iy])).collect(),
         ));
     }
-    let outline = regions[0]
-        .boxes
-        .iter()
-        .flatten()
-        .copied()
-        .collect::<Vec<_>>();
+    let outline = regions[0].r.boxes().to_vec();
     let bx_of = |k: usize| outline[k];
     let outline = Some([bx_of(ix)[0], bx_of(ix)[1], bx_of(iy)[0], bx_of(iy)[1]]);
     let title = format!(

@@ -87,8 +87,13 @@ fn committed_certificates() {
             let level = super::fixtures::q(c["level"].as_str().unwrap());
             c["level"] = serde_json::json!((level * super::fixtures::q("1000")).to_string());
             let out = check(&ptext, &c);
-            // (C3) fails, or an `outside` leaf (format 2) that is no longer outside.
-            assert!(matches!(&out, Outcome::Invalid(m) if m.contains(" c3[") || m.contains("outside")), "{}: {out:?}", path.display());
+            // (C3) (central: (Z3) containment) fails, or an `outside` leaf (format 2) that is
+            // no longer outside.
+            assert!(
+                matches!(&out, Outcome::Invalid(m) if m.contains(" c3[") || m.contains("containment state") || m.contains("outside")),
+                "{}: {out:?}",
+                path.display()
+            );
         }
     }
 }
