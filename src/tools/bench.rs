@@ -4,9 +4,10 @@
 
 use std::path::Path;
 
+use crate::certify::central;
 use crate::certify::measure::domain_share;
 use crate::certify::output::self_check;
-use crate::certify::{Certified, CertifyOptions, Mode};
+use crate::certify::{CertifyOptions, Mode};
 use crate::methods::MethodArgs;
 use crate::model::cases;
 use crate::model::network::Gains;
@@ -14,10 +15,26 @@ use crate::model::problem::Problem;
 use crate::tools::basin::{basin, BasinOptions, RegionF64};
 use crate::tools::cli::{deadline_after, emit, sig, CliError};
 
-/// What one bench run measured: the result, total and checker seconds, certificate bytes,
-/// the region's share of the domain, and the share of the domain that converges in
-/// simulation (its basin estimate; NaN without `--basin`).
-type BenchOk = (Certified, f64, f64, usize, f64, f64);
+/// What one bench run measured, as the table's cells.
+struct BenchOk {
+    /// The box scale s (central certificates: "–", the box is D).
+    scale: String,
+    level: f64,
+    epsilon: f64,
+    inner_ball: f64,
+    /// Share of the domain.
+    vol: f64,
+    /// Share of the domain that converges in simulation (NaN without `--basin`).
+    basin: f64,
+    /// Leaves per condition.
+    leaves: String,
+    admm: String,
+    synth: f64,
+    prove: f64,
+    total: f64,
+    check: f64,
+    bytes: usize,
+}
 
 /// One row of `netlyap bench`.
 struct BenchRow {
@@ -27,6 +44,34 @@ struct BenchRow {
     outcome: Result<BenchOk, String>,
     /// Wall seconds of the run, proved or not.
     secs: f64,
+}
+
+/// The basin share of the closed loop of `region`, estimated once per (case, gains).
+fn basin_of(
+    basins: &mut Vec<(String, Gains, f64)>,
+    case: &str,
+    p: &Problem,
+    region: &RegionF64,
+    samples: usize,
+) -> Result<f64, String> {
+    if samples == 0 {
+        return Ok(f64::NAN);
+    }
+    if let Some((_, _, b)) = basins
+        .iter()
+        .find(|(k, g, _)| k == case && g == region.gains())
+    {
+        return Ok(*b);
+    }
+    eprintln!("bench: {case}: basin estimate ({samples} samples) ...");
+    let o = BasinOptions {
+        samples,
+        inside: 0,
+        seed: 1,
+    };
+    let b = basin(p, region.gains(), &o, &[region])?.share.0;
+    basins.push((case.to_string(), region.gains().clone(), b));
+    Ok(b)
 }
 
 /// `netlyap bench --cases … --modes … --methods … [--basin N] [--time-limit S]` (each run
@@ -53,47 +98,79 @@ pub fn bench(
             let mode =
                 Mode::parse(m).ok_or_else(|| CliError::input(format!("unknown mode `{m}`")))?;
             for name in methods {
-                let method = crate::methods::by_name(name, &MethodArgs::default(), p.n_outputs())
-                    .ok_or_else(|| CliError::input(format!("unknown method `{name}`")))?;
                 eprintln!("bench: {case} {m} {name} ...");
                 let t0 = std::time::Instant::now();
-                let mut opts = CertifyOptions {
-                    mode,
-                    progress: true,
-                    ..Default::default()
-                };
-                opts.prover.deadline = deadline_after(t0, time_limit)?;
-                let outcome = crate::certify::run(&p, &*method, &opts).and_then(|c| {
-                    let total = t0.elapsed().as_secs_f64();
-                    let tc = self_check(case, text.as_bytes(), &c.cert.to_json())
-                        .map_err(|e| format!("checker: {e}"))?;
-                    let bytes = c.cert.to_json().len();
-                    let vol = domain_share(&p, &c.cert)?;
-                    let mut basin_share = f64::NAN;
-                    if basin_samples > 0 {
+                let deadline = deadline_after(t0, time_limit)?;
+                let outcome = if let Some(kind) = central::Kind::parse(name) {
+                    let mut opts = central::CentralOptions {
+                        mode,
+                        progress: true,
+                        ..Default::default()
+                    };
+                    opts.prover.deadline = deadline;
+                    central::run(&p, kind, &opts).and_then(|c| {
+                        let total = t0.elapsed().as_secs_f64();
+                        let json = c.cert.to_json();
+                        let tc = self_check(case, text.as_bytes(), &json)
+                            .map_err(|e| format!("checker: {e}"))?;
+                        let region = RegionF64::of_central(&p, &c.cert)?;
+                        let r = &c.report;
+                        Ok(BenchOk {
+                            scale: "–".into(),
+                            level: r.level,
+                            epsilon: r.epsilon,
+                            inner_ball: r.inner_ball,
+                            vol: r.share,
+                            basin: basin_of(&mut basins, case, &p, &region, basin_samples)?,
+                            leaves: format!("{} (Z2)", r.leaves),
+                            admm: "–".into(),
+                            synth: r.t_design,
+                            prove: r.t_prove,
+                            total,
+                            check: tc,
+                            bytes: json.len(),
+                        })
+                    })
+                } else {
+                    let method =
+                        crate::methods::by_name(name, &MethodArgs::default(), p.n_outputs())
+                            .ok_or_else(|| CliError::input(format!("unknown method `{name}`")))?;
+                    let mut opts = CertifyOptions {
+                        mode,
+                        progress: true,
+                        ..Default::default()
+                    };
+                    opts.prover.deadline = deadline;
+                    crate::certify::run(&p, &*method, &opts).and_then(|c| {
+                        let total = t0.elapsed().as_secs_f64();
+                        let json = c.cert.to_json();
+                        let tc = self_check(case, text.as_bytes(), &json)
+                            .map_err(|e| format!("checker: {e}"))?;
                         let region = RegionF64::of(&p, &c.cert)?;
-                        let known = basins
-                            .iter()
-                            .find(|(k, g, _)| k == case && g == region.gains());
-                        basin_share = match known {
-                            Some((_, _, b)) => *b,
-                            None => {
-                                eprintln!(
-                                    "bench: {case}: basin estimate ({basin_samples} samples) ..."
-                                );
-                                let o = BasinOptions {
-                                    samples: basin_samples,
-                                    inside: 0,
-                                    seed: 1,
-                                };
-                                let b = basin(&p, region.gains(), &o, &[&region])?.share.0;
-                                basins.push((case.clone(), region.gains().clone(), b));
-                                b
-                            }
-                        };
-                    }
-                    Ok((c, total, tc, bytes, vol, basin_share))
-                });
+                        let rep = &c.report;
+                        Ok(BenchOk {
+                            scale: format!("{:.4}", rep.scale),
+                            level: rep.level,
+                            epsilon: rep.epsilon,
+                            inner_ball: rep.inner_ball,
+                            vol: domain_share(&p, &c.cert)?,
+                            basin: basin_of(&mut basins, case, &p, &region, basin_samples)?,
+                            leaves: format!(
+                                "{}/{}/{}/{}",
+                                rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3
+                            ),
+                            admm: rep
+                                .design
+                                .get("admm_iterations")
+                                .map_or("–".to_string(), |v| v.to_string()),
+                            synth: rep.t_synth,
+                            prove: rep.t_prove,
+                            total,
+                            check: tc,
+                            bytes: json.len(),
+                        })
+                    })
+                };
                 rows.push(BenchRow {
                     case: case.clone(),
                     mode: mode.name(),
@@ -109,43 +186,38 @@ pub fn bench(
     );
     for r in &rows {
         match &r.outcome {
-            Ok((c, total, tc, bytes, vol, b)) => {
-                let (bs, of_basin) = if b.is_nan() {
+            Ok(o) => {
+                let (bs, of_basin) = if o.basin.is_nan() {
                     ("–".to_string(), "–".to_string())
                 } else {
-                    (format!("{b:.4}"), sig(vol / b.max(1e-300)))
+                    (format!("{:.4}", o.basin), sig(o.vol / o.basin.max(1e-300)))
                 };
-                let rep = &c.report;
-                let admm = rep
-                    .design
-                    .get("admm_iterations")
-                    .map_or("–".to_string(), |v| v.to_string());
                 s += &format!(
-                    "| {} | {} | {} | {:.4} | {} | {:.2e} | {} | {} | {:.2} | {} | {} | {}/{}/{}/{} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
+                    "| {} | {} | {} | {} | {} | {:.2e} | {} | {} | {:.2} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
                     r.case,
                     r.mode,
                     r.method,
-                    rep.scale,
-                    sig(rep.level),
-                    rep.epsilon,
-                    sig(rep.inner_ball),
-                    sig(*vol),
-                    vol.ln(),
+                    o.scale,
+                    sig(o.level),
+                    o.epsilon,
+                    sig(o.inner_ball),
+                    sig(o.vol),
+                    o.vol.ln(),
                     bs,
                     of_basin,
-                    rep.leaves.0,
-                    rep.leaves.1,
-                    rep.leaves.2,
-                    rep.leaves.3,
-                    admm,
-                    rep.t_synth,
-                    rep.t_prove,
-                    total,
-                    tc,
-                    bytes / 1000
+                    o.leaves,
+                    o.admm,
+                    o.synth,
+                    o.prove,
+                    o.total,
+                    o.check,
+                    o.bytes / 1000
                 )
             }
-            Err(e) if e.starts_with(crate::certify::search::TIME_LIMIT) => {
+            Err(e)
+                if e.starts_with(crate::certify::search::TIME_LIMIT)
+                    || e.ends_with("time limit reached") =>
+            {
                 s += &format!(
                 "| {} | {} | {} | not proved: time limit of {}s reached |||||||||||| {:.2} |||\n",
                 r.case,
