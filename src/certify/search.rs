@@ -160,15 +160,36 @@ impl<'a> Ctx<'a, '_> {
             progress: opts.progress,
         };
         let mut target = Target::new(problem, &spec)?;
-        let mut session = self.method.begin(&target, self.warm, &mut self.log)?;
+        // A synthesis that fails at this target (a supply fit without a solution, an SDP
+        // without one) proves nothing here: the target is not proved, and the search goes on
+        // from what it has (a time limit still ends the run).
+        let name = self.method.name().to_string();
+        let no_candidate = |e: String| -> Result<Option<Proved<'a>>, String> {
+            if e.starts_with(TIME_LIMIT) {
+                return Err(e);
+            }
+            say(opts, &format!("{name}: no candidate at this target: {e}"));
+            Ok(None)
+        };
+        let mut session = match self.method.begin(&target, self.warm, &mut self.log) {
+            Ok(s) => s,
+            Err(e) => {
+                self.report.t_synth += t0.elapsed().as_secs_f64();
+                return no_candidate(e);
+            }
+        };
         self.report.t_synth += t0.elapsed().as_secs_f64();
         let po = search_prover(&opts.prover);
         let sf = s.to_f64().unwrap_or(0.0);
         let mut feedback: Option<Feedback> = None;
         loop {
             let t0 = Instant::now();
-            let cand = session.propose(&target, feedback.as_ref(), &mut self.log)?;
+            let cand = session.propose(&target, feedback.as_ref(), &mut self.log);
             self.report.t_synth += t0.elapsed().as_secs_f64();
+            let cand = match cand {
+                Ok(c) => c,
+                Err(e) => return no_candidate(e),
+            };
             let Some(cand) = cand else {
                 return Ok(None);
             };

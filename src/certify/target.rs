@@ -580,6 +580,10 @@ impl<'a> Target<'a> {
     /// F_p(z, v) over z (the piece's coordinates) then v (for methods that train K_i).
     pub fn field_free_v(&self, i: usize, k: usize) -> Result<Field, String> {
         let p = &self.nodes[i].pieces[k];
+        if let Some(ub) = &self.nodes[i].input_box {
+            // Linearized and bounded modes: the node's one piece, inputs free in U_i.
+            return query::free_input_field_free_v(self.problem, i, ub, &self.scale);
+        }
         query::piece_field_free_v(self.problem, i, &p.terms, &p.drift, &self.scale)
     }
 

@@ -222,9 +222,9 @@ impl Method for Neural {
     }
 
     fn validate(&self, mode: Mode) -> Result<(), String> {
-        if mode != Mode::Exact {
+        if mode == Mode::Bounded {
             return Err(format!(
-                "--method {}: only --mode exact (the true network) is implemented for neural storage functions",
+                "--method {}: only --mode exact (the true network) and linearized are implemented for neural storage functions",
                 self.kind.name()
             ));
         }
@@ -542,9 +542,9 @@ mod tests {
     }
 
     #[test]
-    fn other_modes_are_refused() {
+    fn bounded_mode_is_refused() {
         let opts = CertifyOptions {
-            mode: Mode::Linearized,
+            mode: Mode::Bounded,
             ..CertifyOptions::default()
         };
         let e = crate::certify::run(&mg3(), &Neural::new(Kind::Dnl), &opts).unwrap_err();

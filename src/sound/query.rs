@@ -450,6 +450,34 @@ pub fn free_input_field(
     input_box: &QBox,
     scale: &BigRational,
 ) -> Result<Field, String> {
+    free_input_field_with(problem, i, input_box, scale, &mut |pool, x, _| {
+        gain_times(pool, gain, x)
+    })
+}
+
+/// [`free_input_field`] with the secondary inputs v free: F(z, v) over z = [u; x]
+/// (0..n_u + d) then v (n_u + d..); the box covers z only. For the learner's
+/// B_v = ∂F/∂v samples (DNCL in linearized mode).
+pub fn free_input_field_free_v(
+    problem: &Problem,
+    i: usize,
+    input_box: &QBox,
+    scale: &BigRational,
+) -> Result<Field, String> {
+    let nv = problem.nodes[i].secondary.len() as u32;
+    free_input_field_with(problem, i, input_box, scale, &mut |pool, _, next| {
+        (0..nv).map(|c| pool.var(next + c)).collect()
+    })
+}
+
+/// [`free_input_field`] with v given by `v_of(pool, x, the next free variable)`.
+fn free_input_field_with(
+    problem: &Problem,
+    i: usize,
+    input_box: &QBox,
+    scale: &BigRational,
+    v_of: &mut SecondaryOf<'_>,
+) -> Result<Field, String> {
     let node = &problem.nodes[i];
     let nu = node.inputs.len();
     if input_box.len() != nu {
@@ -474,7 +502,7 @@ pub fn free_input_field(
         names.push(problem.vars[s as usize].name.clone());
     }
     let x: Vec<Id> = x_vars.iter().map(|&k| pool.var(k)).collect();
-    let v = gain_times(&mut pool, gain, &x);
+    let v = v_of(&mut pool, &x, (nu + node.states.len()) as u32);
     let f = dynamics(problem, i, &mut pool, &states, &u, &v);
     let mut bx = input_box.clone();
     bx.extend(node_box(problem, i, scale));
