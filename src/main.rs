@@ -106,7 +106,7 @@ enum Cmd {
         /// Modes (comma-separated).
         #[arg(long, value_delimiter = ',', default_value = "exact")]
         modes: Vec<String>,
-        /// Methods (comma-separated): quadratic, dnl, dncl.
+        /// Methods (comma-separated): quadratic, dnl, dncl, ql, qcl.
         #[arg(long, value_delimiter = ',', default_value = "quadratic")]
         methods: Vec<String>,
         /// Estimate each closed loop's basin from this many uniform samples of the domain
@@ -119,6 +119,35 @@ enum Cmd {
         /// Output file (default: stdout).
         #[arg(short, long)]
         output: Option<PathBuf>,
+    },
+    /// The paper's comparison for one case: every method in both models certified afresh,
+    /// checked, compared with the committed certificates, drawn on the paper's planes;
+    /// writes docs/results/CASE.md and its figures.
+    Report {
+        /// The case: mg3, mg4 or ieee123.
+        case: String,
+        /// Methods (comma-separated).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "dncl,dnl,quadratic,qcl,ql"
+        )]
+        methods: Vec<String>,
+        /// Budget of each certify run, seconds.
+        #[arg(long, default_value_t = 120.0, allow_hyphen_values = true)]
+        time_limit: f64,
+        /// Uniform samples of the domain for each closed loop's basin estimate.
+        #[arg(long, default_value_t = 1000)]
+        basin: usize,
+        /// Grid points per axis of the figures.
+        #[arg(long, default_value_t = 61)]
+        grid: usize,
+        /// The committed certificates (default: certificates/CASE).
+        #[arg(long)]
+        certs: Option<PathBuf>,
+        /// Output directory (default: docs/results).
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
     },
     /// Figure of certified regions: projection on two states (others 0), SVG and PNG.
     Region {
@@ -309,6 +338,25 @@ fn main() -> ExitCode {
             basin,
             time_limit,
             output.as_deref(),
+        ),
+        Cmd::Report {
+            case,
+            methods,
+            time_limit,
+            basin,
+            grid,
+            certs,
+            out_dir,
+        } => netlyap::tools::report::report(
+            &case,
+            &netlyap::tools::report::ReportOptions {
+                methods,
+                time_limit,
+                basin_samples: basin,
+                grid,
+                cert_dir: certs.unwrap_or_else(|| PathBuf::from("certificates").join(&case)),
+                out_dir: out_dir.unwrap_or_else(|| PathBuf::from("docs/results")),
+            },
         ),
         Cmd::Certify {
             problem,

@@ -399,7 +399,7 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("100000 nested arrays at the top", format!("{}{}", "[".repeat(100_000), "]".repeat(100_000)).into_bytes(), 2, s("cert.json:1:0: invalid type: sequence, expected an object")),
         ("duplicated key", crep(c, lvl, &format!("{lvl},\n  \"level\": \"1\"")), 2, s("cert.json:{pos}: duplicate field `level`")),
         ("duplicated key inside meta (free-form: accepted)", crep(c, "\"seed\": 1", "\"seed\": 1, \"seed\": 2"), 0, s("problem: mg3 (sha256 2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94)")),
-        ("unknown top-level key", crep(c, lvl, &format!("{lvl},\n  \"levels\": \"1\"")), 2, s("cert.json:{pos}: unknown field `levels`, expected one of `format_version`, `problem`, `mode`, `scale`, `level`, `epsilon`, `nodes`, `bounded`, `linearized`, `lmi`, `meta`")),
+        ("unknown top-level key", crep(c, lvl, &format!("{lvl},\n  \"levels\": \"1\"")), 2, s("cert.json:{pos}: unknown field `levels`, expected one of `format_version`, `problem`, `mode`, `scale`, `level`, `epsilon`, `nodes`, `bounded`, `linearized`, `lmi`, `meta`, `kind`")),
         ("unknown key in a node", crep(c, "\"alpha\": \"47.540121555328369140625\",", "\"alpha\": \"47.540121555328369140625\", \"beta\": \"1\","), 2, s("cert.json:{pos}: unknown field `beta`, expected one of `name`, `storage`, `alpha`, `gain`, `supply`, `input_box`, `c2`, `c3`, `c4`")),
         ("missing key", crep(c, "\"epsilon\": \"0.0004999637603759765625\",", ""), 2, s("cert.json:{pos}: missing field `epsilon`")),
         ("meta an array", crep(c, META, "\"meta\": []"), 2, s("cert.json:{pos}: invalid type: sequence, expected a map")),

@@ -1,5 +1,5 @@
-//! Mutation testing of the checker (issue 5): every committed certificate
-//! (certificates/*/*.cert.json, each against its directory's problem.toml) is mutated one
+//! Mutation testing of the checker (issue 5): every committed compositional certificate
+//! (certificates/*/*.cert.json but the central ones, each against its directory's problem.toml) is mutated one
 //! field at a time — every top-level, matrix, box and LMI number nudged in its last digit
 //! both ways and sign-flipped, a deterministic sample of proof-tree entries (leaf removed,
 //! duplicated, method changed, split point nudged and flipped, split variable changed),
@@ -1427,6 +1427,13 @@ fn committed() -> Vec<(std::path::PathBuf, std::path::PathBuf)> {
             .collect();
         certs.sort();
         for c in certs {
+            // Central certificates (`"kind": "central"`, the QL/QCL baselines) are a form
+            // the oracle does not read: their defects are covered by the golden invalid
+            // `central-*` certificates and the checker's own tests, not by this test.
+            let v: Value = serde_json::from_slice(&std::fs::read(&c).unwrap()).unwrap();
+            if v.get("kind").and_then(Value::as_str) == Some("central") {
+                continue;
+            }
             out.push((d.join("problem.toml"), c));
         }
     }

@@ -15,6 +15,8 @@
 //! - `fuzz_corpus`: replays the committed fuzz corpus on stable (issue 5).
 //! - `neural`: the DNL/DNCL pipeline end to end on case I, small budget (issue 4).
 //! - `regions`: points sampled in every committed certified region converge (issue 11).
+//! - `report`: every region drawn in docs/results/ is a committed VALID certificate; the
+//!   command end to end on a small budget (issue 9).
 //! - `tutorial`: docs/tutorial.md's commands print what the page says (issue 13).
 
 mod adversarial;
@@ -35,4 +37,5 @@ mod oracle;
 mod problem_errors;
 mod prover;
 mod regions;
+mod report;
 mod tutorial;

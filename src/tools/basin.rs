@@ -97,6 +97,40 @@ impl RegionF64 {
         &self.boxes
     }
 
+    /// The linearised model's M of a linearized-mode certificate (`None`: the true network).
+    pub fn model(&self) -> Option<&DMatrix<f64>> {
+        self.model.as_ref()
+    }
+
+    /// The boundary of the region's projection on the plane of states `ix`, `iy` (the
+    /// others 0), by bisection along 361 rays from the origin out to `rmax` (a picture: the
+    /// region is assumed star-shaped on the plane).
+    pub fn boundary(&self, problem: &Problem, ix: usize, iy: usize, rmax: f64) -> Vec<(f64, f64)> {
+        let n = problem.n_states();
+        let point = |a: f64, b: f64| {
+            let mut x = vec![0.0; n];
+            x[ix] = a;
+            x[iy] = b;
+            x
+        };
+        (0..=360)
+            .map(|k| {
+                let th = k as f64 * std::f64::consts::PI / 180.0;
+                let (c, s) = (th.cos(), th.sin());
+                let (mut lo, mut hi) = (0.0, rmax);
+                for _ in 0..50 {
+                    let m = 0.5 * (lo + hi);
+                    if self.contains(problem, &point(m * c, m * s)) {
+                        lo = m;
+                    } else {
+                        hi = m;
+                    }
+                }
+                (lo * c, lo * s)
+            })
+            .collect()
+    }
+
     /// The secondary gains of the closed loop the region is about (`None`: all zero).
     pub fn gains(&self) -> &Gains {
         &self.gains

@@ -15,25 +15,29 @@ use crate::model::problem::Problem;
 use crate::tools::basin::{basin, BasinOptions, RegionF64};
 use crate::tools::cli::{deadline_after, emit, sig, CliError};
 
-/// What one bench run measured, as the table's cells.
-struct BenchOk {
+/// What one bench run measured, as the table's cells (and the certificate made).
+pub(crate) struct BenchOk {
     /// The box scale s (central certificates: "–", the box is D).
-    scale: String,
-    level: f64,
-    epsilon: f64,
-    inner_ball: f64,
+    pub(crate) scale: String,
+    pub(crate) level: f64,
+    pub(crate) epsilon: f64,
+    pub(crate) inner_ball: f64,
     /// Share of the domain.
-    vol: f64,
+    pub(crate) vol: f64,
     /// Share of the domain that converges in simulation (NaN without `--basin`).
-    basin: f64,
+    pub(crate) basin: f64,
     /// Leaves per condition.
-    leaves: String,
-    admm: String,
-    synth: f64,
-    prove: f64,
-    total: f64,
-    check: f64,
-    bytes: usize,
+    pub(crate) leaves: String,
+    pub(crate) admm: String,
+    /// The final ADMM residual and whether it reached η ("–" without ADMM).
+    pub(crate) admm_detail: String,
+    pub(crate) synth: f64,
+    pub(crate) prove: f64,
+    pub(crate) total: f64,
+    pub(crate) check: f64,
+    pub(crate) bytes: usize,
+    /// The certificate's JSON.
+    pub(crate) json: String,
 }
 
 /// One row of `netlyap bench`.
@@ -47,7 +51,7 @@ struct BenchRow {
 }
 
 /// The basin share of the closed loop of `region`, estimated once per (case, gains).
-fn basin_of(
+pub(crate) fn basin_of(
     basins: &mut Vec<(String, Gains, f64)>,
     case: &str,
     p: &Problem,
@@ -72,6 +76,106 @@ fn basin_of(
     let b = basin(p, region.gains(), &o, &[region])?.share.0;
     basins.push((case.to_string(), region.gains().clone(), b));
     Ok(b)
+}
+
+/// One certify run of `bench` (and `report`): the method `name` in `mode` on the built-in
+/// case `case` (problem `p`, text `text`), self-checked, measured; `Ok(Err(..))` when it
+/// does not prove (the reason), `Err` for an unknown method or a bad time limit.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_one(
+    case: &str,
+    p: &Problem,
+    text: &str,
+    mode: Mode,
+    name: &str,
+    time_limit: Option<f64>,
+    basins: &mut Vec<(String, Gains, f64)>,
+    basin_samples: usize,
+) -> Result<Result<BenchOk, String>, CliError> {
+    let t0 = std::time::Instant::now();
+    let deadline = deadline_after(t0, time_limit)?;
+    let outcome = if let Some(kind) = central::Kind::parse(name) {
+        let mut opts = central::CentralOptions {
+            mode,
+            progress: true,
+            ..Default::default()
+        };
+        opts.prover.deadline = deadline;
+        central::run(p, kind, &opts).and_then(|c| {
+            let total = t0.elapsed().as_secs_f64();
+            let json = c.cert.to_json();
+            let tc =
+                self_check(case, text.as_bytes(), &json).map_err(|e| format!("checker: {e}"))?;
+            let region = RegionF64::of_central(p, &c.cert)?;
+            let r = &c.report;
+            Ok(BenchOk {
+                scale: "–".into(),
+                level: r.level,
+                epsilon: r.epsilon,
+                inner_ball: r.inner_ball,
+                vol: r.share,
+                basin: basin_of(basins, case, p, &region, basin_samples)?,
+                leaves: format!("{} (Z2)", r.leaves),
+                admm: "–".into(),
+                admm_detail: "–".into(),
+                synth: r.t_design,
+                prove: r.t_prove,
+                total,
+                check: tc,
+                bytes: json.len(),
+                json,
+            })
+        })
+    } else {
+        let method = crate::methods::by_name(name, &MethodArgs::default(), p.n_outputs())
+            .ok_or_else(|| CliError::input(format!("unknown method `{name}`")))?;
+        let mut opts = CertifyOptions {
+            mode,
+            progress: true,
+            ..Default::default()
+        };
+        opts.prover.deadline = deadline;
+        crate::certify::run(p, &*method, &opts).and_then(|c| {
+            let total = t0.elapsed().as_secs_f64();
+            let json = c.cert.to_json();
+            let tc =
+                self_check(case, text.as_bytes(), &json).map_err(|e| format!("checker: {e}"))?;
+            let region = RegionF64::of(p, &c.cert)?;
+            let rep = &c.report;
+            Ok(BenchOk {
+                scale: format!("{:.4}", rep.scale),
+                level: rep.level,
+                epsilon: rep.epsilon,
+                inner_ball: rep.inner_ball,
+                vol: domain_share(p, &c.cert)?,
+                basin: basin_of(basins, case, p, &region, basin_samples)?,
+                leaves: format!(
+                    "{}/{}/{}/{}",
+                    rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3
+                ),
+                admm: rep
+                    .design
+                    .get("admm_iterations")
+                    .map_or("–".to_string(), |v| v.to_string()),
+                admm_detail: match (
+                    rep.design.get("admm_residual").and_then(|v| v.as_f64()),
+                    rep.design.get("admm_converged").and_then(|v| v.as_bool()),
+                ) {
+                    (Some(r), Some(c)) => {
+                        format!("{r:.1e}, {}", if c { "reached" } else { "not reached" })
+                    }
+                    _ => "–".into(),
+                },
+                synth: rep.t_synth,
+                prove: rep.t_prove,
+                total,
+                check: tc,
+                bytes: json.len(),
+                json,
+            })
+        })
+    };
+    Ok(outcome)
 }
 
 /// `netlyap bench --cases … --modes … --methods … [--basin N] [--time-limit S]` (each run
@@ -100,77 +204,16 @@ pub fn bench(
             for name in methods {
                 eprintln!("bench: {case} {m} {name} ...");
                 let t0 = std::time::Instant::now();
-                let deadline = deadline_after(t0, time_limit)?;
-                let outcome = if let Some(kind) = central::Kind::parse(name) {
-                    let mut opts = central::CentralOptions {
-                        mode,
-                        progress: true,
-                        ..Default::default()
-                    };
-                    opts.prover.deadline = deadline;
-                    central::run(&p, kind, &opts).and_then(|c| {
-                        let total = t0.elapsed().as_secs_f64();
-                        let json = c.cert.to_json();
-                        let tc = self_check(case, text.as_bytes(), &json)
-                            .map_err(|e| format!("checker: {e}"))?;
-                        let region = RegionF64::of_central(&p, &c.cert)?;
-                        let r = &c.report;
-                        Ok(BenchOk {
-                            scale: "–".into(),
-                            level: r.level,
-                            epsilon: r.epsilon,
-                            inner_ball: r.inner_ball,
-                            vol: r.share,
-                            basin: basin_of(&mut basins, case, &p, &region, basin_samples)?,
-                            leaves: format!("{} (Z2)", r.leaves),
-                            admm: "–".into(),
-                            synth: r.t_design,
-                            prove: r.t_prove,
-                            total,
-                            check: tc,
-                            bytes: json.len(),
-                        })
-                    })
-                } else {
-                    let method =
-                        crate::methods::by_name(name, &MethodArgs::default(), p.n_outputs())
-                            .ok_or_else(|| CliError::input(format!("unknown method `{name}`")))?;
-                    let mut opts = CertifyOptions {
-                        mode,
-                        progress: true,
-                        ..Default::default()
-                    };
-                    opts.prover.deadline = deadline;
-                    crate::certify::run(&p, &*method, &opts).and_then(|c| {
-                        let total = t0.elapsed().as_secs_f64();
-                        let json = c.cert.to_json();
-                        let tc = self_check(case, text.as_bytes(), &json)
-                            .map_err(|e| format!("checker: {e}"))?;
-                        let region = RegionF64::of(&p, &c.cert)?;
-                        let rep = &c.report;
-                        Ok(BenchOk {
-                            scale: format!("{:.4}", rep.scale),
-                            level: rep.level,
-                            epsilon: rep.epsilon,
-                            inner_ball: rep.inner_ball,
-                            vol: domain_share(&p, &c.cert)?,
-                            basin: basin_of(&mut basins, case, &p, &region, basin_samples)?,
-                            leaves: format!(
-                                "{}/{}/{}/{}",
-                                rep.leaves.0, rep.leaves.1, rep.leaves.2, rep.leaves.3
-                            ),
-                            admm: rep
-                                .design
-                                .get("admm_iterations")
-                                .map_or("–".to_string(), |v| v.to_string()),
-                            synth: rep.t_synth,
-                            prove: rep.t_prove,
-                            total,
-                            check: tc,
-                            bytes: json.len(),
-                        })
-                    })
-                };
+                let outcome = run_one(
+                    case,
+                    &p,
+                    &text,
+                    mode,
+                    name,
+                    time_limit,
+                    &mut basins,
+                    basin_samples,
+                )?;
                 rows.push(BenchRow {
                     case: case.clone(),
                     mode: mode.name(),

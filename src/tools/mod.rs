@@ -5,4 +5,5 @@ pub mod bench;
 pub mod cli;
 pub mod plot;
 pub mod region;
+pub mod report;
 pub mod simulate;

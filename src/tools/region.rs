@@ -110,25 +110,16 @@ pub fn region(
         inside,
     };
     // Boundaries by bisection along rays.
-    let mut contours = Vec::new();
-    for r in &regions {
-        let mut poly = Vec::new();
-        for k in 0..=360 {
-            let th = k as f64 * std::f64::consts::PI / 180.0;
-            let (c, s) = (th.cos(), th.sin());
-            let (mut lo, mut hi) = (0.0, 10.0 * (xh - xl).max(yh - yl));
-            for _ in 0..50 {
-                let m = 0.5 * (lo + hi);
-                if r.contains(&p, &point(m * c, m * s)) {
-                    lo = m;
-                } else {
-                    hi = m;
-                }
-            }
-            poly.push((lo * c, lo * s));
-        }
-        contours.push((format!("boundary of Omega_c, {}", r.label), poly));
-    }
+    let rmax = 10.0 * (xh - xl).max(yh - yl);
+    let mut contours: Vec<(String, Vec<(f64, f64)>)> = regions
+        .iter()
+        .map(|r| {
+            (
+                format!("boundary of Omega_c, {}", r.label),
+                r.r.boundary(&p, ix, iy, rmax),
+            )
+        })
+        .collect();
     // A trajectory of the true network from 95% of the first region's boundary at 45°.
     let net = Network::new(&p, &None, &Coupling::True).map_err(CliError::failed)?;
     let (bx, by) = contours[0].1[45];
@@ -153,8 +144,18 @@ pub fn region(
         "{}: certified region, projection on ({xname}, {yname}), other states 0",
         p.name
     );
-    crate::tools::plot::plot_region(stem, &title, xname, yname, &grid, outline, &contours)
-        .map_err(|e| CliError::failed(format!("cannot plot: {e}")))?;
+    let fill_label = format!("Omega_c, {}", regions[0].label);
+    crate::tools::plot::plot_region(
+        stem,
+        &title,
+        xname,
+        yname,
+        &grid,
+        &fill_label,
+        outline,
+        &contours,
+    )
+    .map_err(|e| CliError::failed(format!("cannot plot: {e}")))?;
     eprintln!("wrote {}.svg and {}.png", stem.display(), stem.display());
     Ok(())
 }
