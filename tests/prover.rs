@@ -319,3 +319,50 @@ fn a_basis_proves_badly_conditioned_leaves_that_taylor2_cannot() {
         v => panic!("expected one TB leaf, got {v:?}"),
     }
 }
+
+/// The taylor2 margin (`taylor_margin`, 2⁻ᵏ of δ over the checker's test): G = x² − x⁴/3 on
+/// [−7/10, 7/10] has the Hessian 2 − 4x² ∈ [1/25, 2], so Hc − δ = 1/25 with δ = 49/50: a
+/// one-leaf proof holds with the default margin (δ/2²⁰) and not with the repair's (δ/16).
+#[test]
+fn the_taylor2_margin_is_a_stated_margin_on_delta() {
+    let mut p = Pool::new();
+    let x = p.var(0);
+    let x2 = p.powi(x, 2);
+    let x4 = p.powi(x, 4);
+    let third = p.constant(q(1, 3));
+    let t = p.mul(third, x4);
+    let g = p.sub(x2, t);
+    let query = Query {
+        label: "test".into(),
+        pool: p,
+        g,
+        bx: bx(&[(-7, 7, 10)]),
+        strict: false,
+        taylor2: true,
+        names: vec!["x".into()],
+        outside: None,
+        basis: None,
+    };
+    let one_leaf = |k: u32| ProverOptions {
+        max_leaves: 1,
+        max_depth: 0,
+        taylor_margin: k,
+        ..ProverOptions::default()
+    };
+    match prove(&query, &one_leaf(20)) {
+        Verdict::Certified(t) => assert_eq!(t.to_wire(), vec!["T".to_string()]),
+        v => panic!("expected one T leaf, got {v:?}"),
+    }
+    assert!(!prove(&query, &one_leaf(4)).is_certified());
+    // With room to split, the larger margin still proves it, with more leaves.
+    match prove(
+        &query,
+        &ProverOptions {
+            taylor_margin: 4,
+            ..ProverOptions::default()
+        },
+    ) {
+        Verdict::Certified(t) => assert!(t.to_wire().len() > 1),
+        v => panic!("expected a proof, got {v:?}"),
+    }
+}

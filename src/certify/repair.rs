@@ -108,7 +108,14 @@ fn split_leaf(
             h[j][0] = at.clone();
         }
         let sub = Query { bx: h, ..q.clone() };
-        match prover::prove(&sub, opts) {
+        // The checker refuted this leaf: its halves get taylor2 leaves only with a margin of
+        // 1/16 of δ over the checker's test (the Hessian enclosures of producer and checker
+        // differ by a few per cent where they disagree), else they split further.
+        let strict = ProverOptions {
+            taylor_margin: 4,
+            ..opts.clone()
+        };
+        match prover::prove(&sub, &strict) {
             Verdict::Certified(t) => halves.push(t.to_wire()),
             v => {
                 return Err(format!(

@@ -147,6 +147,10 @@ pub struct ProverOptions {
     pub slack: f64,
     /// Stop (Inconclusive, "time limit") once this instant has passed.
     pub deadline: Option<std::time::Instant>,
+    /// The taylor2 leaves' margin over the checker's test: Hc − δ(1 + 2⁻ᵏ)I ≻ 0 with
+    /// k = `taylor_margin` (default 20). The repair of a leaf the checker refuted proves its
+    /// halves with a larger margin (k = 4), where the two enclosures of the Hessian differ.
+    pub taylor_margin: u32,
 }
 
 impl Default for ProverOptions {
@@ -157,6 +161,7 @@ impl Default for ProverOptions {
             fail_fast: false,
             slack: 0.0,
             deadline: None,
+            taylor_margin: 20,
         }
     }
 }
@@ -411,10 +416,11 @@ impl Search<'_, '_> {
             }
         }
         // A stated margin over the checker's test, whose enclosures differ from ours:
-        // δ(1 + 2⁻²⁰) + 2⁻⁴⁰·max_j |Hc_jj|.
+        // δ(1 + 2⁻ᵏ) + 2⁻⁴⁰·max_j |Hc_jj| (k = `taylor_margin`, 20 by default).
         let hmax = (0..n).map(|j| hq[j][j].abs()).max().unwrap_or_default();
+        let k = self.opts.taylor_margin.min(62);
         dq = &dq
-            + &dq / BigRational::from_integer(BigInt::from(1u64 << 20))
+            + &dq / BigRational::from_integer(BigInt::from(1u64 << k))
             + hmax / BigRational::from_integer(BigInt::from(1u64 << 40));
         for (j, row) in hq.iter_mut().enumerate() {
             row[j] -= &dq;

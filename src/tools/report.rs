@@ -64,6 +64,8 @@ struct Paper {
     plane: (&'static str, &'static str, &'static str),
     /// The paper's outer ADMM iterations (η = 10⁻⁶) and training samples.
     admm_iterations: usize,
+    /// The paper's verification set (SMT): the annulus ε_l ≤ |x|² ≤ ε_u of its model.
+    annulus: (f64, f64),
     samples: usize,
     /// The paper's region claims: (text, kind).
     claims: &'static [(&'static str, Claim)],
@@ -90,6 +92,7 @@ fn paper(case: &str) -> Option<Paper> {
             where_: "§IV-A, Fig. 4",
             plane: ("d1", "d2", "Δδ₁–Δδ₂ with Δδ₃ = 0"),
             admm_iterations: 3,
+            annulus: (0.05, 0.8),
             samples: 2000,
             claims: &[
                 (
@@ -112,6 +115,7 @@ fn paper(case: &str) -> Option<Paper> {
             where_: "§IV-B, Fig. 5",
             plane: ("e1", "e3", "ΔE₁–ΔE₃ with ΔE₂ = ΔE₄ = 0"),
             admm_iterations: 4,
+            annulus: (0.06, 0.7),
             samples: 2000,
             claims: &[
                 (
@@ -142,6 +146,7 @@ fn paper(case: &str) -> Option<Paper> {
             where_: "§IV-C, Fig. 7",
             plane: ("dl3", "e5", "Δδ₃–ΔE₅ with the other states 0"),
             admm_iterations: 4,
+            annulus: (0.06, 0.6),
             samples: 4000,
             claims: &[
                 (
@@ -832,21 +837,30 @@ fn write_markdown(
             }
         }
     }
-    let mut bs: Vec<String> = basins
-        .iter()
-        .map(|(_, g, b)| {
+    let mut bs: Vec<String> = Vec::new();
+    for r in rows {
+        let Some(reg) = &r.region else { continue };
+        let Some((_, _, b)) = basins.iter().find(|(_, g, _)| g == reg.gains()) else {
+            continue;
+        };
+        let who = if reg.gains().is_none() {
+            "K = 0".to_string()
+        } else {
             format!(
-                "{} {:.4}",
-                if g.is_some() { "with gains" } else { "K = 0" },
-                b
+                "the gains of {} ({})",
+                r.method.to_uppercase(),
+                r.mode.name()
             )
-        })
-        .collect();
-    bs.dedup();
+        };
+        let item = format!("{who}: {b:.4}");
+        if !bs.contains(&item) {
+            bs.push(item);
+        }
+    }
     if !bs.is_empty() {
         let _ = writeln!(
             md,
-            "\nBasin estimates (share of D that converges): {}.",
+            "\nBasin estimates (share of D from which the true network converges), per closed loop: {}.",
             bs.join("; ")
         );
     }
@@ -966,6 +980,34 @@ fn write_markdown(
             admm.join("; ")
         }
     );
+    for mode in [Mode::Linearized, Mode::Exact] {
+        let best = rows
+            .iter()
+            .filter(|r| r.mode == mode && (r.method == "dnl" || r.method == "dncl"))
+            .filter_map(|r| Some((r.method.to_uppercase(), r.fresh.as_ref().ok()?.inner_ball)))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        let (lo, hi) = paper.annulus;
+        let model = match mode {
+            Mode::Exact => "true network",
+            _ => "linearised model",
+        };
+        let v = match best {
+            Some((m, r)) if r * r >= hi => format!(
+                "exceeded: {m}'s Ω_c contains the ball |x|² ≤ {} (origin included)",
+                sig(r * r)
+            ),
+            Some((m, r)) => format!(
+                "not reached: {m}'s Ω_c contains the ball |x|² ≤ {} only",
+                sig(r * r)
+            ),
+            None => "not reproduced: no DNL/DNCL certificate".to_string(),
+        };
+        let _ = writeln!(
+            md,
+            "- *The paper verifies its V on the annulus {lo} ≤ |x|² ≤ {hi} of its linearised \
+             model (SMT, the origin excluded).* Here, {model}: {v}."
+        );
+    }
     if let Some(t) = traj {
         let v = match t.settle {
             (Some(a), Some(b)) if b < a => format!("reproduced (DNCL {b:.2} s, DNL {a:.2} s)"),
