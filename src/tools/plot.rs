@@ -806,15 +806,19 @@ impl Figure for RegionFigure<'_> {
                     PathElement::new(vec![(x, y), (x + 22, y)], BOX_COLOUR.stroke_width(2))
                 });
         }
+        // Earlier contours are drawn wider, so that coinciding ones (two certificates with
+        // the same region) show as nested bands instead of the last one hiding the others.
+        let nc = self.contours.len() as u32;
         for (k, (name, segs)) in self.contours.iter().enumerate() {
             let c = colour(k);
+            let w = 2 + 2 * (nc - 1 - k as u32).min(4);
             for (s, seg) in segs.iter().enumerate() {
                 let anno = chart
-                    .draw_series(LineSeries::new(seg.iter().copied(), c.stroke_width(2)))
+                    .draw_series(LineSeries::new(seg.iter().copied(), c.stroke_width(w)))
                     .map_err(draw_err)?;
                 if s == 0 && k < MAX_LEGEND_ENTRIES {
                     anno.label(*name).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(2))
+                        PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(w))
                     });
                 }
             }

@@ -980,34 +980,36 @@ fn write_markdown(
             admm.join("; ")
         }
     );
+    let (lo, hi) = paper.annulus;
+    let mut per_model = Vec::new();
     for mode in [Mode::Linearized, Mode::Exact] {
         let best = rows
             .iter()
             .filter(|r| r.mode == mode && (r.method == "dnl" || r.method == "dncl"))
             .filter_map(|r| Some((r.method.to_uppercase(), r.fresh.as_ref().ok()?.inner_ball)))
             .max_by(|a, b| a.1.total_cmp(&b.1));
-        let (lo, hi) = paper.annulus;
         let model = match mode {
-            Mode::Exact => "true network",
-            _ => "linearised model",
+            Mode::Exact => "True network",
+            _ => "Linearised model",
         };
-        let v = match best {
+        per_model.push(match best {
             Some((m, r)) if r * r >= hi => format!(
-                "exceeded: {m}'s Ω_c contains the ball |x|² ≤ {} (origin included)",
+                "{model}: exceeded ({m}'s Ω_c contains the ball |x|² ≤ {}, origin included)",
                 sig(r * r)
             ),
             Some((m, r)) => format!(
-                "not reached: {m}'s Ω_c contains the ball |x|² ≤ {} only",
+                "{model}: not reached ({m}'s Ω_c contains the ball |x|² ≤ {} only)",
                 sig(r * r)
             ),
-            None => "not reproduced: no DNL/DNCL certificate".to_string(),
-        };
-        let _ = writeln!(
-            md,
-            "- *The paper verifies its V on the annulus {lo} ≤ |x|² ≤ {hi} of its linearised \
-             model (SMT, the origin excluded).* Here, {model}: {v}."
-        );
+            None => format!("{model}: not reproduced (no DNL/DNCL certificate)"),
+        });
     }
+    let _ = writeln!(
+        md,
+        "- *The paper verifies its V on the annulus {lo} ≤ |x|² ≤ {hi} of its linearised model \
+         (SMT, the origin excluded).* {}.",
+        per_model.join(". ")
+    );
     if let Some(t) = traj {
         let v = match t.settle {
             (Some(a), Some(b)) if b < a => format!("reproduced (DNCL {b:.2} s, DNL {a:.2} s)"),
