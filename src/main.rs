@@ -232,6 +232,26 @@ enum GenerateCmd {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// N subsystems on a synthetic network, reproducible from a seed: droop-controlled
+    /// microgrids on a feeder (case III's parameter ranges, IEEE 123 line segments), or a
+    /// ring of reversed Van der Pol oscillators.
+    Feeder {
+        /// Number of subsystems (≥ 2).
+        #[arg(long)]
+        nodes: usize,
+        /// Seed of the parameter and line draws (droop kind).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// radial (a tree) or meshed (the tree plus tie lines); droop kind only.
+        #[arg(long)]
+        topology: Option<String>,
+        /// droop (microgrids) or vdp (a ring of Van der Pol oscillators, μ = 1, m = 0.1).
+        #[arg(long, default_value = "droop")]
+        kind: String,
+        /// Output file (default: stdout).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -277,6 +297,18 @@ fn main() -> ExitCode {
                     output,
                 },
         } => netlyap::model::generate::vdp_ring(nodes, &mu, &coupling)
+            .map_err(cli::CliError::input)
+            .and_then(|t| cli::emit(output.as_deref(), &t)),
+        Cmd::Generate {
+            what:
+                GenerateCmd::Feeder {
+                    nodes,
+                    seed,
+                    topology,
+                    kind,
+                    output,
+                },
+        } => cli::generate_feeder(nodes, seed, topology.as_deref(), &kind)
             .map_err(cli::CliError::input)
             .and_then(|t| cli::emit(output.as_deref(), &t)),
         Cmd::Import {

@@ -4,7 +4,9 @@ certificates/mg4/quadratic.cert.json (about problem certificates/mg4/problem.tom
 certificates/invalid/<defect>.cert.json with the checker's verdict line in <defect>.expected.
 The last two defects set format_version 2 (leaf methods O and TB, a piece's basis). The
 central-* defects apply to certificates/mg4/qcl.cert.json, a central certificate (one
-Lyapunov function of the whole network) about the same problem.
+Lyapunov function of the whole network) about the same problem. The rounded-* defects apply
+to certificates/feeder20/quadratic-linearized.cert.json (about certificates/feeder20/
+problem.toml), whose network LMI is proved by the rounded elimination (lmi.frac_bits).
 
 Run from the repository root after `cargo build --release -p netlyap-check`; review the
 .expected files by hand: each must name the defect. tests/certificates.rs replays them."""
@@ -153,6 +155,35 @@ def central_outside_inside(c):
     raise SystemExit("no leaf at the origin")
 
 
+def rounded_pivot(c):
+    # (C5), rounded elimination: pivot 5's numerator raised by one grid step 2^-frac_bits.
+    num, den = c["lmi"]["pivots"][5].split("/")
+    c["lmi"]["pivots"][5] = f"{int(num) + 1}/{den}"
+
+
+def rounded_coarse(c):
+    # (C5), rounded elimination on the grid 2^-2: each rounding lowers the diagonal by up to
+    # one grid step per neighbour, more than the LMI's margin, so a pivot is <= 0. The
+    # recorded pivots before it are re-pinned to the recomputed ones (below), so that the
+    # non-positive pivot is the only defect.
+    c["lmi"]["frac_bits"] = 2
+
+
+def repin(c, path, problem):
+    # Replace each recorded pivot the checker recomputes differently, until it stops on a
+    # non-positive pivot instead.
+    for _ in range(len(c["lmi"]["pivots"]) + 1):
+        with open(path, "w") as out:
+            json.dump(c, out, separators=(",", ":"))
+        r = subprocess.run([CHECKER, problem, path], capture_output=True, text=True)
+        line = (r.stdout.strip().splitlines() or [""])[-1]
+        if not line.startswith("INVALID: lmi pivots["):
+            return
+        k = int(line.split("[")[1].split("]")[0])
+        c["lmi"]["pivots"][k] = line.rsplit("recomputed ", 1)[1]
+    raise SystemExit("repin: no non-positive pivot")
+
+
 DEFECTS = {
     "gap-in-cover": gap,
     "leaf-does-not-prove": leaf_fails,
@@ -166,17 +197,27 @@ DEFECTS = {
     "basis-singular": basis_singular,
     "central-level-beyond-face": central_level,
     "central-outside-leaf-inside": central_outside_inside,
+    "rounded-pivot-changed": rounded_pivot,
+    "rounded-grid-too-coarse": rounded_coarse,
 }
 central = json.load(open("certificates/mg4/qcl.cert.json"))
+rounded = json.load(open("certificates/feeder20/quadratic-linearized.cert.json"))
 
 for name, f in DEFECTS.items():
-    c = copy.deepcopy(central if name.startswith("central-") else base)
+    if name.startswith("central-"):
+        c, problem = copy.deepcopy(central), PROBLEM
+    elif name.startswith("rounded-"):
+        c, problem = copy.deepcopy(rounded), "certificates/feeder20/problem.toml"
+    else:
+        c, problem = copy.deepcopy(base), PROBLEM
     f(c)
     path = f"certificates/invalid/{name}.cert.json"
+    if f is rounded_coarse:
+        repin(c, path, problem)
     with open(path, "w") as out:
         json.dump(c, out, separators=(",", ":"))
         out.write("\n")
-    r = subprocess.run([CHECKER, PROBLEM, path], capture_output=True, text=True)
+    r = subprocess.run([CHECKER, problem, path], capture_output=True, text=True)
     line = (r.stdout.strip().splitlines() or [""])[-1]
     if r.returncode != 1 or not line.startswith("INVALID: "):
         sys.exit(f"{name}: expected INVALID (exit 1), got exit {r.returncode}: {r.stdout}{r.stderr}")

@@ -309,12 +309,14 @@ pub struct DroopFile {
 /// (microgrid-data.md, case III): states (Δδ_i, ΔE_i), inputs (ΔP_i, ΔQ_i), secondary
 /// inputs (v_δi, v_Ei) = K_i y_i,
 /// J_δi Δδ̇_i = −D_δi Δδ_i − ΔP_i + v_δi, J_Ei ΔĖ_i = −D_Ei ΔE_i − ΔQ_i + v_Ei.
+/// `description` replaces the default one (which lists the PCC buses).
 pub fn droop_network(
     name: &str,
     header: &[String],
     net: &matpower::ReducedNetwork,
     droop: &[DroopParams],
     domain: (&str, &str),
+    description: Option<&str>,
 ) -> String {
     let n = net.g.nrows();
     let mut w = W(String::new());
@@ -323,10 +325,13 @@ pub fn droop_network(
     }
     w.line("format = \"netlyap-problem/1\"");
     w.line(format!("name = \"{name}\""));
-    w.line(format!(
-        "description = \"{n} microgrids with angle and voltage droop on a Kron-reduced network (PCC buses {:?})\"",
-        net.pcc_ids
-    ));
+    match description {
+        Some(d) => w.line(format!("description = \"{d}\"")),
+        None => w.line(format!(
+            "description = \"{n} microgrids with angle and voltage droop on a Kron-reduced network (PCC buses {:?})\"",
+            net.pcc_ids
+        )),
+    }
     w.line("");
     w.line("[parameters]");
     for (i, p) in droop.iter().enumerate().take(n) {
@@ -477,7 +482,7 @@ pub fn import_text(
         "Provenance of the IEEE 123 data and of the droop parameters: docs/case-studies.md."
             .to_string(),
     ];
-    Ok(droop_network(name, &header, &net, droop, boxes))
+    Ok(droop_network(name, &header, &net, droop, boxes, None))
 }
 
 /// The command line that produces case III.

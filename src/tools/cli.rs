@@ -83,6 +83,31 @@ pub fn emit(output: Option<&Path>, text: &str) -> R {
     }
 }
 
+/// `netlyap generate feeder`: the problem text of `nodes` subsystems of `kind` (`droop` or
+/// `vdp`) on a synthetic network ([`crate::model::generate`]).
+pub fn generate_feeder(
+    nodes: usize,
+    seed: u64,
+    topology: Option<&str>,
+    kind: &str,
+) -> Result<String, String> {
+    use crate::model::generate;
+    match kind {
+        "droop" => {
+            let t = topology.unwrap_or("radial").parse::<generate::Topology>()?;
+            generate::droop_feeder(nodes, seed, t)
+        }
+        "vdp" => match topology {
+            Some(t) => Err(format!(
+                "--topology {t}: --kind vdp is a ring (of reversed Van der Pol oscillators); \
+                 --topology applies to --kind droop"
+            )),
+            None => generate::vdp_ring(nodes, "1", "0.1"),
+        },
+        other => Err(format!("--kind {other}: expected droop or vdp")),
+    }
+}
+
 /// `netlyap case NAME`.
 pub fn case(name: &str, output: Option<&Path>) -> R {
     let text = match name {
