@@ -34,6 +34,30 @@ fn case_iii_is_produced_by_the_matpower_importer() {
     assert_eq!(out, committed);
 }
 
+/// The synthetic feeder (issue 10) is what its recorded command writes, through the CLI.
+#[test]
+fn the_feeder_case_is_produced_by_the_generator_command() {
+    let args = [
+        "generate",
+        "feeder",
+        "--nodes",
+        "20",
+        "--seed",
+        "1",
+        "--topology",
+        "radial",
+    ];
+    let (code, out, err) = netlyap(&args, &root());
+    assert_eq!(code, 0, "{err}");
+    let committed = std::fs::read_to_string(repo("certificates/feeder20/problem.toml")).unwrap();
+    assert_eq!(
+        out, committed,
+        "certificates/feeder20/problem.toml is stale"
+    );
+    assert!(committed.contains(&format!("`netlyap {}`", args.join(" "))));
+    assert_eq!(load("feeder20").nodes.len(), 20);
+}
+
 fn assert_close(got: &[f64], want: &[f64], tol: f64, what: &str) {
     assert_eq!(got.len(), want.len(), "{what}");
     for (k, (g, w)) in got.iter().zip(want).enumerate() {

@@ -75,7 +75,14 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
             .trim_end_matches(".cert.json")
             .to_string();
         let expected = std::fs::read_to_string(format!("{stem}.expected")).unwrap();
-        let v = run(&problem, cert);
+        // The rounded-* defects are about a certificate of the 20-microgrid feeder, whose
+        // network LMI is proved by the rounded elimination (certificates/invalid/make.py).
+        let v = match stem.rsplit('/').next() {
+            Some(s) if s.starts_with("rounded-") => {
+                run(&repo("certificates/feeder20/problem.toml"), cert)
+            }
+            _ => run(&problem, cert),
+        };
         assert_eq!(
             v.exit_code(),
             1,
@@ -88,8 +95,8 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
         n += 1;
     }
     assert_eq!(
-        n, 12,
-        "one golden certificate per defect of issue 3, two for format 2 (issue 11), two central (issue 9)"
+        n, 14,
+        "one golden certificate per defect of issue 3, two for format 2 (issue 11), two central (issue 9), two rounded LMI eliminations (issue 10)"
     );
 }
 

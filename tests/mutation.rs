@@ -61,6 +61,11 @@ const TREE_SAMPLES_LARGE: usize = 10;
 /// profile takes 0.1–0.25 s): its box bounds are sampled every BOX_STRIDE-th.
 const LARGE: usize = 2000;
 const BOX_STRIDE: usize = 6;
+/// Most number sites of one field kind mutated per certificate (beyond: a stride).
+const MAX_SITES_PER_FIELD: usize = 120;
+/// A certificate of more nodes than this (the 20-microgrid feeder) has its numbers sampled
+/// like a large one.
+const LARGE_NODES: usize = 8;
 /// Neural storage weights (W1, W2) are mutated every WEIGHT_STRIDE-th.
 const WEIGHT_STRIDE: usize = 8;
 
@@ -279,7 +284,22 @@ fn number_mutations(c: &Value, large: bool, out: &mut Vec<Mutation>) {
     number_sites(c, &mut Vec::new(), &mut sites);
     let mut nbox = 0;
     let mut nweight = 0;
+    // Matrix fields with more than MAX_SITES_PER_FIELD entries (the 20-microgrid feeder's
+    // M and supplies): every k-th entry, k = ⌈count/MAX_SITES_PER_FIELD⌉.
+    let mut count: BTreeMap<&str, usize> = BTreeMap::new();
+    for (_, f) in &sites {
+        *count.entry(f).or_default() += 1;
+    }
+    let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
     for (path, field) in &sites {
+        let nth = seen.entry(field).or_default();
+        *nth += 1;
+        if *field != "box"
+            && !field.starts_with("storage.W")
+            && !(*nth - 1).is_multiple_of(count[field].div_ceil(MAX_SITES_PER_FIELD))
+        {
+            continue;
+        }
         if *field == "box" {
             nbox += 1;
             if large && (nbox - 1) % BOX_STRIDE != 0 {
@@ -1292,10 +1312,21 @@ fn semantic_mutations(p: &Prob, c: &Value, out: &mut Vec<Mutation>) {
     if mode == "linearized" {
         let mm = &c["linearized"]["M"][0];
         let (mut lo, mut hi) = (Q::zero(), Q::zero());
+        // Output y = x in the committed cases: column `col` is state j of some node, whose
+        // box bounds are the lower and upper faces c3[2j], c3[2j + 1] (in state order).
+        let cols: Vec<(usize, usize)> = (0..p.nodes.len())
+            .flat_map(|nd| {
+                let d = c["nodes"][nd]["c3"].as_array().map_or(0, Vec::len) / 2;
+                (0..d).map(move |j| (nd, j))
+            })
+            .collect();
         for (col, x) in mm.as_array().unwrap().iter().enumerate() {
-            let nd = col; // one state per node in the committed cases
+            let (nd, j) = cols[col];
             let b = &c["nodes"][nd]["c3"];
-            let (a, bb) = (q_of(&b[0]["box"][0][0]), q_of(&b[1]["box"][0][0]));
+            let (a, bb) = (
+                q_of(&b[2 * j]["box"][j][0]),
+                q_of(&b[2 * j + 1]["box"][j][0]),
+            );
             let (x1, x2) = (q_of(x) * &a, q_of(x) * &bb);
             if x1 <= x2 {
                 lo += x1;
@@ -1479,7 +1510,12 @@ fn mutations_of_committed_certificates() {
             "{name}: the oracle must pass the committed certificate"
         );
         let mut muts = Vec::new();
-        number_mutations(&cert, tree_total(&cert) > LARGE, &mut muts);
+        let nodes = cert["nodes"].as_array().map_or(0, Vec::len);
+        number_mutations(
+            &cert,
+            tree_total(&cert) > LARGE || nodes > LARGE_NODES,
+            &mut muts,
+        );
         let (total, sampled) = tree_mutations(&cert, &mut muts);
         structure_mutations(&cert, &mut muts);
         semantic_mutations(&prob, &cert, &mut muts);

@@ -11,7 +11,7 @@ use crate::common::repo;
 #[test]
 fn points_sampled_in_each_certified_region_converge() {
     let mut checked = 0;
-    for case in ["mg3", "mg4", "ieee123", "vdp-ring2"] {
+    for case in ["mg3", "mg4", "ieee123", "vdp-ring2", "feeder20"] {
         let dir = repo(&format!("certificates/{case}"));
         let p = Problem::from_file(&dir.join("problem.toml")).unwrap();
         let mut certs: Vec<_> = std::fs::read_dir(&dir)

@@ -163,6 +163,8 @@ pub struct Cert {
     pub order: Vec<u64>,
     /// lmi.pivots.
     pub pivots: Vec<Q>,
+    /// lmi.frac_bits (rounded elimination).
+    pub frac_bits: Option<u64>,
     /// A central certificate's own parts (then `nodes`, `order`, `pivots` are empty, s = 1).
     pub central: Option<Central>,
 }
@@ -290,6 +292,7 @@ pub fn interp_central(w: WCentral) -> Result<Cert, String> {
         bounded: None,
         order: Vec::new(),
         pivots: Vec::new(),
+        frac_bits: None,
         central: Some(central),
     })
 }
@@ -364,6 +367,12 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
         bounded,
         order: w.lmi.0.order,
         pivots: w.lmi.0.pivots.into_iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,
+        frac_bits: match w.lmi.0.frac_bits {
+            Some(b) if !(1..=crate::linalg::MAX_FRAC_BITS).contains(&b) => {
+                return Err(format!("lmi.frac_bits: {b} is outside 1..={}", crate::linalg::MAX_FRAC_BITS))
+            }
+            b => b,
+        },
         central: None,
     })
 }

@@ -8,7 +8,7 @@ use crate::ad::Ad;
 use crate::cert::{Central, Cert, Mat, Mode, NodeCert, Proof, QBox};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
-use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite};
+use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt};
 use crate::num::{f64_to_q, q_up, qcmp, qeq, show, Work, MAX_WORK, Q};
 use crate::problem::{Arg, Problem};
 use crate::query::{Drift, Inputs, Outside, QuadForm, Query, StorageIv, TermEval};
@@ -707,8 +707,8 @@ pub fn lmi_matrix(net: &Net) -> Result<Mat, String> {
     Ok(neg(l))
 }
 
-/// (C5): the LDLᵀ of A[order, order], each pivot compared with the recorded one as soon as
-/// it is computed.
+/// (C5): the LDLᵀ of A[order, order] (exact, or rounded on the grid 2^-frac_bits), each pivot
+/// compared with the recorded one as soon as it is computed.
 fn check_lmi(net: &Net) -> Result<(), String> {
     let c = net.c;
     let a = lmi_matrix(net).map_err(|e| format!("lmi: the network LMI matrix: {e}"))?;
@@ -731,9 +731,16 @@ fn check_lmi(net: &Net) -> Result<(), String> {
         return Err(format!("lmi pivots: {} entries, expected {n}", c.pivots.len()));
     }
     let reduced = |d: &Q| show(&Q::new(d.numer().clone(), d.denom().clone()));
-    ldlt(&a, &order, &mut |k, d| {
+    let elim = |a: &Mat, o: &[usize], f: &mut dyn FnMut(usize, &Q) -> Result<(), String>| match c.frac_bits {
+        Some(b) => rounded_ldlt(a, o, b, f),
+        None => ldlt(a, o, f),
+    };
+    elim(&a, &order, &mut |k, d| {
         if !d.is_positive() {
-            return Err(format!("lmi: pivot {k} is {}, not > 0: the network LMI does not hold in this order", reduced(d)));
+            let why = c
+                .frac_bits
+                .map_or("does not hold in this order".into(), |b| format!("is not proved by the rounded elimination on the grid 2^-{b}"));
+            return Err(format!("lmi: pivot {k} is {}, not > 0: the network LMI {why}", reduced(d)));
         }
         match qeq(d, &c.pivots[k]) {
             true => Ok(()),

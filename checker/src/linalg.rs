@@ -124,6 +124,59 @@ pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<
     Ok(())
 }
 
+/// Largest `lmi.frac_bits`.
+pub const MAX_FRAC_BITS: u64 = 1024;
+
+/// Rounded LDLᵀ of A[order, order] on the grid 2^-B, B = `frac_bits` (certificates/README.md,
+/// "Rounded elimination"): N = ⌊2^B A'⌋ with each diagonal entry lowered by its row's number of
+/// nonzero off-diagonal entries; at step k, with p = N_kk > 0 and R the rows i > k with
+/// N_ik ≠ 0, N_ij −= ⌈N_ik N_jk / p⌉ for i, j ∈ R, and N_ii −= |R| − 1. Each rounding lowers the
+/// matrix by a diagonally dominant (so positive semidefinite) one, so pivots p/2^B all > 0
+/// prove A ≻ 0. Calls `each(k, p/2^B)` like [`ldlt`]; integer arithmetic only.
+pub fn rounded_ldlt(a: &Mat, order: &[usize], frac_bits: u64, each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
+    let n = order.len();
+    let w = Work::new(MAX_LDLT_WORK);
+    let cost = |a: &BigInt, b: &BigInt| (a.bits() / 64 + 2) * (b.bits() / 64 + 2);
+    let grid = BigInt::one() << frac_bits;
+    let (mut b, mut c): (Vec<Vec<BigInt>>, Vec<u64>) = (vec![Vec::new(); n], vec![0; n]);
+    for i in 0..n {
+        for j in 0..=i {
+            let q = &a[order[i]][order[j]];
+            w.charge(cost(q.numer(), &grid) + cost(q.numer(), q.denom())).map_err(|e| format!("cannot be decided: {e}"))?;
+            b[i].push((q.numer() << frac_bits).div_floor(q.denom()));
+            if j < i && !q.is_zero() {
+                (c[i], c[j]) = (c[i] + 1, c[j] + 1);
+            }
+        }
+    }
+    for (i, row) in b.iter_mut().enumerate() {
+        row[i] -= c[i];
+    }
+    for k in 0..n {
+        let p = b[k][k].clone();
+        each(k, &Q::new_raw(p.clone(), grid.clone()))?;
+        if !p.is_positive() {
+            return Ok(());
+        }
+        let rows: Vec<(usize, BigInt)> = (k + 1..n).filter(|&i| !b[i][k].is_zero()).map(|i| (i, b[i][k].clone())).collect();
+        for (x, (i, bik)) in rows.iter().enumerate() {
+            for (j, bjk) in &rows[..=x] {
+                let t = bik * bjk;
+                w.charge(cost(bik, bjk) + cost(&t, &p)).map_err(|e| format!("cannot be decided: {e}"))?;
+                let e = &mut b[*i][*j];
+                *e += (-t).div_floor(&p);
+                if i == j {
+                    *e -= rows.len() - 1;
+                }
+                if e.bits() > MAX_LDLT_BITS {
+                    return Err(too_big("an entry", e.bits()));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// A ≻ 0 (every LDLᵀ pivot in natural order > 0), else `is not positive definite TAG: LDLT
 /// pivot k = D_k <= 0` or the size-limit error of [`ldlt`].
 pub fn positive_definite(a: &Mat, tag: &str) -> Result<(), String> {
@@ -201,6 +254,71 @@ mod tests {
             }
             prop_assert!(piv.len() == n || !piv[piv.len() - 1].is_positive());
         }
+    }
+
+    fn rounded_pivots(a: &Mat, order: &[usize], bits: u64) -> Vec<Q> {
+        let mut v = Vec::new();
+        rounded_ldlt(a, order, bits, &mut |_, d| {
+            v.push(Q::new(d.numer().clone(), d.denom().clone()));
+            Ok(())
+        })
+        .unwrap();
+        v
+    }
+
+    /// Symmetric A from the lower triangle of `vals` (entries vals/den, `boost` on the
+    /// diagonal), sparse where `mask` is 0.
+    fn sym(n: usize, vals: &[i64], mask: &[bool], boost: i64, den: i64) -> Mat {
+        let mut a = vec![vec![Q::zero(); n]; n];
+        for i in 0..n {
+            for j in 0..=i {
+                let keep = i == j || mask[i * 7 + j];
+                let v = if keep { Q::new(vals[i * 7 + j].into(), den.into()) } else { Q::zero() }
+                    + if i == j { Q::from_integer(boost.into()) } else { Q::zero() };
+                a[i][j] = v.clone();
+                a[j][i] = v;
+            }
+        }
+        a
+    }
+
+    proptest! {
+        /// Soundness against the exact oracle: whenever every rounded pivot is > 0 (on any
+        /// grid, however coarse), every exact pivot is > 0 too; and on a fine grid a matrix
+        /// whose exact pivots are all ≥ 1 is also proved by the rounded elimination.
+        #[test]
+        fn rounded_pivots_positive_imply_positive_definite(n in 1usize..7, vals in prop::collection::vec(-9i64..10, 49), mask in prop::collection::vec(any::<bool>(), 49), boost in 0i64..30, den in 1i64..7, bits in 1u64..12, rot in 0usize..7) {
+            let a = sym(n, &vals, &mask, boost, den);
+            let order: Vec<usize> = (0..n).map(|k| (k + rot) % n).collect();
+            let rounded = rounded_pivots(&a, &order, bits);
+            let exact = ldlt_pivots(&a, &order);
+            if rounded.len() == n && rounded.iter().all(Q::is_positive) {
+                prop_assert!(exact.len() == n && exact.iter().all(Q::is_positive), "rounded {:?} exact {:?}", rounded, exact);
+            }
+            if exact.iter().all(|d| *d >= Q::one()) {
+                let fine = rounded_pivots(&a, &order, 40);
+                prop_assert!(fine.len() == n && fine.iter().all(Q::is_positive), "fine {:?} exact {:?}", fine, exact);
+            }
+        }
+    }
+
+    #[test]
+    fn rounded_elimination_by_hand() {
+        let q = |v: i64| Q::from_integer(v.into());
+        // [[2, 1], [1, 2]] on the grid 1/4: N = [[8, 4], [4, 8]], diagonals lowered by one
+        // neighbour each: [[7, 4], [4, 7]]; then n_11 = 7 − ⌈16/7⌉ = 4. Pivots 7/4 and 1
+        // (the exact ones are 2 and 3/2).
+        let a = vec![vec![q(2), q(1)], vec![q(1), q(2)]];
+        assert_eq!(rounded_pivots(&a, &[0, 1], 2), vec![Q::new(7.into(), 4.into()), q(1)]);
+        // Positive definite with a margin below the grid: not proved (the honest outcome).
+        let tiny = Q::new(1.into(), BigInt::one() << 70u32);
+        let b = vec![vec![q(1), q(1)], vec![q(1), q(1) + tiny]];
+        assert_eq!(ldlt_pivots(&b, &[0, 1]).iter().filter(|d| d.is_positive()).count(), 2);
+        assert!(!rounded_pivots(&b, &[0, 1], 64)[1].is_positive());
+        // A negative entry rounds down (away from zero), and the diagonal still pays.
+        let c = vec![vec![q(1), Q::new((-1).into(), 3.into())], vec![Q::new((-1).into(), 3.into()), q(1)]];
+        // N = [[8, −3], [−3, 8]] − I = [[7, −3], [−3, 7]]; n_11 = 7 − ⌈9/7⌉ = 5.
+        assert_eq!(rounded_pivots(&c, &[0, 1], 3), vec![Q::new(7.into(), 8.into()), Q::new(5.into(), 8.into())]);
     }
 
     #[test]

@@ -354,4 +354,6 @@ pub struct WLmi {
     pub order: Vec<u64>,
     /// LDLᵀ pivots, in order.
     pub pivots: Vec<WNum>,
+    /// The rounded elimination's grid 2^-B (absent: exact LDLᵀ).
+    pub frac_bits: Option<u64>,
 }

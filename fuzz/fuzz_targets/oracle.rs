@@ -538,6 +538,54 @@ pub fn ldlt(a: &Mat, order: &[usize]) -> Option<Vec<Q>> {
     Some(piv)
 }
 
+/// The rounded elimination of certificates/README.md ("Rounded elimination") on the grid
+/// 2^-bits, in rationals on a dense copy: every entry rounded down to the grid, diagonals
+/// lowered by one grid step per non-zero off-diagonal entry of the row (initially) and per
+/// other updated row (each step), Schur updates rounded down. Stops after the first pivot
+/// that is not > 0. `None` if `order` does not index A.
+#[allow(clippy::needless_range_loop)] // dense index arithmetic, as the README states it
+pub fn rounded_ldlt(a: &Mat, order: &[usize], bits: u32) -> Option<Vec<Q>> {
+    let n = order.len();
+    if order.iter().any(|&o| o >= a.len()) {
+        return None;
+    }
+    let g = Q::from_integer(BigInt::one() << bits);
+    let down = |x: &Q| (x * &g).floor() / &g;
+    let mut m: Mat = order
+        .iter()
+        .map(|&r| {
+            order
+                .iter()
+                .map(|&c| a[r].get(c).cloned().unwrap_or_else(Q::zero))
+                .collect()
+        })
+        .collect();
+    for i in 0..n {
+        let nz = (0..n).filter(|&j| j != i && !m[i][j].is_zero()).count();
+        for j in 0..n {
+            m[i][j] = down(&m[i][j]);
+        }
+        m[i][i] -= Q::from_integer(BigInt::from(nz)) / &g;
+    }
+    let mut piv = Vec::with_capacity(n);
+    for k in 0..n {
+        let d = m[k][k].clone();
+        piv.push(d.clone());
+        if !d.is_positive() {
+            break;
+        }
+        let rows: Vec<usize> = (k + 1..n).filter(|&i| !m[i][k].is_zero()).collect();
+        for &i in &rows {
+            for &j in &rows {
+                let t = &m[i][k] * &m[j][k] / &d;
+                m[i][j] = down(&(&m[i][j] - t));
+            }
+            m[i][i] -= Q::from_integer(BigInt::from(rows.len() - 1)) / &g;
+        }
+    }
+    Some(piv)
+}
+
 fn zeros(r: usize, c: usize) -> Mat {
     vec![vec![Q::zero(); c]; r]
 }
@@ -1240,7 +1288,14 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
         }
     }
     // (C5)
-    let lmi = obj(&top["lmi"], "lmi", &["order", "pivots"], &[])?;
+    let lmi = obj(&top["lmi"], "lmi", &["order", "pivots"], &["frac_bits"])?;
+    let frac_bits = match lmi.get("frac_bits") {
+        None => None,
+        Some(b) => match b.as_u64() {
+            Some(b) if (1..=1024).contains(&b) => Some(b as u32),
+            _ => return inc("lmi.frac_bits is not an integer in 1..=1024"),
+        },
+    };
     // The LMI's ingredients unchanged from a certificate known to pass: nothing to redo.
     if let Some(o) = orig {
         let same = |key: &str| o.get(key) == c.get(key);
@@ -1291,7 +1346,11 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
     if rec.len() != n {
         return inc("lmi.pivots length");
     }
-    let piv = ldlt(&a, &ord).expect("order indexes A");
+    let piv = match frac_bits {
+        Some(b) => rounded_ldlt(&a, &ord, b),
+        None => ldlt(&a, &ord),
+    }
+    .expect("order indexes A");
     if let Some(kk) = piv.iter().position(|d| !d.is_positive()) {
         return refuted(format!("(C5) LDLT pivot {kk} is not > 0"));
     }
@@ -1339,7 +1398,10 @@ pub fn recompute_pivots(p: &Prob, c: &Value) -> Option<Vec<Q>> {
         .iter()
         .map(|o| o.as_u64().map(|x| x as usize))
         .collect::<Option<_>>()?;
-    ldlt(&a, &order)
+    match c["lmi"].get("frac_bits") {
+        Some(b) => rounded_ldlt(&a, &order, u32::try_from(b.as_u64()?).ok()?),
+        None => ldlt(&a, &order),
+    }
 }
 
 /// Writes `pivots` into the certificate's `lmi.pivots`, padding with `"1"` after a pivot

@@ -186,6 +186,10 @@ pub struct LmiCert {
     pub order: Vec<usize>,
     /// The LDLᵀ pivots in that order.
     pub pivots: Vec<Num>,
+    /// The rounded elimination's grid 2^−B (certificates/README.md, "Rounded elimination");
+    /// absent: exact LDLᵀ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frac_bits: Option<u32>,
 }
 
 impl Certificate {

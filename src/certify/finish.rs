@@ -18,7 +18,7 @@ use super::round::{dyadic_down, Exact};
 use super::target::{node_sel, Target};
 use super::{CertifyOptions, Mode, Report};
 use crate::sound::exact::{
-    check_positive_definite, format_rational, ldlt_pivots, min_degree_order,
+    check_positive_definite, format_rational, ldlt_pivots, min_degree_order, rounded_pivots,
 };
 use crate::sound::prover::Verdict;
 use crate::sound::query::{box_f64, node_box, QBox, Query};
@@ -296,13 +296,7 @@ pub(crate) fn finish(
     let supplies = supplies(t, ex);
     let a = lmi_matrix(t, &supplies, &ex.tau, &ex.eps)?;
     let order = min_degree_order(&a);
-    let pivots = ldlt_pivots(&a, &order).map_err(|e| format!("not proved: network LMI: {e:?}"))?;
-    if let Some((k, p)) = pivots.iter().enumerate().find(|(_, p)| !p.is_positive()) {
-        return Err(format!(
-            "not proved: network LMI pivot {k} is {} ≤ 0",
-            format_rational(p)
-        ));
-    }
+    let (pivots, frac_bits) = lmi_pivots(&a, &order)?;
     // Assemble: the queries and verdicts are in node order, so each node takes its share.
     let c2q = super::obligations::c2_queries(t, ex, Some(level_max))?;
     let (mut k2, mut k3, mut k4) = (0, 0, 0);
@@ -414,6 +408,7 @@ pub(crate) fn finish(
         lmi: LmiCert {
             order,
             pivots: pivots.iter().map(format_rational).collect(),
+            frac_bits,
         },
         meta,
     };
@@ -431,4 +426,41 @@ pub(crate) fn finish(
         Err(e) => report.self_check = Some(e),
     }
     Ok((cert, report))
+}
+
+/// Longest exact LDLᵀ pivot, in characters, that a certificate records; beyond it (the
+/// checker reads numbers of at most 2000) the rounded elimination is used.
+const MAX_EXACT_PIVOT_LEN: usize = 1000;
+
+/// The network LMI's pivots in `order`: exact LDLᵀ when every pivot is short (all committed
+/// certificates of the small cases), else the rounded elimination on the grid 2^−B for the
+/// first B of 64, 128, 256 whose pivots are all > 0 (`frac_bits` = Some(B)).
+fn lmi_pivots(
+    a: &[Vec<BigRational>],
+    order: &[usize],
+) -> Result<(Vec<BigRational>, Option<u32>), String> {
+    let pivots = ldlt_pivots(a, order).map_err(|e| format!("not proved: network LMI: {e:?}"))?;
+    if let Some((k, p)) = pivots.iter().enumerate().find(|(_, p)| !p.is_positive()) {
+        return Err(format!(
+            "not proved: network LMI pivot {k} is {} ≤ 0",
+            format_rational(p)
+        ));
+    }
+    if pivots
+        .iter()
+        .all(|p| format_rational(p).len() <= MAX_EXACT_PIVOT_LEN)
+    {
+        return Ok((pivots, None));
+    }
+    let mut last = String::new();
+    for bits in [64, 128, 256] {
+        match rounded_pivots(a, order, bits) {
+            Ok(p) => return Ok((p, Some(bits))),
+            Err(e) => last = e.to_string(),
+        }
+    }
+    Err(format!(
+        "not proved: network LMI: the exact pivots are too long to record and the rounded \
+         elimination fails on the grid 2^-256 ({last})"
+    ))
 }

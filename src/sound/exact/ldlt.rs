@@ -341,3 +341,84 @@ pub fn min_degree_order(a: &[Vec<BigRational>]) -> Vec<usize> {
 }
 
 // ---------------------------------------------------------------------------------------------
+
+// ---------------------------------------------------------------------------------------------
+// Rounded elimination on a dyadic grid
+// ---------------------------------------------------------------------------------------------
+
+/// The pivots of the *rounded* elimination of A' = A[order, order] on the grid 2^−B,
+/// B = `frac_bits` (certificates/README.md, "Rounded elimination"): what the checker
+/// recomputes when the certificate's `lmi.frac_bits` is B. All pivots > 0 prove A ≻ 0, and
+/// every number stays near B bits plus the entries' magnitude, however long the elimination
+/// (exact LDLᵀ pivots grow by the entries' size at every step of a chain: a 30-microgrid
+/// feeder's pivots pass the checker's 2000-character limit).
+///
+/// In integers n_ij standing for n_ij·2^−B: n_ij = ⌊2^B A'_ij⌋, and each diagonal entry is
+/// lowered by the number of non-zero off-diagonal entries of its row (the rounding error
+/// A' − Ñ is then diagonally dominant with a non-negative diagonal, so positive
+/// semidefinite). At step k, with p = n_kk > 0 and R = {i > k : n_ik ≠ 0}, every n_ij with
+/// i, j ∈ R becomes n_ij − ⌈n_ik n_jk / p⌉, and each n_ii, i ∈ R, is lowered by a further
+/// |R| − 1 (the same argument for the Schur complement). Stored column-wise and sparse: an
+/// order without fill keeps the work linear in the number of non-zeros.
+///
+/// Errors: malformed input, or the first pivot ≤ 0 ([`PdError::NotPositiveDefinite`], with
+/// the rounded pivot; A may still be positive definite, with a margin below the rounding).
+pub fn rounded_pivots(
+    a: &[Vec<BigRational>],
+    order: &[usize],
+    frac_bits: u32,
+) -> Result<Vec<BigRational>, PdError> {
+    let n = square_dim(a).map_err(PdError::Matrix)?;
+    symmetric_dim(a, show_rational).map_err(PdError::Matrix)?;
+    check_order(order, n).map_err(PdError::Matrix)?;
+    let grid = BigInt::one() << frac_bits;
+    // cols[j]: the entries (i ≥ j) of column j of the lower triangle of Ñ.
+    let mut cols: Vec<BTreeMap<usize, BigInt>> = vec![BTreeMap::new(); n];
+    let mut lower = vec![0usize; n];
+    for i in 0..n {
+        for j in 0..=i {
+            let q = &a[order[i]][order[j]];
+            if q.is_zero() {
+                continue;
+            }
+            cols[j].insert(i, (q.numer() << frac_bits).div_floor(q.denom()));
+            if j < i {
+                lower[i] += 1;
+                lower[j] += 1;
+            }
+        }
+    }
+    for (j, col) in cols.iter_mut().enumerate() {
+        *col.entry(j).or_insert_with(BigInt::zero) -= BigInt::from(lower[j]);
+    }
+    let mut pivots = Vec::with_capacity(n);
+    for k in 0..n {
+        let col = std::mem::take(&mut cols[k]);
+        let p = col.get(&k).cloned().unwrap_or_else(BigInt::zero);
+        let pivot = BigRational::new(p.clone(), grid.clone());
+        if !p.is_positive() {
+            return Err(PdError::NotPositiveDefinite {
+                position: k,
+                index: order[k],
+                pivot,
+            });
+        }
+        pivots.push(pivot);
+        let rows: Vec<(usize, BigInt)> = col
+            .into_iter()
+            .filter(|(i, v)| *i > k && !v.is_zero())
+            .collect();
+        let extra = BigInt::from(rows.len().saturating_sub(1));
+        for (x, (j, njk)) in rows.iter().enumerate() {
+            for (i, nik) in &rows[x..] {
+                let t = nik * njk;
+                let e = cols[*j].entry(*i).or_insert_with(BigInt::zero);
+                *e += (-t).div_floor(&p);
+                if i == j {
+                    *e -= &extra;
+                }
+            }
+        }
+    }
+    Ok(pivots)
+}

@@ -329,6 +329,29 @@ proptest! {
         prop_assert_eq!(p.map_err(|_| ()), expected_pd(&a, &order).map_err(|_| ()));
     }
 
+    /// The rounded elimination: its pivots, where all > 0, prove A ≻ 0 (the exact pivots
+    /// are all > 0 too, on any grid), and they are what a dense rational re-reading of
+    /// certificates/README.md ("Rounded elimination") computes.
+    #[test]
+    fn rounded_pivots_are_sound_and_match_the_dense_reading(
+        (a, order) in sym_and_order(rat_entry()),
+        bits in 1u32..16,
+    ) {
+        let oracle = rounded_dense_oracle(&a, &order, bits);
+        match rounded_pivots(&a, &order, bits) {
+            Ok(p) => {
+                prop_assert!(check_positive_definite(&a, &order).is_ok());
+                prop_assert_eq!(p, oracle);
+            }
+            Err(PdError::NotPositiveDefinite { position, pivot, .. }) => {
+                prop_assert_eq!(position + 1, oracle.len());
+                prop_assert_eq!(&pivot, oracle.last().unwrap());
+                prop_assert!(!pivot.is_positive());
+            }
+            Err(e) => prop_assert!(false, "{:?}", e),
+        }
+    }
+
     #[test]
     fn min_degree_order_is_a_permutation((a, _) in sym_and_order(int_entry())) {
         let mut order = min_degree_order(&a);
@@ -904,5 +927,69 @@ fn timing_dense_50() {
         let tl = t.elapsed();
         let longest = p.iter().map(|d| format_rational(d).len()).max().unwrap();
         println!("n = {n}: ldlt_pivots {tl:?}, longest pivot string {longest} bytes");
+    }
+}
+
+/// certificates/README.md's rounded elimination read literally, dense and in rationals:
+/// the pivots up to and including the first one ≤ 0.
+#[allow(clippy::needless_range_loop)] // dense index arithmetic, as the README states it
+fn rounded_dense_oracle(a: &[Vec<BigRational>], order: &[usize], bits: u32) -> Vec<BigRational> {
+    let n = order.len();
+    let g = BigRational::from_integer(BigInt::one() << bits);
+    let down = |x: &BigRational| (x * &g).floor() / &g;
+    let step = |k: usize| BigRational::from_integer(BigInt::from(k)) / &g;
+    let mut m: Vec<Vec<BigRational>> = order
+        .iter()
+        .map(|&i| order.iter().map(|&j| a[i][j].clone()).collect())
+        .collect();
+    for i in 0..n {
+        let nz = (0..n).filter(|&j| j != i && !m[i][j].is_zero()).count();
+        for j in 0..n {
+            m[i][j] = down(&m[i][j]);
+        }
+        m[i][i] -= step(nz);
+    }
+    let mut piv = Vec::new();
+    for k in 0..n {
+        let d = m[k][k].clone();
+        piv.push(d.clone());
+        if !d.is_positive() {
+            break;
+        }
+        let rows: Vec<usize> = (k + 1..n).filter(|&i| !m[i][k].is_zero()).collect();
+        for &i in &rows {
+            for &j in &rows {
+                let t = &m[i][k] * &m[j][k] / &d;
+                m[i][j] = down(&(&m[i][j] - t));
+            }
+            m[i][i] -= step(rows.len() - 1);
+        }
+    }
+    piv
+}
+
+#[test]
+fn rounded_pivots_prove_a_long_chain_whose_exact_pivots_grow() {
+    // A path (tridiagonal) of 200 entries 3 on the diagonal and −1 − 1/(7·k) next to it: the
+    // exact pivots are continued fractions whose size grows along the chain; the rounded
+    // ones stay on the grid 2^−64.
+    let n = 200;
+    let mut a = vec![vec![BigRational::zero(); n]; n];
+    for i in 0..n {
+        a[i][i] = int(3);
+        if i + 1 < n {
+            let off = -(int(1) + ratio(1, 7 * (i as i64 + 1)));
+            a[i][i + 1] = off.clone();
+            a[i + 1][i] = off;
+        }
+    }
+    let order: Vec<usize> = (0..n).collect();
+    let exact = ldlt_pivots(&a, &order).unwrap();
+    let rounded = rounded_pivots(&a, &order, 64).unwrap();
+    let len = |q: &BigRational| format_rational(q).len();
+    assert!(len(&exact[n - 1]) > 1000, "{}", len(&exact[n - 1]));
+    assert!(rounded.iter().all(|p| len(p) <= 45 && p.is_positive()));
+    for (e, r) in exact.iter().zip(&rounded) {
+        assert!(r <= e, "a rounded pivot is never above the exact one here");
     }
 }
