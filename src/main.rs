@@ -100,7 +100,8 @@ enum Cmd {
     /// Benchmark: certify built-in cases in the given modes, replay with the checker, and
     /// write a Markdown table of the measured figures.
     Bench {
-        /// Cases (comma-separated).
+        /// Cases (comma-separated): mg3, mg4, ieee123, or a generated feeder
+        /// feederN[-radial|-meshed][-sSEED] (`netlyap generate feeder`; radial, seed 1).
         #[arg(long, value_delimiter = ',', default_value = "mg3,mg4,ieee123")]
         cases: Vec<String>,
         /// Modes (comma-separated).

@@ -187,6 +187,22 @@ pub fn droop_feeder(n: usize, seed: u64, topology: Topology) -> Result<String, S
     ))
 }
 
+/// The feeder a bench case name stands for: `feederN` (radial, seed 1), optionally followed by
+/// `-radial` or `-meshed` and `-sSEED`, e.g. `feeder100-meshed-s3`; `None` for other names.
+pub fn named_feeder(name: &str) -> Option<Result<String, String>> {
+    let mut parts = name.strip_prefix("feeder")?.split('-');
+    let n: usize = parts.next()?.parse().ok()?;
+    let (mut topology, mut seed) = (Topology::Radial, 1u64);
+    for part in parts {
+        match part {
+            "radial" => topology = Topology::Radial,
+            "meshed" => topology = Topology::Meshed,
+            s => seed = s.strip_prefix('s')?.parse().ok()?,
+        }
+    }
+    Some(droop_feeder(n, seed, topology))
+}
+
 /// The ring of `n` ≥ 2 reversed Van der Pol oscillators with parameters μ = `mu` and
 /// coupling `m` (exact decimal strings), domains x_i1 ∈ [−2.5, 2.5], x_i2 ∈ [−5.5, 5.5].
 pub fn vdp_ring(n: usize, mu: &str, m: &str) -> Result<String, String> {
@@ -335,6 +351,27 @@ mod tests {
             let y = g.hypot(b);
             assert!((19.0..656.0).contains(&y), "line {i}-{k}: |y| = {y}");
         }
+    }
+
+    #[test]
+    fn bench_names_stand_for_feeders() {
+        let f = |n: &str| named_feeder(n).map(Result::unwrap);
+        assert_eq!(
+            f("feeder12"),
+            Some(droop_feeder(12, 1, Topology::Radial).unwrap())
+        );
+        assert_eq!(
+            f("feeder12-meshed-s5"),
+            Some(droop_feeder(12, 5, Topology::Meshed).unwrap())
+        );
+        assert_eq!(
+            f("feeder12-s5"),
+            Some(droop_feeder(12, 5, Topology::Radial).unwrap())
+        );
+        for bad in ["mg3", "feeder", "feederx", "feeder12-ring", "feeder12-sx"] {
+            assert!(named_feeder(bad).is_none(), "{bad}");
+        }
+        assert!(named_feeder("feeder1").unwrap().is_err());
     }
 
     #[test]

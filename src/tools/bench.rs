@@ -195,8 +195,17 @@ pub fn bench(
     // Basin estimates by (case, gains): each closed loop is simulated once.
     let mut basins: Vec<(String, Gains, f64)> = Vec::new();
     for case in case_names {
-        let text = cases::builtin(case)
-            .ok_or_else(|| CliError::input(format!("unknown case `{case}`")))?;
+        let text = match cases::builtin(case) {
+            Some(t) => t,
+            None => crate::model::generate::named_feeder(case)
+                .ok_or_else(|| {
+                    CliError::input(format!(
+                        "unknown case `{case}` (built-in: {}; or feederN[-radial|-meshed][-sSEED])",
+                        cases::BUILTIN.join(", ")
+                    ))
+                })?
+                .map_err(CliError::input)?,
+        };
         let p = Problem::from_str(&text, case)?;
         for m in modes {
             let mode =
