@@ -79,3 +79,55 @@ fn the_checker_accepts_every_producer_leaf_as_it_is() {
         "only {certified} of {tried:?} certified: the test would prove little"
     );
 }
+
+/// The producer's rounded elimination (`lmi.frac_bits`) computes what the independent
+/// oracle's dense reading of certificates/README.md ("Rounded elimination") computes, on
+/// random sparse symmetric matrices, and its positive pivots are a proof: exact LDLᵀ finds
+/// the matrix positive definite too.
+mod rounded {
+    use crate::oracle;
+    use netlyap::sound::exact::{check_positive_definite, rounded_pivots, PdError};
+    use num_bigint::BigInt;
+    use num_rational::BigRational;
+    use num_traits::Signed;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn rounded_pivots_match_the_oracle_and_prove_positive_definiteness(
+            n in 1usize..7,
+            vals in prop::collection::vec(-9i64..10, 49),
+            mask in prop::collection::vec(any::<bool>(), 49),
+            den in 1i64..6,
+            boost in 0i64..25,
+            bits in 1u32..16,
+            rot in 0usize..7,
+        ) {
+            let mut a = vec![vec![BigRational::from_integer(BigInt::from(0)); n]; n];
+            for i in 0..n {
+                for j in 0..=i {
+                    let mut v = BigRational::new(BigInt::from(vals[i * 7 + j] * i64::from(i == j || mask[i * 7 + j])), BigInt::from(den));
+                    if i == j {
+                        v += BigRational::from_integer(BigInt::from(boost));
+                    }
+                    a[i][j] = v.clone();
+                    a[j][i] = v;
+                }
+            }
+            let order: Vec<usize> = (0..n).map(|k| (k + rot) % n).collect();
+            let want = oracle::rounded_ldlt(&a, &order, bits).expect("order indexes A");
+            match rounded_pivots(&a, &order, bits) {
+                Ok(p) => {
+                    prop_assert!(check_positive_definite(&a, &order).is_ok());
+                    prop_assert_eq!(p, want);
+                }
+                Err(PdError::NotPositiveDefinite { position, pivot, .. }) => {
+                    prop_assert_eq!(position + 1, want.len());
+                    prop_assert_eq!(&pivot, want.last().unwrap());
+                    prop_assert!(!pivot.is_positive());
+                }
+                Err(e) => prop_assert!(false, "{:?}", e),
+            }
+        }
+    }
+}

@@ -10,7 +10,8 @@
 //! - `mutation`: single-field mutations of every committed certificate (issue 5).
 //! - `adversarial`: certificates replayed against changed problems (issue 5).
 //! - `agreement`: the producer's leaves pass the checker as they are, on random networks with
-//!   self-reading coupling terms (issue 12).
+//!   self-reading coupling terms (issue 12); the producer's rounded LMI elimination agrees
+//!   with the oracle's (issue 10).
 //! - `malformed`: bad problem files and bad certificates, messages and exit codes (issue 5).
 //! - `fuzz_corpus`: replays the committed fuzz corpus on stable (issue 5).
 //! - `neural`: the DNL/DNCL pipeline end to end on case I, small budget (issue 4).

@@ -329,29 +329,6 @@ proptest! {
         prop_assert_eq!(p.map_err(|_| ()), expected_pd(&a, &order).map_err(|_| ()));
     }
 
-    /// The rounded elimination: its pivots, where all > 0, prove A ≻ 0 (the exact pivots
-    /// are all > 0 too, on any grid), and they are what a dense rational re-reading of
-    /// certificates/README.md ("Rounded elimination") computes.
-    #[test]
-    fn rounded_pivots_are_sound_and_match_the_dense_reading(
-        (a, order) in sym_and_order(rat_entry()),
-        bits in 1u32..16,
-    ) {
-        let oracle = rounded_dense_oracle(&a, &order, bits);
-        match rounded_pivots(&a, &order, bits) {
-            Ok(p) => {
-                prop_assert!(check_positive_definite(&a, &order).is_ok());
-                prop_assert_eq!(p, oracle);
-            }
-            Err(PdError::NotPositiveDefinite { position, pivot, .. }) => {
-                prop_assert_eq!(position + 1, oracle.len());
-                prop_assert_eq!(&pivot, oracle.last().unwrap());
-                prop_assert!(!pivot.is_positive());
-            }
-            Err(e) => prop_assert!(false, "{:?}", e),
-        }
-    }
-
     #[test]
     fn min_degree_order_is_a_permutation((a, _) in sym_and_order(int_entry())) {
         let mut order = min_degree_order(&a);
@@ -928,44 +905,6 @@ fn timing_dense_50() {
         let longest = p.iter().map(|d| format_rational(d).len()).max().unwrap();
         println!("n = {n}: ldlt_pivots {tl:?}, longest pivot string {longest} bytes");
     }
-}
-
-/// certificates/README.md's rounded elimination read literally, dense and in rationals:
-/// the pivots up to and including the first one ≤ 0.
-#[allow(clippy::needless_range_loop)] // dense index arithmetic, as the README states it
-fn rounded_dense_oracle(a: &[Vec<BigRational>], order: &[usize], bits: u32) -> Vec<BigRational> {
-    let n = order.len();
-    let g = BigRational::from_integer(BigInt::one() << bits);
-    let down = |x: &BigRational| (x * &g).floor() / &g;
-    let step = |k: usize| BigRational::from_integer(BigInt::from(k)) / &g;
-    let mut m: Vec<Vec<BigRational>> = order
-        .iter()
-        .map(|&i| order.iter().map(|&j| a[i][j].clone()).collect())
-        .collect();
-    for i in 0..n {
-        let nz = (0..n).filter(|&j| j != i && !m[i][j].is_zero()).count();
-        for j in 0..n {
-            m[i][j] = down(&m[i][j]);
-        }
-        m[i][i] -= step(nz);
-    }
-    let mut piv = Vec::new();
-    for k in 0..n {
-        let d = m[k][k].clone();
-        piv.push(d.clone());
-        if !d.is_positive() {
-            break;
-        }
-        let rows: Vec<usize> = (k + 1..n).filter(|&i| !m[i][k].is_zero()).collect();
-        for &i in &rows {
-            for &j in &rows {
-                let t = &m[i][k] * &m[j][k] / &d;
-                m[i][j] = down(&(&m[i][j] - t));
-            }
-            m[i][i] -= step(rows.len() - 1);
-        }
-    }
-    piv
 }
 
 #[test]
