@@ -498,22 +498,30 @@ impl Prob {
 // ---------------------------------------------------------------------------------------
 // Exact linear algebra
 
+/// A dense copy of A[order, order] (missing entries of short rows as 0); `None` if `order`
+/// does not index A.
+fn permuted(a: &Mat, order: &[usize]) -> Option<Mat> {
+    if order.iter().any(|&o| o >= a.len()) {
+        return None;
+    }
+    Some(
+        order
+            .iter()
+            .map(|&r| {
+                order
+                    .iter()
+                    .map(|&c| a[r].get(c).cloned().unwrap_or_else(Q::zero))
+                    .collect()
+            })
+            .collect(),
+    )
+}
+
 /// LDLᵀ without pivoting of A[order, order]: the pivots, stopping after the first one that
 /// is not > 0. `None` if `order` does not index A.
 pub fn ldlt(a: &Mat, order: &[usize]) -> Option<Vec<Q>> {
     let n = order.len();
-    if order.iter().any(|&o| o >= a.len()) {
-        return None;
-    }
-    let mut m: Mat = order
-        .iter()
-        .map(|&r| {
-            order
-                .iter()
-                .map(|&c| a[r].get(c).cloned().unwrap_or_else(Q::zero))
-                .collect()
-        })
-        .collect();
+    let mut m = permuted(a, order)?;
     let mut piv = Vec::with_capacity(n);
     for kk in 0..n {
         let d = m[kk][kk].clone();
@@ -546,20 +554,9 @@ pub fn ldlt(a: &Mat, order: &[usize]) -> Option<Vec<Q>> {
 #[allow(clippy::needless_range_loop)] // dense index arithmetic, as the README states it
 pub fn rounded_ldlt(a: &Mat, order: &[usize], bits: u32) -> Option<Vec<Q>> {
     let n = order.len();
-    if order.iter().any(|&o| o >= a.len()) {
-        return None;
-    }
     let g = Q::from_integer(BigInt::one() << bits);
     let down = |x: &Q| (x * &g).floor() / &g;
-    let mut m: Mat = order
-        .iter()
-        .map(|&r| {
-            order
-                .iter()
-                .map(|&c| a[r].get(c).cloned().unwrap_or_else(Q::zero))
-                .collect()
-        })
-        .collect();
+    let mut m = permuted(a, order)?;
     for i in 0..n {
         let nz = (0..n).filter(|&j| j != i && !m[i][j].is_zero()).count();
         for j in 0..n {
