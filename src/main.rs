@@ -287,6 +287,21 @@ enum ImportCmd {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Under `mpirun` (feature `mpi`), only `certify` is distributed; MPI stays initialised
+    // until the end of main.
+    let session = match netlyap::dist::init() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("netlyap: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if netlyap::dist::rank_size().1 > 1 && !matches!(cli.cmd, Cmd::Certify { .. }) {
+        if netlyap::dist::is_root() {
+            eprintln!("netlyap: under mpirun only `certify` is distributed; run other commands without mpirun");
+        }
+        return ExitCode::from(2);
+    }
     let r = match cli.cmd {
         Cmd::Case { name, output } => cli::case(&name, output.as_deref()),
         Cmd::Generate {
@@ -443,14 +458,19 @@ fn main() -> ExitCode {
             dt,
         ),
     };
-    match r {
+    let code = match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One `netlyap: ` prefix per line: a file with several errors reports each.
-            for line in e.message.lines() {
-                eprintln!("netlyap: {line}");
+            // One `netlyap: ` prefix per line: a file with several errors reports each
+            // (every rank has the same error: rank 0 prints it).
+            if netlyap::dist::is_root() {
+                for line in e.message.lines() {
+                    eprintln!("netlyap: {line}");
+                }
             }
             ExitCode::from(e.code)
         }
-    }
+    };
+    drop(session);
+    code
 }

@@ -296,7 +296,8 @@ pub(crate) fn finish(
     let supplies = supplies(t, ex);
     let a = lmi_matrix(t, &supplies, &ex.tau, &ex.eps)?;
     let order = min_degree_order(&a);
-    let (pivots, frac_bits) = lmi_pivots(&a, &order)?;
+    // Rank 0 runs the exact LMI and broadcasts its pivots (one process: a call).
+    let (pivots, frac_bits) = crate::dist::root(|| lmi_pivots(&a, &order))?;
     // Assemble: the queries and verdicts are in node order, so each node takes its share.
     let c2q = super::obligations::c2_queries(t, ex, Some(level_max))?;
     let (mut k2, mut k3, mut k4) = (0, 0, 0);

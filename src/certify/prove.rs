@@ -5,20 +5,17 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use indicatif::ProgressBar;
-use rayon::prelude::*;
 
 use crate::sound::prover::{self, ProverOptions, Verdict};
 use crate::sound::query::Query;
 
 /// Prove every query (in parallel; the verdicts in query order).
 pub fn prove_many(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdict> {
-    qs.par_iter()
-        .map(|q| {
-            let r = prover::prove(q, opts);
-            pb.inc(1);
-            r
-        })
-        .collect()
+    crate::dist::map(qs, |_, q| {
+        let r = prover::prove(q, opts);
+        pb.inc(1);
+        r
+    })
 }
 
 /// Like [`prove_many`], but once a query hits a search limit (`Inconclusive`), the queries
@@ -27,22 +24,20 @@ pub fn prove_many(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<V
 /// `Inconclusive`, and then every query was proved, so its results do not.
 pub fn prove_until_limit(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdict> {
     let stop = AtomicBool::new(false);
-    qs.par_iter()
-        .map(|q| {
-            if stop.load(Ordering::Relaxed) {
-                return Verdict::Inconclusive {
-                    unproved: vec![],
-                    reason: "skipped after a search limit elsewhere".into(),
-                };
-            }
-            let r = prover::prove(q, opts);
-            if matches!(r, Verdict::Inconclusive { .. }) {
-                stop.store(true, Ordering::Relaxed);
-            }
-            pb.inc(1);
-            r
-        })
-        .collect()
+    crate::dist::map(qs, |_, q| {
+        if stop.load(Ordering::Relaxed) {
+            return Verdict::Inconclusive {
+                unproved: vec![],
+                reason: "skipped after a search limit elsewhere".into(),
+            };
+        }
+        let r = prover::prove(q, opts);
+        if matches!(r, Verdict::Inconclusive { .. }) {
+            stop.store(true, Ordering::Relaxed);
+        }
+        pb.inc(1);
+        r
+    })
 }
 
 /// The prover limits of the (C2) proofs inside a region search: every leaf tried (the

@@ -27,7 +27,6 @@
 use std::time::Instant;
 
 use nalgebra::DMatrix;
-use rayon::prelude::*;
 
 use super::learn::{
     self, AdmmOptions, NeuralStorage, NodeLearner, PieceData, Sample, TrainOptions,
@@ -452,12 +451,9 @@ impl Session for NeuralSession {
                 .map(|i| seed_for(target.seed, &format!("{name} retrain {i} {}", self.round)))
                 .collect();
             let aopts = &self.aopts;
-            self.learners
-                .par_iter_mut()
-                .zip(self.targets.par_iter())
-                .zip(seeds.par_iter())
-                .map(|((l, t), &s)| l.r_update(t, aopts, s).map(|_| ()))
-                .collect::<Result<Vec<()>, String>>()?;
+            learn::r_updates(&mut self.learners, &self.targets, aopts, &|i| seeds[i])
+                .into_iter()
+                .collect::<Result<Vec<_>, String>>()?;
             log.add("fits", t3.elapsed());
             self.round += 1;
         }

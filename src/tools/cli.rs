@@ -652,6 +652,12 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
         ))
     })?;
     if let Some(kind) = crate::certify::central::Kind::parse(&a.method) {
+        if crate::dist::rank_size().1 > 1 {
+            return Err(CliError::input(format!(
+                "--method {}: a central certificate has no per-node stages to distribute; run it without mpirun",
+                a.method
+            )));
+        }
         return certify_central(path, &p, kind, m, a, output);
     }
     let method = method_of(&p, a)?;
@@ -659,7 +665,7 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     let mut opts = CertifyOptions {
         mode: m,
         seed: a.seed,
-        progress: !a.quiet,
+        progress: !a.quiet && crate::dist::is_root(),
         ..Default::default()
     };
     opts.prover.deadline = deadline_after(t0, a.time_limit)?;
@@ -688,6 +694,11 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
             dir.join(format!("{}{suffix}.cert.json", a.method))
         }
     };
+    // Under MPI, rank 0 alone self-checks, writes and reports.
+    let (rank, ranks) = crate::dist::rank_size();
+    if rank != 0 {
+        return Ok(());
+    }
     // Self-check with the independent checker before anything is written.
     let bytes = std::fs::read(path).map_err(|e| CliError::input(e.to_string()))?;
     let t_check = crate::certify::output::check_and_write(&p.file, &bytes, &c.cert.to_json(), &out)
@@ -702,6 +713,11 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
         if rep.repairs > 0 { format!(", {} leaves repaired after the checker refuted them", rep.repairs) } else { String::new() },
         rep.t_synth, rep.t_prove, t0.elapsed().as_secs_f64(), out.display()
     );
+    if ranks > 1 {
+        eprintln!(
+            "mpi: {ranks} ranks (per-node stages split by node; Z-update and exact LMI on rank 0)"
+        );
+    }
     Ok(())
 }
 

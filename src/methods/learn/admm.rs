@@ -168,6 +168,23 @@ impl NodeLearner {
         opts: &AdmmOptions,
         seed: u64,
     ) -> Result<RStep, String> {
+        let (step, kept) = self.r_step(target, opts, seed)?;
+        if let Some((storage, gain)) = kept {
+            self.storage = storage;
+            self.gain = gain;
+        }
+        Ok(step)
+    }
+
+    /// [`Self::r_update`] without changing `self`: the step, and the retrained V_i, K_i if
+    /// they are kept (what [`crate::dist::map`] moves between ranks).
+    pub fn r_step(
+        &self,
+        target: &DMatrix<f64>,
+        opts: &AdmmOptions,
+        seed: u64,
+    ) -> Result<(RStep, Option<Retrained>), String> {
+        let mut kept = None;
         let (mut q, mut r, mut dist) = self
             .fit(target, opts.mu)
             .ok_or_else(|| "supply fit failed".to_string())?;
@@ -199,20 +216,51 @@ impl NodeLearner {
                 if let Some((q2, r2, d2)) = cand.fit(target, opts.mu) {
                     if d2 < dist {
                         (q, r, dist) = (q2, r2, d2);
-                        self.storage = cand.storage;
-                        self.gain = cand.gain;
+                        kept = Some((cand.storage, cand.gain));
                         train_loss = Some(res.loss);
                     }
                 }
             }
         }
-        Ok(RStep {
-            q,
-            r,
-            dist,
-            train_loss,
-        })
+        Ok((
+            RStep {
+                q,
+                r,
+                dist,
+                train_loss,
+            },
+            kept,
+        ))
     }
+}
+
+/// A retrained storage function and gain (V_i, K_i).
+pub type Retrained = (NeuralStorage, Option<DMatrix<f64>>);
+
+/// The R-updates of all nodes for their targets, in node order: over the MPI ranks and
+/// rayon's threads ([`crate::dist::map`]); the kept V_i, K_i are stored in `nodes`. The
+/// seed of node i is `seed(i)`.
+pub fn r_updates(
+    nodes: &mut [NodeLearner],
+    targets: &[DMatrix<f64>],
+    opts: &AdmmOptions,
+    seed: &(dyn Fn(usize) -> u64 + Sync),
+) -> Vec<Result<RStep, String>> {
+    let pairs: Vec<(&NodeLearner, &DMatrix<f64>)> = nodes.iter().zip(targets).collect();
+    let steps = crate::dist::map(&pairs, |i, (node, t)| node.r_step(t, opts, seed(i)));
+    nodes
+        .iter_mut()
+        .zip(steps)
+        .map(|(node, st)| {
+            st.map(|(step, kept)| {
+                if let Some((storage, gain)) = kept {
+                    node.storage = storage;
+                    node.gain = gain;
+                }
+                step
+            })
+        })
+        .collect()
 }
 
 /// splitmix64 of (base, node, iteration): the training seed of one R-update.
@@ -269,22 +317,17 @@ pub fn admm(
     for it in 0..opts.max_iter {
         let t0 = Instant::now();
         let targets: Vec<DMatrix<f64>> = z.iter().zip(&s).map(|(z, s)| z - s).collect();
-        let steps: Vec<Result<RStep, String>> = nodes
-            .par_iter_mut()
-            .zip(targets.par_iter())
+        let steps: Vec<RStep> = r_updates(nodes, &targets, opts, &|i| mix_seed(opts.seed, i, it))
+            .into_iter()
             .enumerate()
-            .map(|(i, (node, t))| {
-                node.r_update(t, opts, mix_seed(opts.seed, i, it))
-                    .map_err(|e| format!("admm iteration {}: node {i}: {e}", it + 1))
-            })
-            .collect();
-        let steps: Vec<RStep> = steps.into_iter().collect::<Result<_, _>>()?;
+            .map(|(i, st)| st.map_err(|e| format!("admm iteration {}: node {i}: {e}", it + 1)))
+            .collect::<Result<_, _>>()?;
         let t1 = Instant::now();
         let train_loss = steps.iter().map(|st| st.train_loss).collect();
         q = steps.iter().map(|st| st.q.clone()).collect();
         r = steps.into_iter().map(|st| st.r).collect::<Vec<_>>();
         let rps: Vec<DMatrix<f64>> = r.iter().zip(&s).map(|(r, s)| r + s).collect();
-        z = z_update(&rps, phi, opts.eps, &blocks)
+        z = crate::dist::root(|| z_update(&rps, phi, opts.eps, &blocks))
             .ok_or_else(|| format!("admm iteration {}: Z-update failed", it + 1))?;
         let t2 = Instant::now();
         let mut residual = 0.0;

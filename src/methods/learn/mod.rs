@@ -72,7 +72,6 @@ use nalgebra::{DMatrix, DVector};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
 use crate::sound::exact::{round_matrix_dyadic, round_symmetric_dyadic};
