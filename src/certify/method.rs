@@ -104,8 +104,10 @@ pub enum SearchPlan {
     },
     /// The level search: boxes = the whole domain (s = 1), and target sets
     /// E = {Σ_i x_iᵀP_ix_i ≤ γc} around the best region Ω_c so far (P_i the quadratic part
-    /// of V_i); after a success (a larger region) γ is `grow` again, after a failure √γ, until
-    /// γ < 1.05 or `steps` attempts.
+    /// of V_i); after a success (a larger region) γ is `grow` again, after a refutation √γ,
+    /// until γ < 1.05 or `steps` attempts. A target that proves without a larger region ends
+    /// the search: the region is capped by something else (the box faces of (C3), or the level
+    /// the design reaches), which a smaller target rarely lifts.
     Level {
         /// Where the first region comes from.
         start: LevelStart,

@@ -412,7 +412,13 @@ impl<'a> Ctx<'a, '_> {
                             self.tried()
                         ))
                         }
-                        _ => {
+                        // (C2) proved on the grown target but the region did not grow:
+                        // what caps it is not the target but the box faces ((C3)) or the
+                        // level the new design reaches inside it, which a smaller target
+                        // rarely lifts (none of the committed searches found a larger
+                        // region after such a step). Shrinking answers a refutation only.
+                        Some(_) => break,
+                        None => {
                             g = g.sqrt();
                             if g < 1.05 {
                                 break;
