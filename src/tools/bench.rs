@@ -35,6 +35,11 @@ pub(crate) struct BenchOk {
     pub(crate) prove: f64,
     pub(crate) total: f64,
     pub(crate) check: f64,
+    /// Peak resident memory (MB) that certify needed above what was resident when it
+    /// began (`None` where the platform does not say: see [`peak`]). The checker's replay
+    /// runs in the same process after it, where the allocator serves it from what certify
+    /// freed, so its own peak is measured as a separate process (docs/benchmarks.md).
+    pub(crate) mem: Option<f64>,
     pub(crate) bytes: usize,
     /// The certificate's JSON.
     pub(crate) json: String,
@@ -101,8 +106,10 @@ pub(crate) fn run_one(
             ..Default::default()
         };
         opts.prover.deadline = deadline;
+        let base = peak::reset();
         central::run(p, kind, &opts).and_then(|c| {
             let total = t0.elapsed().as_secs_f64();
+            let mem = peak::above(base);
             let json = c.cert.to_json();
             let tc =
                 self_check(case, text.as_bytes(), &json).map_err(|e| format!("checker: {e}"))?;
@@ -122,6 +129,7 @@ pub(crate) fn run_one(
                 prove: r.t_prove,
                 total,
                 check: tc,
+                mem,
                 bytes: json.len(),
                 json,
             })
@@ -135,8 +143,10 @@ pub(crate) fn run_one(
             ..Default::default()
         };
         opts.prover.deadline = deadline;
+        let base = peak::reset();
         crate::certify::run(p, &*method, &opts).and_then(|c| {
             let total = t0.elapsed().as_secs_f64();
+            let mem = peak::above(base);
             let json = c.cert.to_json();
             let tc =
                 self_check(case, text.as_bytes(), &json).map_err(|e| format!("checker: {e}"))?;
@@ -170,6 +180,7 @@ pub(crate) fn run_one(
                 prove: rep.t_prove,
                 total,
                 check: tc,
+                mem,
                 bytes: json.len(),
                 json,
             })
@@ -234,7 +245,7 @@ pub fn bench(
         }
     }
     let mut s = String::from(
-        "| case | mode | method | scale s | c | ε | inner ball | share of D | ln share | basin share of D | share of basin | leaves (c2/c3/c4/c6) | ADMM it. | synthesis s | proofs s | total s | checker s | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| case | mode | method | scale s | c | ε | inner ball | share of D | ln share | basin share of D | share of basin | leaves (c2/c3/c4/c6) | ADMM it. | synthesis s | proofs s | total s | checker s | certify peak MB | certificate |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         match &r.outcome {
@@ -245,7 +256,7 @@ pub fn bench(
                     (format!("{:.4}", o.basin), sig(o.vol / o.basin.max(1e-300)))
                 };
                 s += &format!(
-                    "| {} | {} | {} | {} | {} | {:.2e} | {} | {} | {:.2} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} kB |\n",
+                    "| {} | {} | {} | {} | {} | {:.2e} | {} | {} | {:.2} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} kB |\n",
                     r.case,
                     r.mode,
                     r.method,
@@ -263,6 +274,7 @@ pub fn bench(
                     o.prove,
                     o.total,
                     o.check,
+                    peak::show(o.mem),
                     o.bytes / 1000
                 )
             }
@@ -271,7 +283,7 @@ pub fn bench(
                     || e.ends_with("time limit reached") =>
             {
                 s += &format!(
-                "| {} | {} | {} | not proved: time limit of {}s reached |||||||||||| {:.2} |||\n",
+                "| {} | {} | {} | not proved: time limit of {}s reached |||||||||||| {:.2} ||||\n",
                 r.case,
                 r.mode,
                 r.method,
@@ -281,7 +293,7 @@ pub fn bench(
             }
             Err(e) => {
                 s += &format!(
-                    "| {} | {} | {} | not proved: {} |||||||||||| {:.2} |||\n",
+                    "| {} | {} | {} | not proved: {} |||||||||||| {:.2} ||||\n",
                     r.case,
                     r.mode,
                     r.method,
@@ -294,4 +306,80 @@ pub fn bench(
         }
     }
     emit(output, &s)
+}
+
+/// Peak resident memory of this process over an interval (Linux): [`reset`] starts the
+/// interval (writing `5` to `/proc/self/clear_refs` resets the kernel's high-water mark
+/// `VmHWM` to the current resident size `VmRSS`, which it returns), and [`above`] is the
+/// mark minus that start: what the interval needed beyond what was already resident
+/// (memory the allocator kept from earlier work can serve it, so this is a lower bound of
+/// the interval's own peak when the process has run something large before). Elsewhere,
+/// or where the kernel refuses, both say nothing and the table shows "–": a figure that is
+/// not measured is not printed.
+pub(crate) mod peak {
+    /// Starts a measuring interval: the resident size in MB at its start, if the kernel
+    /// accepted the reset.
+    pub(crate) fn reset() -> Option<f64> {
+        std::fs::write("/proc/self/clear_refs", "5").ok()?;
+        field(
+            &std::fs::read_to_string("/proc/self/status").ok()?,
+            "VmRSS:",
+        )
+    }
+
+    /// The peak resident size in MB since the [`reset`] that returned `base`, above `base`.
+    pub(crate) fn above(base: Option<f64>) -> Option<f64> {
+        let hwm = field(
+            &std::fs::read_to_string("/proc/self/status").ok()?,
+            "VmHWM:",
+        )?;
+        Some((hwm - base?).max(0.0))
+    }
+
+    /// `VmHWM:   123456 kB` → MB.
+    pub(crate) fn field(status: &str, name: &str) -> Option<f64> {
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        let mut f = line[name.len()..].split_whitespace();
+        let kb: f64 = f.next()?.parse().ok()?;
+        (f.next()? == "kB").then_some(kb / 1024.0)
+    }
+
+    /// For the table.
+    pub(crate) fn show(mb: Option<f64>) -> String {
+        mb.map_or("–".into(), |m| format!("{m:.0}"))
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn reads_the_status_fields() {
+            let s = "Name:\tx\nVmPeak:\t  999 kB\nVmHWM:\t    2048 kB\nVmRSS:\t 1024 kB\n";
+            assert_eq!(field(s, "VmHWM:"), Some(2.0));
+            assert_eq!(field(s, "VmRSS:"), Some(1.0));
+            assert_eq!(field("VmHWM: 12 MB\n", "VmHWM:"), None);
+            assert_eq!(field("VmRSS: 12 kB\n", "VmHWM:"), None);
+            assert_eq!(above(None), None);
+            assert_eq!(show(None), "–");
+            assert_eq!(show(Some(2.4)), "2");
+        }
+
+        #[cfg(target_os = "linux")]
+        #[test]
+        fn the_mark_follows_an_allocation_and_resets() {
+            let base = reset().expect("the kernel refused the reset");
+            // 64 MB, touched so that it is resident.
+            let v = vec![1u8; 64 << 20];
+            let during = above(Some(base)).expect("VmHWM");
+            assert!(during >= 60.0, "64 MB allocated, {during} MB measured");
+            drop(std::hint::black_box(v));
+            let base = reset().expect("reset");
+            let after = above(Some(base)).expect("VmHWM");
+            assert!(
+                after < 30.0,
+                "the reset did not lower the mark: {after} MB above the start"
+            );
+        }
+    }
 }
