@@ -253,6 +253,21 @@ const METHODS: [Method; 7] = [
     Method::HullTaylorBasis,
 ];
 
+/// A leaf method's byte: its index in [`METHODS`]. The match is exhaustive, so a new
+/// method does not compile until it has a code (and a place in [`METHODS`], which the
+/// round-trip test checks).
+fn method_code(m: Method) -> u8 {
+    match m {
+        Method::Natural => 0,
+        Method::Centered => 1,
+        Method::Taylor2 => 2,
+        Method::HullTaylor2 => 3,
+        Method::Outside => 4,
+        Method::TaylorBasis => 5,
+        Method::HullTaylorBasis => 6,
+    }
+}
+
 impl Wire for Tree {
     fn put(&self, out: &mut Vec<u8>) {
         self.entries.len().put(out);
@@ -263,13 +278,7 @@ impl Wire for Tree {
                     var.put(out);
                     at.put(out);
                 }
-                Entry::Leaf(m) => {
-                    let k = METHODS
-                        .iter()
-                        .position(|x| x == m)
-                        .expect("a listed method");
-                    out.push(k as u8);
-                }
+                Entry::Leaf(m) => out.push(method_code(*m)),
             }
         }
     }
@@ -624,6 +633,13 @@ mod tests {
                 Entry::Leaf(Method::HullTaylorBasis),
             ],
         });
+        // Every leaf method, through its code and back.
+        for (k, m) in METHODS.iter().enumerate() {
+            assert_eq!(usize::from(method_code(*m)), k, "{m:?}");
+            round_trip(Tree {
+                entries: vec![Entry::Leaf(*m)],
+            });
+        }
         round_trip(DMatrix::from_row_slice(
             2,
             3,
