@@ -7,8 +7,8 @@
 //! fails; it must never produce a certificate the checker accepts for a false claim.
 //!
 //! Layout: [`model`] (what a problem is), [`sound`] (the producer's own sound arithmetic and
-//! prover), [`methods`] (candidate design), [`certify`] (the pipeline), [`dist`] (the per-node stages over MPI ranks) and
-//! [`tools`].
+//! prover), [`methods`] (candidate design), [`certify`] (the pipeline), [`dist`] (the
+//! per-node stages over MPI ranks) and [`tools`].
 
 // Index loops over matrices and boxes are the clearest form for this numeric code.
 #![allow(clippy::needless_range_loop)]

@@ -161,23 +161,9 @@ impl NodeLearner {
     /// ([`fit_supply`]); if it stays farther than `opts.retrain_tol` from the target and
     /// training is on, retrain V_i (and K_i), warm-started, against the least-norm piece
     /// split of the target ([`split_target`]) with `seed`, refit, and keep the new V_i, K_i
-    /// only if the refit is closer to the target. Deterministic in its inputs.
-    pub fn r_update(
-        &mut self,
-        target: &DMatrix<f64>,
-        opts: &AdmmOptions,
-        seed: u64,
-    ) -> Result<RStep, String> {
-        let (step, kept) = self.r_step(target, opts, seed)?;
-        if let Some((storage, gain)) = kept {
-            self.storage = storage;
-            self.gain = gain;
-        }
-        Ok(step)
-    }
-
-    /// [`Self::r_update`] without changing `self`: the step, and the retrained V_i, K_i if
-    /// they are kept (what [`crate::dist::map`] moves between ranks).
+    /// only if the refit is closer to the target. Deterministic in its inputs. `self` is not
+    /// changed: the step comes with the retrained V_i, K_i if they are kept (what
+    /// [`crate::dist::map`] moves between ranks; [`r_updates`] stores them).
     pub fn r_step(
         &self,
         target: &DMatrix<f64>,
@@ -277,7 +263,7 @@ pub(super) fn mix_seed(base: u64, node: usize, iter: usize) -> u64 {
 /// ADMM over the supply rates (paper eq. RZS-update, Algorithm 1), starting from Z⁰ = `z0`,
 /// S⁰ = 0: per iteration k,
 /// 1. R-update per node, in parallel with rayon, collected in node order
-///    ([`NodeLearner::r_update`] for target Z_i − S_i; V_i, K_i are updated in `nodes`),
+///    ([`r_updates`]: [`NodeLearner::r_step`] for target Z_i − S_i; V_i, K_i are updated in `nodes`),
 /// 2. Z-update ([`z_update`] of R_i + S_i with `phi`, ε = `opts.eps` and each node's
 ///    [`ZBlock`]),
 /// 3. S_i ← S_i + R_i − Z_i,

@@ -63,7 +63,7 @@
 //! "Locally feasible" is: some piece matrices Q_p with R_i = Σ_p E_pᵀQ_pE_p meet the sampled
 //! constraints and the linearised margin for the current V_i, K_i ([`fit_supply`]); V_i, K_i
 //! themselves are retrained towards the target when the fit cannot reach it
-//! ([`NodeLearner::r_update`]). Given the V_i the whole problem is convex, and
+//! ([`NodeLearner::r_step`]). Given the V_i the whole problem is convex, and
 //! [`joint_fit`] solves it in one SDP (the recommended last step before rationalising).
 
 use std::time::{Duration, Instant};
