@@ -83,6 +83,10 @@ impl Storage {
             Storage::Quadratic { p } | Storage::Neural { p, .. } => p,
         }
     }
+    /// V(x), for messages and the claim.
+    pub fn formula(&self) -> &'static str {
+        ["x^T P x", "|W2 tanh(W1 x)|^2 + x^T P x"][matches!(self, Storage::Neural { .. }) as usize]
+    }
 }
 
 /// A (C2) piece.
@@ -172,7 +176,7 @@ pub struct Cert {
 /// The parts of a central certificate (`"kind": "central"`) beyond the shared header.
 #[derive(Debug)]
 pub struct Central {
-    /// V(x) = xᵀPx over the stacked state x (quadratic).
+    /// V over the stacked state x: xᵀPx, or |W2 tanh(W1 x)|² + xᵀPx.
     pub storage: Storage,
     /// α.
     pub alpha: Q,
@@ -182,6 +186,8 @@ pub struct Central {
     pub decrease: Proof,
     /// The basis B of its `TB`/`HB` leaves.
     pub basis: Option<Mat>,
+    /// (Z3'): the face trees (neural storage); `None`: (Z3) exactly (quadratic).
+    pub containment: Option<Vec<Proof>>,
 }
 
 fn num(s: WNum, at: &str) -> Result<Q, String> {
@@ -195,18 +201,22 @@ fn qbox(b: WBox, at: &str) -> Result<QBox, String> {
     b.into_iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
 }
 
+/// A storage function (`at`: `storage` or `nodes[i].storage`), P read first.
+fn storage(s: WStorage, at: &str) -> Result<Storage, String> {
+    let p = mat(s.p, &format!("{at}.P"))?;
+    match (s.kind.as_str(), s.w1, s.w2) {
+        ("quadratic", None, None) => Ok(Storage::Quadratic { p }),
+        ("neural", Some(w1), Some(w2)) => Ok(Storage::Neural { w1: mat(w1, &format!("{at}.W1"))?, w2: mat(w2, &format!("{at}.W2"))?, p }),
+        ("quadratic" | "neural", _, _) => Err(format!("{at}: a quadratic storage has only P; a neural one has W1, W2 and P")),
+        (k, _, _) => Err(format!("{at}.type: unknown type {k:?}")),
+    }
+}
+
 /// Parses one tree entry: `S j p`, `N`, `C`, `T`, `H`, `TB`, `HB` or `O`.
 pub fn interp_token(t: &str) -> Result<Token, String> {
-    let leaf = |m| Ok(Token::Leaf(m));
-    match t {
-        "N" => return leaf(Method::Natural),
-        "C" => return leaf(Method::Centered),
-        "T" => return leaf(Method::Taylor2),
-        "H" => return leaf(Method::HullTaylor2),
-        "TB" => return leaf(Method::TaylorBasis),
-        "HB" => return leaf(Method::HullTaylorBasis),
-        "O" => return leaf(Method::Outside),
-        _ => {}
+    use Method::*;
+    if let Some(k) = ["N", "C", "T", "H", "TB", "HB", "O"].iter().position(|&m| m == t) {
+        return Ok(Token::Leaf([Natural, Centered, Taylor2, HullTaylor2, TaylorBasis, HullTaylorBasis, Outside][k]));
     }
     let parts: Vec<&str> = t.split(' ').collect();
     match parts.as_slice() {
@@ -267,18 +277,19 @@ pub fn interp(w: WDoc) -> Result<Cert, String> {
 /// JSON field.
 pub fn interp_central(w: WCentral) -> Result<Cert, String> {
     let mode = header(w.format_version, &w.problem.sha256, &w.mode, true)?;
-    let (s, d) = (w.storage.0, w.decrease.0);
-    match (s.kind.as_str(), &s.w1, &s.w2) {
-        ("quadratic", None, None) => {}
-        ("quadratic" | "neural", _, _) => return Err("storage: a central certificate's storage is quadratic, with only P".into()),
-        (k, _, _) => return Err(format!("storage.type: unknown type {k:?}")),
-    }
+    let (storage, d) = (storage(w.storage.0, "storage")?, w.decrease.0);
+    let containment = match (&storage, w.containment) {
+        (Storage::Neural { .. }, None) => return Err("containment: required with a neural storage ((Z3') trees, one per face of D)".into()),
+        (Storage::Quadratic { .. }, Some(_)) => return Err("containment: must be absent with a quadratic storage ((Z3) is exact)".into()),
+        (_, c) => c.map(|v| v.into_iter().enumerate().map(|(k, p)| proof(p.0.bx, p.0.tree, &format!("containment[{k}]"), false)).collect()),
+    };
     let central = Central {
-        storage: Storage::Quadratic { p: mat(s.p, "storage.P")? },
+        storage,
         alpha: num(w.alpha, "alpha")?,
         gain: mat(w.gain, "gain")?,
         decrease: proof(d.bx, d.tree, "decrease", false)?,
         basis: d.basis.map(|b| mat(b, "decrease.basis")).transpose()?,
+        containment: containment.transpose()?,
     };
     Ok(Cert {
         problem_name: w.problem.0.name,
@@ -306,18 +317,7 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
     for (i, n) in w.nodes.into_iter().enumerate() {
         let n = n.0;
         let at = format!("nodes[{i}]");
-        let s = n.storage.0;
-        let p = mat(s.p, &format!("{at}.storage.P"))?;
-        let storage = match (s.kind.as_str(), s.w1, s.w2) {
-            ("quadratic", None, None) => Storage::Quadratic { p },
-            ("neural", Some(w1), Some(w2)) => {
-                Storage::Neural { w1: mat(w1, &format!("{at}.storage.W1"))?, w2: mat(w2, &format!("{at}.storage.W2"))?, p }
-            }
-            ("quadratic" | "neural", _, _) => {
-                return Err(format!("{at}.storage: a quadratic storage has only P; a neural one has W1, W2 and P"))
-            }
-            (k, _, _) => return Err(format!("{at}.storage.type: unknown type {k:?}")),
-        };
+        let storage = storage(n.storage.0, &format!("{at}.storage"))?;
         let piece = |k: usize, pc: Obj<WPiece>| {
             let (pc, a) = (pc.0, format!("{at}.c2[{k}]"));
             let (drift, q) = (num(pc.drift, &format!("{a}.drift"))?, mat(pc.q, &format!("{a}.Q"))?);

@@ -1,11 +1,11 @@
 //! `check_*`: the conditions of docs/design.md §3 against the problem, in order — the
 //! header, per node (C1) (C2) (C3) (C4), the mode's extra conditions ((C4) exactly and the
 //! Jacobian tolerance of M in linearized mode; (C6) in bounded mode), and the network LMI
-//! (C5 / C5'); for a central certificate (Z1), (Z2) and (Z3) instead of the per-node
+//! (C5 / C5'); for a central certificate (Z1), (Z3) or (Z3') and (Z2) instead of the per-node
 //! conditions and the LMI. Every error is `where: what`.
 
 use crate::ad::Ad;
-use crate::cert::{Central, Cert, Mat, Mode, NodeCert, Proof, QBox};
+use crate::cert::{Central, Cert, Mat, Mode, Proof, QBox, Storage};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
 use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt};
@@ -73,7 +73,7 @@ pub struct Net<'a> {
     work: Work,
     /// Coupling-term index by name.
     term_ix: HashMap<&'a str, usize>,
-    /// Every node's V_k (shapes and (C1) checked by [`check_storage`] before any tree).
+    /// Every node's V_k (shapes and (C1) checked by [`check_v`] before any tree).
     sts: Vec<StorageIv>,
 }
 
@@ -139,13 +139,9 @@ fn check_box(got: &QBox, want: &QBox, w: &str) -> Result<(), String> {
     if got.len() != want.len() {
         return Err(format!("{w} box: {} variables, expected {} (the query box)", got.len(), want.len()));
     }
-    for (j, (g, e)) in got.iter().zip(want).enumerate() {
-        if !(qeq(&g.0, &e.0) && qeq(&g.1, &e.1)) {
-            return Err(format!(
-                "{w} box: variable {j} is [{}, {}], expected [{}, {}] (the query box must be covered exactly)",
-                g.0, g.1, e.0, e.1
-            ));
-        }
+    if let Some((j, (g, e))) = got.iter().zip(want).enumerate().find(|(_, (g, e))| !(qeq(&g.0, &e.0) && qeq(&g.1, &e.1))) {
+        let why = "(the query box must be covered exactly)";
+        return Err(format!("{w} box: variable {j} is [{}, {}], expected [{}, {}] {why}", g.0, g.1, e.0, e.1));
     }
     Ok(())
 }
@@ -198,8 +194,10 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
             return Err(format!("bounded.terms: {} entries, the problem has {} coupling terms", b.len(), p.terms.len()));
         }
     }
-    for i in 0..p.nodes.len() {
-        check_storage(&net, i)?;
+    // V_i's shapes and (C1), for every node before any tree (`O` leaves use every V_k ≥ 0).
+    for (nd, nc) in p.nodes.iter().zip(&c.nodes) {
+        let at = ["storage", "storage.P", "alpha"].map(|f| format!("node {} {f}", nd.name));
+        check_v(&nc.storage, &nc.alpha, nd.states.len(), at, "(C1)")?;
     }
     for i in 0..p.nodes.len() {
         check_node(&net, i)?;
@@ -212,36 +210,49 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
     check_lmi(&net)
 }
 
-/// V_i's shapes and (C1), for every node before any tree (`O` leaves use every V_k ≥ 0).
-fn check_storage(net: &Net, i: usize) -> Result<(), String> {
-    let (nd, nc) = (&net.p.nodes[i], &net.c.nodes[i]);
-    let w = format!("node {}", nd.name);
-    let d = nd.states.len();
-    let pm = nc.storage.p();
-    check_symmetric(pm, d, &format!("{w} storage.P"))?;
-    if let crate::cert::Storage::Neural { w1, w2, .. } = &nc.storage {
+/// V's shapes over d variables (P symmetric; a neural V's W1 h × d, W2 m × h, 1 ≤ h, m ≤
+/// [`MAX_NET_DIM`]), then α > 0 and P − αI ≻ 0 by exact LDLᵀ ((C1), (Z1)). `at` names the
+/// storage, its P and α.
+fn check_v(st: &Storage, alpha: &Q, d: usize, at: [String; 3], tag: &str) -> Result<(), String> {
+    let [w, wp, wa] = at;
+    check_symmetric(st.p(), d, &wp)?;
+    if let Storage::Neural { w1, w2, .. } = st {
         if w1.is_empty() || w2.is_empty() {
-            return Err(format!("{w} storage: W1 and W2 need at least one row"));
+            return Err(format!("{w}: W1 and W2 need at least one row"));
         }
         if w1.len().max(w2.len()) > MAX_NET_DIM {
-            return Err(format!("{w} storage: W1 and W2 have {} and {} rows, beyond the limit of {MAX_NET_DIM}", w1.len(), w2.len()));
+            return Err(format!("{w}: W1 and W2 have {} and {} rows, beyond the limit of {MAX_NET_DIM}", w1.len(), w2.len()));
         }
-        check_shape(w1, w1.len(), d, &format!("{w} storage.W1"))?;
-        check_shape(w2, w2.len(), w1.len(), &format!("{w} storage.W2"))?;
+        check_shape(w1, w1.len(), d, &format!("{w}.W1"))?;
+        check_shape(w2, w2.len(), w1.len(), &format!("{w}.W2"))?;
     }
-    check_alpha(pm, &nc.alpha, &format!("{w} alpha"), "(C1)")
-}
-
-/// α > 0 and P − αI ≻ 0 by exact LDLᵀ ((C1), (Z1)); `w` names the place.
-fn check_alpha(pm: &Mat, alpha: &Q, w: &str, tag: &str) -> Result<(), String> {
     if !alpha.is_positive() {
-        return Err(format!("{w}: {alpha} must be > 0"));
+        return Err(format!("{wa}: {alpha} must be > 0"));
     }
-    let mut shifted = pm.clone();
+    let mut shifted = st.p().clone();
     for (j, row) in shifted.iter_mut().enumerate() {
         row[j] -= alpha;
     }
-    positive_definite(&shifted, tag).map_err(|e| format!("{w}: P - alpha*I {e}"))
+    positive_definite(&shifted, tag).map_err(|e| format!("{wa}: P - alpha*I {e}"))
+}
+
+/// (C3), (Z3'): V − c > 0 (strict) on the 2d faces of the box `x`, proofs[2j] on the lower
+/// face of variable j (x_j = lo_j), proofs[2j + 1] on the upper; `w` names the list, `at(k)`
+/// entry k's box and its tree.
+fn check_faces(net: &Net, st: &StorageIv, x: &QBox, proofs: &[Proof], w: &str, at: impl Fn(usize) -> [String; 2]) -> Result<(), String> {
+    if proofs.len() != 2 * x.len() {
+        return Err(format!("{w}: {} entries, expected 2*{} (one per face)", proofs.len(), x.len()));
+    }
+    let level = Query::Level { st, c: Iv::from_q(&net.c.level) };
+    for (k, pr) in proofs.iter().enumerate() {
+        let mut face = x.clone();
+        let b = if k % 2 == 0 { face[k / 2].0.clone() } else { face[k / 2].1.clone() };
+        face[k / 2] = (b.clone(), b);
+        let [wb, wt] = at(k);
+        check_box(&pr.bx, &face, &wb)?;
+        net.prove(&level, pr, &wt, Rules { strict: true, taylor: false, basis: None, outside: None })?;
+    }
+    Ok(())
 }
 
 /// Per input of a node, the terms of `ts` feeding it (in `ts` order), each argument read
@@ -251,31 +262,35 @@ fn per_input(p: &Problem, ts: &[usize], inputs: usize, pos: impl Fn(&Arg) -> usi
     (0..inputs).map(|inp| terms(inp).map(|&t| TermEval::new(p, t, p.terms[t].args.iter().map(&pos).collect())).collect()).collect()
 }
 
-/// A central certificate (certificates/README.md, "Central certificates"): (Z1), the shapes of
-/// K (and M, whose Jacobian check is the linearized mode's), (Z2) over D, (Z3) per face of D.
+/// A central certificate (certificates/README.md, "Central certificates"): (Z1) with V's
+/// shapes, the shapes of K (and M, whose Jacobian check is the linearized mode's), then per
+/// face of D (Z3') by trees (neural V) or (Z3) exactly (quadratic V), then (Z2) over D.
 fn check_central(net: &Net, z: &Central) -> Result<(), String> {
     let (p, c, n) = (net.p, net.c, net.ny);
     let pm = z.storage.p();
-    check_symmetric(pm, n, "storage: P")?;
-    check_alpha(pm, &z.alpha, "storage: alpha", "(Z1)")?;
+    check_v(&z.storage, &z.alpha, n, ["storage", "storage: P", "storage: alpha"].map(String::from), "(Z1)")?;
     check_shape(&z.gain, p.nodes.iter().map(|nd| nd.secondary.len()).sum(), n, "gain")?;
     check_jacobian(net)?;
-    let d: QBox = net.xbox.concat();
-    // (Z3) first (exact, cheap): [[P, e_j], [e_jᵀ, b²/c]] ≻ 0, i.e. b² > c (P⁻¹)_jj: V > c on the face's hyperplane.
-    for (j, ((lo, hi), name)) in d.iter().zip(p.nodes.iter().flat_map(|nd| &nd.states)).enumerate() {
-        for (b, face) in [(lo, "lower"), (hi, "upper")] {
-            let w = format!("containment state {name} {face} face");
-            let t = mul(&net.work, b, b).and_then(|b2| net.work.op(&b2, &c.level, |a, l| a / l)).map_err(|e| format!("{w}: b^2/c: {e}"))?;
-            let mut m: Mat = pm.iter().zip(unit(n, j)).map(|(r, e)| r.iter().cloned().chain([e]).collect()).collect();
-            m.push(unit(n, j).into_iter().chain([t]).collect());
-            positive_definite(&m, "(Z3: V <= c somewhere on the face)").map_err(|e| format!("{w}: [[P, e_j], [e_j^T, b^2/c]] {e}"))?;
-        }
+    let (d, st): (QBox, _) = (net.xbox.concat(), StorageIv::new(&z.storage));
+    let names: Vec<&String> = p.nodes.iter().flat_map(|nd| &nd.states).collect();
+    let face = |k: usize| format!("containment state {} {} face", names[k / 2], ["lower", "upper"][k % 2]);
+    if let Some(trees) = &z.containment {
+        // (Z3'): V − c > 0 on every face of D, by trees as (C3)'s.
+        check_faces(net, &st, &d, trees, "containment", |k| [format!("containment[{k}]"), face(k) + ":"])?;
+    }
+    // (Z3) (exact, cheap): [[P, e_j], [e_jᵀ, b²/c]] ≻ 0, i.e. b² > c (P⁻¹)_jj: xᵀPx > c on the face's hyperplane.
+    for (k, b) in d.iter().flat_map(|(lo, hi)| [lo, hi]).enumerate().filter(|_| z.containment.is_none()) {
+        let (w, j) = (face(k), k / 2);
+        let t = mul(&net.work, b, b).and_then(|b2| net.work.op(&b2, &c.level, |a, l| a / l)).map_err(|e| format!("{w}: b^2/c: {e}"))?;
+        let mut m: Mat = pm.iter().zip(unit(n, j)).map(|(r, e)| r.iter().cloned().chain([e]).collect()).collect();
+        m.push(unit(n, j).into_iter().chain([t]).collect());
+        positive_definite(&m, "(Z3: V <= c somewhere on the face)").map_err(|e| format!("{w}: [[P, e_j], [e_j^T, b^2/c]] {e}"))?;
     }
     // (Z2): G = −ε xᵀx − ∇V·F over D (s = 1, so X_i = D_i); F as the problem writes f_i, with
     // c_i the terms feeding node i summed in problem order (exact) or node i's rows of M x.
     check_box(&z.decrease.bx, &d, "decrease")?;
     let rows = z.basis.as_ref().map(|b| basis_rows(net, b, n, "decrease")).transpose()?;
-    let (st, gain) = (StorageIv::new(&z.storage), ivm(&z.gain));
+    let gain = ivm(&z.gain);
     let (mut v0, mut nodes) = (0, Vec::new());
     for (i, nd) in p.nodes.iter().enumerate() {
         let inputs = match &c.lin_m {
@@ -287,17 +302,14 @@ fn check_central(net: &Net, z: &Central) -> Result<(), String> {
     }
     let eps: Mat = (0..n).map(|j| unit(n, j).into_iter().map(|e| -e * &c.epsilon).collect()).collect();
     let qy = Query::Central { st: &st, quad: QuadForm::new(&eps), nodes };
-    let out = Outside { parts: vec![(&st, (0..n).collect())], what: "V(x) = x^T P x".into(), c: q_up(&c.level) };
+    let out = Outside { parts: vec![(&st, (0..n).collect())], what: format!("V(x) = {}", z.storage.formula()), c: q_up(&c.level) };
     net.prove(&qy, &z.decrease, "decrease", Rules { strict: false, taylor: true, basis: rows.as_deref(), outside: Some(&out) })?;
     Ok(())
 }
 
 fn check_node(net: &Net, i: usize) -> Result<(), String> {
-    let (p, c) = (net.p, net.c);
-    let nd = &p.nodes[i];
-    let nc: &NodeCert = &c.nodes[i];
-    let w = format!("node {}", nd.name);
-    let d = nd.states.len();
+    let (c, nd, nc) = (net.c, &net.p.nodes[i], &net.c.nodes[i]);
+    let (w, d) = (format!("node {}", nd.name), nd.states.len());
     check_shape(&nc.gain, nd.secondary.len(), d, &format!("{w} gain"))?;
     let feeds = &net.feeds[i];
     let nb = net.nbrs(i, feeds);
@@ -324,18 +336,7 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
     let st = &net.sts[i];
     check_c2(net, i, &w, st, &ubox)?;
     // (C3) level containment, strict, on the 2d faces of X_i.
-    if nc.c3.len() != 2 * d {
-        return Err(format!("{w} c3: {} entries, expected 2*{d} (one per face)", nc.c3.len()));
-    }
-    let level = Query::Level { st, c: Iv::from_q(&c.level) };
-    for (k, pr) in nc.c3.iter().enumerate() {
-        let mut face = net.xbox[i].clone();
-        let b = if k % 2 == 0 { face[k / 2].0.clone() } else { face[k / 2].1.clone() };
-        face[k / 2] = (b.clone(), b);
-        let wk = format!("{w} c3[{k}]");
-        check_box(&pr.bx, &face, &wk)?;
-        net.prove(&level, pr, &wk, Rules { strict: true, taylor: false, basis: None, outside: None })?;
-    }
+    check_faces(net, st, &net.xbox[i], &nc.c3, &format!("{w} c3"), |k| [0, 1].map(|_| format!("{w} c3[{k}]")))?;
     // (C4) input range.
     match c.mode {
         Mode::Exact | Mode::Linearized if !nc.c4.is_empty() => Err(format!("{w} c4: must be empty in this mode")),
@@ -346,11 +347,8 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
 }
 
 fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result<(), String> {
-    let (p, c) = (net.p, net.c);
-    let nd = &p.nodes[i];
-    let nc = &c.nodes[i];
-    let d = nd.states.len();
-    let feeds = &net.feeds[i];
+    let (p, c, nd, nc) = (net.p, net.c, &net.p.nodes[i], &net.c.nodes[i]);
+    let (d, feeds) = (nd.states.len(), &net.feeds[i]);
     if nc.c2.is_empty() {
         return Err(format!("{w} c2: at least one piece is required"));
     }
@@ -493,13 +491,8 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
                 .map_err(|e| format!("{w} c4: input {input}: the range of M y: {e}"))?;
         }
         if qcmp(&lo, &u.0).is_lt() || qcmp(&hi, &u.1).is_gt() {
-            return Err(format!(
-                "{w} c4: input {input}: M y ranges over [{}, {}], not inside input_box [{}, {}] (C4)",
-                show(&lo),
-                show(&hi),
-                u.0,
-                u.1
-            ));
+            let (lo, hi) = (show(&lo), show(&hi));
+            return Err(format!("{w} c4: input {input}: M y ranges over [{lo}, {hi}], not inside input_box [{}, {}] (C4)", u.0, u.1));
         }
     }
     Ok(())
@@ -521,16 +514,8 @@ fn check_c4_bounded(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Str
             let wk = format!("{w} c4[{k}]");
             let pr = &nc.c4[k];
             check_box(&pr.bx, &want, &wk)?;
-            let terms = ts
-                .iter()
-                .map(|&t| {
-                    TermEval::new(
-                        p,
-                        t,
-                        p.terms[t].args.iter().map(|a| outs.iter().position(|&o| o == (a.node, a.output)).unwrap_or(usize::MAX)).collect(),
-                    )
-                })
-                .collect();
+            let pos = |a: &Arg| outs.iter().position(|&o| o == (a.node, a.output)).unwrap_or(usize::MAX);
+            let terms = ts.iter().map(|&t| TermEval::new(p, t, p.terms[t].args.iter().map(pos).collect())).collect();
             let bound = Iv::from_q(if upper { &u.1 } else { &u.0 });
             let rules = Rules { strict: false, taylor: false, basis: None, outside: Some(&net.outside(&outs)) };
             net.prove(&Query::InputBound { terms, bound, upper }, pr, &wk, rules)?;
@@ -754,8 +739,10 @@ fn check_lmi(net: &Net) -> Result<(), String> {
 pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
     let xbox: Vec<QBox> = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| (l * &c.scale, h * &c.scale)).collect()).collect();
     let mut s = format!("problem: {} (sha256 {sha})\n", p.name);
-    if c.central.is_some() {
-        s += "kind: central -- ONE Lyapunov function V(x) = x^T P x of the whole network (P from the certificate), not per-node storage functions\n";
+    let neural = c.central.as_ref().is_some_and(|z| matches!(z.storage, Storage::Neural { .. }));
+    if let Some(z) = &c.central {
+        let (vf, ms) = (z.storage.formula(), if neural { "W1, W2, P" } else { "P" });
+        s += &format!("kind: central -- ONE Lyapunov function V(x) = {vf} of the whole network ({ms} from the certificate), not per-node storage functions\n");
     }
     s += match c.mode {
         Mode::Exact => "mode: exact -- about the true nonlinear network, every coupling term exactly as in the problem file\n",
@@ -767,7 +754,11 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
     let zero = |m: &[Vec<Q>]| m.iter().flatten().all(Q::is_zero);
     let states = p.nodes.iter().flat_map(|n| &n.states).map(String::as_str).collect::<Vec<_>>().join(", ");
     if let Some(z) = &c.central {
-        s += &format!("claim: the origin of that network is asymptotically stable, and the ellipsoid\n  Omega_c = {{ x : x^T P x <= c }}, x = ({states}),\n  lies inside D and in its region of attraction, where P is the matrix in the certificate,\n");
+        let (set, lies, mats) = match neural {
+            false => ("the ellipsoid\n  Omega_c = { x : x^T P x <= c }", "lies inside D and", "P is the matrix"),
+            true => ("the set\n  Omega_c = { x in D : V(x) <= c }", "is invariant and lies", "W1, W2, P are the matrices"),
+        };
+        s += &format!("claim: the origin of that network is asymptotically stable, and {set}, x = ({states}),\n  {lies} in its region of attraction, where {mats} in the certificate,\n");
         s += &format!("  c = {}, decrease margin epsilon = {} (dV/dt <= -epsilon |x|^2 on Omega_c), and\n", c.level, c.epsilon);
         let vs: Vec<String> = p.nodes.iter().flat_map(|n| n.secondary.iter().map(move |v| format!("{}.{v}", n.name))).collect();
         s += &match (vs.is_empty(), zero(&z.gain)) {
@@ -1084,7 +1075,7 @@ args = [ { name = "w", output = "b.yb", at = "0" } ]
             ("/mode", json!("bounded"), "cert.json: mode: \"bounded\" is not a mode of central certificates (expected exact or linearized)"),
             ("/format_version", json!(1), "cert.json: format_version: expected 2 (a central certificate), got 1"),
             ("/kind", json!("global"), "cert.json: kind: unknown kind \"global\" (expected compositional or central)"),
-            ("/storage", json!({"type": "neural", "W1": [["1"]], "W2": [["1"]], "P": [["1"]]}), "cert.json: storage: a central certificate's storage is quadratic, with only P"),
+            ("/storage", json!({"type": "neural", "W1": [["1"]], "W2": [["1"]], "P": [["1"]]}), "cert.json: containment: required with a neural storage ((Z3') trees, one per face of D)"),
             ("/storage/type", json!("cubic"), "cert.json: storage.type: unknown type \"cubic\""),
             ("/level", json!("x"), "cert.json: level: not an exact number: \"x\" (expected an integer, a decimal or p/q): malformed digits"),
             ("/decrease/tree", json!(["TB", "O", "X"]), "cert.json: decrease.tree[2]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")"),
@@ -1097,6 +1088,172 @@ args = [ { name = "w", output = "b.yb", at = "0" } ]
         c.as_object_mut().unwrap().remove("decrease");
         assert!(malformed(ONE, &c).contains("missing field `decrease`"));
         assert_eq!(malformed(ONE, &with(one(), "/kind", json!(2))), "cert.json: kind: unknown kind 2 (expected compositional or central)");
+    }
+
+    /// ONE with V = tanh(x)² + x²/2 (α = 1/4): G = x² + 3x tanh(x)(1 − tanh²x) ≥ 0 (`N` away
+    /// from 0, `T` on [−1/4, 1/4]); V(±1) ≈ 1.08 > c = 9/10 on both faces, though xᵀPx = 1/2
+    /// there, so the exact (Z3) would fail: the face trees are what proves containment.
+    fn neural() -> Value {
+        let mut c = with(one(), "/storage", json!({"type": "neural", "W1": [["1"]], "W2": [["1"]], "P": [["1/2"]]}));
+        c["alpha"] = json!("1/4");
+        c["level"] = json!("9/10");
+        c["decrease"]["tree"] = json!(["S 0 -1/2", "N", "S 0 -1/4", "N", "S 0 1/4", "T", "S 0 1/2", "N", "N"]);
+        c["containment"] = json!([{"box": [["-1", "-1"]], "tree": ["N"]}, {"box": [["1", "1"]], "tree": ["N"]}]);
+        c
+    }
+
+    #[test]
+    fn valid_neural_storage_and_its_claim() {
+        let claim = valid(ONE, &neural());
+        let sha = sha256_hex(ONE.as_bytes());
+        assert_eq!(
+            claim,
+            format!(
+                "problem: one (sha256 {sha})\n\
+                 kind: central -- ONE Lyapunov function V(x) = |W2 tanh(W1 x)|^2 + x^T P x of the whole network (W1, W2, P from the certificate), not per-node storage functions\n\
+                 mode: exact -- about the true nonlinear network, every coupling term exactly as in the problem file\n\
+                 claim: the origin of that network is asymptotically stable, and the set\n  Omega_c = {{ x in D : V(x) <= c }}, x = (x),\n  \
+                 is invariant and lies in its region of attraction, where W1, W2, P are the matrices in the certificate,\n  \
+                 c = 9/10, decrease margin epsilon = 1/2 (dV/dt <= -epsilon |x|^2 on Omega_c), and\n  \
+                 the network has no secondary inputs (K has no rows),\n  D = [-1, 1] for (x), the problem's domains\n"
+            )
+        );
+        // `O` leaves use the whole V: on [19/20, 1], V >= tanh(19/20)^2 + 361/800 > 9/10.
+        let tree = json!(["S 0 -1/2", "N", "S 0 -1/4", "N", "S 0 1/4", "T", "S 0 1/2", "N", "S 0 19/20", "N", "O"]);
+        valid(ONE, &with(neural(), "/decrease/tree", tree));
+        // Any (C3) leaf method: `C` on the upper face.
+        valid(ONE, &with(neural(), "/containment/1/tree", json!(["C"])));
+        // The same certificate with the quadratic part alone fails (exact (Z3)): x^T P x = 1/2 <= c on the faces.
+        let mut q = with(neural(), "/storage", json!({"type": "quadratic", "P": [["1/2"]]}));
+        q.as_object_mut().unwrap().remove("containment");
+        assert!(invalid(ONE, &q).starts_with("containment state x lower face: [[P, e_j], [e_j^T, b^2/c]] is not positive definite"));
+    }
+
+    #[test]
+    fn neural_containment_and_decrease_failures() {
+        // V(±1) ≈ 1.080 < c = 6/5: the lower face fails first.
+        assert_eq!(
+            invalid(ONE, &with(neural(), "/level", json!("6/5"))),
+            "containment state x lower face: leaf 0: natural lower bound -1.200e-1 is not > 0"
+        );
+        // On [−2, 1], V(−2) ≈ 2.93 but V(1) ≈ 1.08: only the upper face fails at c = 6/5.
+        let wide = ONE.replace("x = [\"-1\", \"1\"]", "x = [\"-2\", \"1\"]");
+        let mut c = with(with(neural(), "/problem/sha256", json!(sha256_hex(wide.as_bytes()))), "/level", json!("6/5"));
+        c["containment"][0]["box"] = json!([["-2", "-2"]]);
+        assert_eq!(invalid(&wide, &c), "containment state x upper face: leaf 0: natural lower bound -1.200e-1 is not > 0");
+        // The trees' own rules: no `O`, no `T`, complete trees, splits strictly inside.
+        let face = |t: Value| invalid(ONE, &with(neural(), "/containment/1/tree", t));
+        assert_eq!(face(json!(["O"])), "containment state x upper face: leaf 0: outside (O) is not allowed in c3 trees");
+        assert_eq!(face(json!(["T"])), "containment state x upper face: leaf 0: taylor2 (T) is allowed only in c2 trees");
+        assert_eq!(face(json!(["N", "N"])), "containment state x upper face: tree[1]: entry after the end of the complete tree");
+        assert_eq!(
+            face(json!(["S 0 1"])),
+            "containment state x upper face: tree[0]: split point 1 is not strictly inside [1, 1] of variable 0"
+        );
+        // Count and boxes.
+        let two = |v: Value| invalid(ONE, &with(neural(), "/containment", v));
+        assert_eq!(two(json!([{"box": [["-1", "-1"]], "tree": ["N"]}])), "containment: 1 entries, expected 2*1 (one per face)");
+        assert_eq!(two(json!([])), "containment: 0 entries, expected 2*1 (one per face)");
+        assert_eq!(
+            invalid(ONE, &with(neural(), "/containment/0/box", json!([["-1", "1"]]))),
+            "containment[0] box: variable 0 is [-1, 1], expected [-1, -1] (the query box must be covered exactly)"
+        );
+        // Upper before lower is the wrong order.
+        let swapped = json!([{"box": [["1", "1"]], "tree": ["N"]}, {"box": [["-1", "-1"]], "tree": ["N"]}]);
+        assert_eq!(two(swapped), "containment[0] box: variable 0 is [1, 1], expected [-1, -1] (the query box must be covered exactly)");
+        assert_eq!(
+            invalid(ONE, &with(neural(), "/containment/1/box", json!([["1", "1"], ["0", "0"]]))),
+            "containment[1] box: 2 variables, expected 1 (the query box)"
+        );
+        // (Z2) with the neural V: a margin too large, and an `O` leaf where V <= c.
+        assert_eq!(invalid(ONE, &with(neural(), "/epsilon", json!("5"))), "decrease leaf 1: natural lower bound -4.334e0 < 0");
+        let tree = json!(["S 0 -1/2", "N", "S 0 -1/4", "N", "S 0 1/4", "T", "S 0 1/2", "N", "O"]);
+        let m = invalid(ONE, &with(neural(), "/decrease/tree", tree));
+        assert!(m.starts_with("decrease leaf 8: outside: V(x) = |W2 tanh(W1 x)|^2 + x^T P x has lower bound 3.38"), "{m}");
+        assert!(m.ends_with(", not > c = 9.000e-1"), "{m}");
+    }
+
+    #[test]
+    fn neural_two_states_faces() {
+        // TWO with V = tanh(xa)² + |x|²/2 (W1 = I, W2 = [1, 0]): V ≥ 1.08 on the xa faces, but
+        // V(0, ±1) = 1/2 on the xb faces.
+        let mut c = two("exact");
+        c["storage"] = json!({"type": "neural", "W1": [["1", "0"], ["0", "1"]], "W2": [["1", "0"]], "P": [["1/2", "0"], ["0", "1/2"]]});
+        c["alpha"] = json!("1/4");
+        c["level"] = json!("2/5");
+        c["decrease"]["tree"] = json!(["N"]);
+        let faces = [[["-1", "-1"], ["-1", "1"]], [["1", "1"], ["-1", "1"]], [["-1", "1"], ["-1", "-1"]], [["-1", "1"], ["1", "1"]]];
+        c["containment"] = json!(faces.map(|b| json!({"box": b, "tree": ["N"]})));
+        // All four faces hold at c = 2/5, so the check reaches (Z2), whose natural leaf fails.
+        assert!(invalid(TWO, &c).starts_with("decrease leaf 0: natural lower bound "));
+        assert_eq!(
+            invalid(TWO, &with(c.clone(), "/containment/3/box", json!(faces[2]))),
+            "containment[3] box: variable 1 is [-1, -1], expected [1, 1] (the query box must be covered exactly)"
+        );
+        // At c = 3/5 the xa faces still hold and the xb faces do not (V(0, -1) = 1/2), whatever the tree.
+        let c = with(c, "/level", json!("3/5"));
+        assert_eq!(invalid(TWO, &c), "containment state xb lower face: leaf 0: natural lower bound -1.000e-1 is not > 0");
+        let m = invalid(TWO, &with(c.clone(), "/containment/2/tree", json!(["S 0 1/2", "C", "N"])));
+        assert!(m.starts_with("containment state xb lower face: leaf 1: centered lower bound -"), "{m}");
+        let mut short = c;
+        short["containment"].as_array_mut().unwrap().pop();
+        assert_eq!(invalid(TWO, &short), "containment: 3 entries, expected 2*2 (one per face)");
+    }
+
+    #[test]
+    fn neural_storage_shapes_and_z1() {
+        let st = |k: &str, v: Value| invalid(ONE, &with(neural(), &format!("/storage/{k}"), v));
+        assert_eq!(st("W1", json!([["1", "0"]])), "storage.W1: expected 1 columns, row 0 has 2");
+        assert_eq!(st("W2", json!([["1", "1"]])), "storage.W2: expected 1 columns, row 0 has 2");
+        assert_eq!(st("W1", json!([])), "storage: W1 and W2 need at least one row");
+        assert_eq!(st("W2", json!([])), "storage: W1 and W2 need at least one row");
+        assert_eq!(st("W1", json!(vec![["1"]; 257])), "storage: W1 and W2 have 257 and 1 rows, beyond the limit of 256");
+        assert_eq!(st("P", json!([["1/2", "0"]])), "storage: P: expected 1 columns, row 0 has 2");
+        // (Z1) is on P alone: P − αI ≻ 0 with α = 1/2 fails although V ≥ x²/2.
+        assert_eq!(
+            invalid(ONE, &with(neural(), "/alpha", json!("1/2"))),
+            "storage: alpha: P - alpha*I is not positive definite (Z1): LDLT pivot 0 = 0 <= 0"
+        );
+        // Hidden width 2, output width 1 (W2 · tanh(W1 x) = tanh(x) − tanh(x) = 0: V = x²/2, still fine for (Z2),
+        // but V(±1) = 1/2 <= c).
+        let mut c = with(neural(), "/storage/W1", json!([["1"], ["1"]]));
+        c["storage"]["W2"] = json!([["1", "-1"]]);
+        assert_eq!(invalid(ONE, &c), "containment state x lower face: leaf 0: natural lower bound -4.000e-1 is not > 0");
+    }
+
+    #[test]
+    fn neural_wire_rules() {
+        let mut c = neural();
+        c.as_object_mut().unwrap().remove("containment");
+        assert_eq!(malformed(ONE, &c), "cert.json: containment: required with a neural storage ((Z3') trees, one per face of D)");
+        let mut c = one();
+        c["containment"] = json!([{"box": [["-1", "-1"]], "tree": ["N"]}, {"box": [["1", "1"]], "tree": ["N"]}]);
+        assert_eq!(malformed(ONE, &c), "cert.json: containment: must be absent with a quadratic storage ((Z3) is exact)");
+        let cases = [
+            ("/storage", json!({"type": "neural", "W1": [["1"]], "P": [["1/2"]]}), "cert.json: storage: a quadratic storage has only P; a neural one has W1, W2 and P"),
+            ("/storage", json!({"type": "quadratic", "W1": [["1"]], "W2": [["1"]], "P": [["1/2"]]}), "cert.json: storage: a quadratic storage has only P; a neural one has W1, W2 and P"),
+            ("/storage/W2/0/0", json!("1/0"), "cert.json: storage.W2[0][0]: zero denominator in \"1/0\""),
+            ("/containment/1/tree", json!(["N", "X"]), "cert.json: containment[1].tree[1]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")"),
+            ("/containment/0/box/0/1", json!("y"), "cert.json: containment[0].box[0][1]: not an exact number: \"y\" (expected an integer, a decimal or p/q): malformed digits"),
+            ("/containment", Value::Null, "cert.json: containment: null is not a value (leave an absent field out)"),
+        ];
+        for (ptr, v, want) in cases {
+            assert_eq!(malformed(ONE, &with(neural(), ptr, v)), want, "{ptr}");
+        }
+        for (ptr, v, what) in [
+            ("/containment/0", json!({"box": [["-1", "-1"]]}), "missing field `tree`"),
+            ("/containment/0/basis", json!([]), "unknown field `basis`"),
+        ] {
+            let m = match ptr.strip_suffix("/basis") {
+                Some(p) => {
+                    let mut c = neural();
+                    c.pointer_mut(p).unwrap()["basis"] = v;
+                    malformed(ONE, &c)
+                }
+                None => malformed(ONE, &with(neural(), ptr, v)),
+            };
+            assert!(m.starts_with("cert.json:1:") && m.contains(what), "{m}");
+        }
     }
 
     #[test]

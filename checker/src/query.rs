@@ -33,12 +33,9 @@ impl QuadForm {
     /// From an exactly symmetric matrix.
     pub fn new(q: &Mat) -> QuadForm {
         let two = Q::from_integer(2.into());
-        QuadForm(
-            q.iter()
-                .enumerate()
-                .map(|(j, r)| r.iter().enumerate().map(|(k, x)| if k == j { Iv::from_q(x) } else { Iv::from_q(&(x * &two)) }).collect())
-                .collect(),
-        )
+        let row =
+            |(j, r): (usize, &Vec<Q>)| r.iter().enumerate().map(|(k, x)| Iv::from_q(&if k == j { x.clone() } else { x * &two })).collect();
+        QuadForm(q.iter().enumerate().map(row).collect())
     }
     fn eval(&self, z: &[Ad]) -> Ad {
         let mut s = Ad::cst(Iv::ZERO);
@@ -99,17 +96,10 @@ impl StorageIv {
         if let Some((w1, w1x2, w2)) = &self.net {
             let (t, s) = self.hidden(w1, w2, x);
             // a_j = (1 − t_j²)·(W2ᵀ s)_j
-            let a: Vec<Ad> = t
-                .iter()
-                .enumerate()
-                .map(|(j, tj)| {
-                    let col: Vec<Iv> = w2.iter().map(|r| r.get(j).copied().unwrap_or(Iv::NAN)).collect();
-                    Ad::cst(Iv::ONE).sub(&tj.sqr()).mul(&lin(&col, &s))
-                })
-                .collect();
+            let col = |m: &[Vec<Iv>], j: usize| -> Vec<Iv> { m.iter().map(|r| r.get(j).copied().unwrap_or(Iv::NAN)).collect() };
+            let a: Vec<Ad> = t.iter().enumerate().map(|(j, tj)| Ad::cst(Iv::ONE).sub(&tj.sqr()).mul(&lin(&col(w2, j), &s))).collect();
             for (l, gl) in g.iter_mut().enumerate() {
-                let col: Vec<Iv> = w1x2.iter().map(|r| r.get(l).copied().unwrap_or(Iv::NAN)).collect();
-                *gl = gl.add(&lin(&col, &a));
+                *gl = gl.add(&lin(&col(w1x2, l), &a));
             }
         }
         g

@@ -199,7 +199,7 @@ pub struct WCentral {
     pub level: WNum,
     /// ε.
     pub epsilon: WNum,
-    /// V(x) = xᵀPx (quadratic only).
+    /// V: quadratic, or neural (then `containment` is required).
     pub storage: Obj<WStorage>,
     /// α.
     pub alpha: WNum,
@@ -209,6 +209,8 @@ pub struct WCentral {
     pub linearized: Option<Obj<WLinearized>>,
     /// (Z2).
     pub decrease: Obj<WDecrease>,
+    /// (Z3'): one entry per face of D, iff the storage is neural.
+    pub containment: Option<Vec<Obj<WProof>>>,
     /// Free-form, ignored; must be an object.
     pub meta: Option<serde_json::Map<String, serde_json::Value>>,
 }
