@@ -798,7 +798,7 @@ pub fn network_field(
 /// `outside` leaves at level c (S = V, the whole V).
 pub fn central_decrease(
     field: &Field,
-    p: &QMat,
+    storage: &Storage,
     epsilon: &BigRational,
     level: &BigRational,
 ) -> Result<Query, String> {
@@ -816,13 +816,56 @@ pub fn central_decrease(
                 .collect()
         })
         .collect();
-    let storage = Storage::Quadratic { p: p.clone() };
-    let mut query = field.c2_query("decrease".into(), &storage, &q, None)?;
+    let mut query = field.c2_query("decrease".into(), storage, &q, None)?;
     let x: Vec<Id> = (0..n as u32).map(|k| query.pool.var(k)).collect();
+    if matches!(storage, Storage::Neural { .. }) {
+        // G = −ε xᵀx − ∇V·F with ∇V in the checker's closed form (Storage::grad_expr).
+        let pool = &mut query.pool;
+        let grad = storage.grad_expr(pool, &x);
+        let terms: Vec<Id> = grad
+            .iter()
+            .zip(&field.f)
+            .map(|(&g, &f)| pool.mul(g, f))
+            .collect();
+        let lie = pool.sum(&terms);
+        let qf = quad_form(pool, &q, &x);
+        query.g = pool.sub(qf, lie);
+    }
     let s = storage.value_expr(&mut query.pool, &x);
     query.outside = Some(Outside {
         s,
         level: level.clone(),
     });
     Ok(query)
+}
+
+/// The (Z3') containment query of a neural central certificate on face `2j + upper` of D
+/// (`bx`): V(x) − c > 0 (strict) on D with coordinate j fixed to its bound.
+pub fn central_face(
+    bx: &QBox,
+    names: &[String],
+    storage: &Storage,
+    c: &BigRational,
+    j: usize,
+    upper: bool,
+) -> Query {
+    let mut pool = Pool::new();
+    let x: Vec<Id> = (0..bx.len() as u32).map(|k| pool.var(k)).collect();
+    let v = storage.value_expr(&mut pool, &x);
+    let cc = pool.constant(c.clone());
+    let g = pool.sub(v, cc);
+    let mut fb = bx.clone();
+    let b = fb[j][usize::from(upper)].clone();
+    fb[j] = [b.clone(), b];
+    Query {
+        label: format!("containment[{}]", 2 * j + usize::from(upper)),
+        pool,
+        g,
+        bx: fb,
+        strict: true,
+        taylor2: false,
+        names: names.to_vec(),
+        outside: None,
+        basis: None,
+    }
 }

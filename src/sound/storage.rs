@@ -105,6 +105,55 @@ impl Storage {
         pool.sum(&terms)
     }
 
+    /// ∇V as expressions in the closed form the checker encloses (checker/src/query.rs):
+    /// (∇V)_l = Σ_k 2P_lk x_k + Σ_j 2(W1)_jl (1 − t_j²)(W2ᵀ s)_j, t = tanh(W1 x), s = W2 t.
+    /// Enclosing the same form on both sides keeps the natural and centred enclosures of
+    /// the two alike, so that leaves the prover proves are proved by the checker too.
+    pub fn grad_expr(&self, pool: &mut Pool, x: &[Id]) -> Vec<Id> {
+        let two = BigRational::from_integer(2.into());
+        let lin = |pool: &mut Pool, row: &[BigRational], v: &[Id], k: &BigRational| -> Id {
+            let terms: Vec<Id> = row
+                .iter()
+                .zip(v)
+                .filter(|(w, _)| !w.is_zero())
+                .map(|(w, &xv)| {
+                    let c = pool.constant(w * k);
+                    pool.mul(c, xv)
+                })
+                .collect();
+            pool.sum(&terms)
+        };
+        let p = self.p();
+        let mut g: Vec<Id> = p.iter().map(|r| lin(pool, r, x, &two)).collect();
+        if let Storage::Neural { w1, w2, .. } = self {
+            let one = BigRational::from_integer(1.into());
+            let t: Vec<Id> = w1
+                .iter()
+                .map(|r| {
+                    let s = lin(pool, r, x, &one);
+                    pool.tanh(s)
+                })
+                .collect();
+            let s: Vec<Id> = w2.iter().map(|r| lin(pool, r, &t, &one)).collect();
+            let a: Vec<Id> = (0..t.len())
+                .map(|j| {
+                    let col: Vec<BigRational> = w2.iter().map(|r| r[j].clone()).collect();
+                    let ws = lin(pool, &col, &s, &one);
+                    let c1 = pool.constant(one.clone());
+                    let tt = pool.powi(t[j], 2);
+                    let d = pool.sub(c1, tt);
+                    pool.mul(d, ws)
+                })
+                .collect();
+            for (l, gl) in g.iter_mut().enumerate() {
+                let col: Vec<BigRational> = w1.iter().map(|r| r[l].clone()).collect();
+                let extra = lin(pool, &col, &a, &two);
+                *gl = pool.add(*gl, extra);
+            }
+        }
+        g
+    }
+
     /// V(x) in f64 (converts the rationals on every call; for repeated evaluation use
     /// [`Storage::to_f64`] once).
     pub fn eval_f64(&self, x: &[f64]) -> f64 {
@@ -154,5 +203,50 @@ impl StorageF64 {
             }
         }
         v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::expr::Tape;
+    use proptest::prelude::*;
+
+    fn q(k: i64) -> BigRational {
+        BigRational::new(k.into(), 64.into())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The closed form of ∇V the prover shares with the checker equals the symbolic
+        /// derivative of V (an independent construction: `Pool::deriv` of `value_expr`).
+        #[test]
+        fn closed_form_gradient_is_the_derivative(
+            d in 1usize..4, h in 1usize..5, m in 1usize..4,
+            ws in proptest::collection::vec(-128i64..128, 64),
+            xs in proptest::collection::vec(-2.0f64..2.0, 3),
+        ) {
+            let mut it = ws.iter().cycle();
+            let mut mat = |r: usize, c: usize| -> QMat {
+                (0..r).map(|_| (0..c).map(|_| q(*it.next().unwrap())).collect()).collect()
+            };
+            let w1 = mat(h, d);
+            let w2 = mat(m, h);
+            let a = mat(d, d);
+            let p: QMat = (0..d).map(|i| (0..d).map(|j| &a[i][j] + &a[j][i]).collect()).collect();
+            let st = Storage::Neural { w1, w2, p };
+            let mut pool = Pool::new();
+            let x: Vec<Id> = (0..d as u32).map(|k| pool.var(k)).collect();
+            let v = st.value_expr(&mut pool, &x);
+            let sym: Vec<Id> = (0..d as u32).map(|k| pool.deriv(v, k)).collect();
+            let closed = st.grad_expr(&mut pool, &x);
+            let at = &xs[..d];
+            let a = Tape::new(&pool, &sym).eval_f64(at);
+            let b = Tape::new(&pool, &closed).eval_f64(at);
+            for (s, c) in a.iter().zip(&b) {
+                prop_assert!((s - c).abs() <= 1e-9 * (1.0 + s.abs()), "{} vs {}", s, c);
+            }
+        }
     }
 }

@@ -78,6 +78,7 @@ use crate::sound::exact::{round_matrix_dyadic, round_symmetric_dyadic};
 use crate::sound::storage::Storage;
 
 mod admm;
+mod central;
 mod fit;
 mod network;
 #[cfg(test)]
@@ -85,6 +86,7 @@ mod tests;
 mod train;
 
 pub use admm::*;
+pub use central::*;
 pub use fit::*;
 pub use network::*;
 pub use train::*;

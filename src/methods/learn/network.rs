@@ -274,6 +274,32 @@ impl NeuralStorage {
         }
     }
 
+    /// V(x) from the buffers of [`Self::forward`] at x: |a|² + x·Px.
+    pub(super) fn value_from(&self, x: &[f64], w: &Work) -> f64 {
+        let net: f64 = w.a.iter().map(|a| a * a).sum();
+        net + x.iter().zip(&w.px).map(|(a, b)| a * b).sum::<f64>()
+    }
+
+    /// Adds weight·∂V(x)/∂(W1, W2, P) to `g`, using the buffers of [`Self::forward`] at x:
+    /// ∂V/∂W2 = 2a tᵀ, ∂V/∂W1 = 2(t' ⊙ g) xᵀ (g = W2ᵀa), ∂V/∂P = x xᵀ.
+    pub(super) fn value_backward(&self, x: &[f64], w: &Work, weight: f64, g: &mut ParamGrad) {
+        let (d, h, m) = (self.dim(), self.hidden(), self.outputs());
+        for k in 0..h {
+            for i in 0..m {
+                g.w2[(i, k)] += weight * 2.0 * w.a[i] * w.t[k];
+            }
+            let ds = 2.0 * w.tp[k] * w.g[k];
+            for j in 0..d {
+                g.w1[(k, j)] += weight * ds * x[j];
+            }
+        }
+        for l in 0..d {
+            for j in 0..d {
+                g.p[(j, l)] += weight * x[j] * x[l];
+            }
+        }
+    }
+
     /// The certificate form: W1, W2 rounded entrywise to multiples of 2^−`frac_bits`, P
     /// rounded symmetrically (upper triangle, mirrored). The caller chooses α for (C1)
     /// below λ_min of the *rounded* P.

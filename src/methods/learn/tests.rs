@@ -699,3 +699,70 @@ fn admm_with_training_is_thread_count_independent() {
         .iter()
         .any(|s| s.train_loss.iter().any(Option::is_some)));
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// ∂V/∂(W1, W2, P) of the central trainer's value terms, along a random direction,
+    /// against dual numbers (V written independently in `v_generic`).
+    #[test]
+    fn value_param_grad_matches_duals(
+        d in 1usize..5, h in 1usize..7, m in 1usize..4, seed in any::<u64>(), xs in x_dim()
+    ) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let v = rand_storage(&mut rng, d, h, m);
+        let dir = rand_storage(&mut rng, d, h, m);
+        let x = rand_vec(&mut rng, d, xs);
+        let mk = |a: f64, b: f64| Dual64::new(a, b);
+        let (w1, w2, p) = (lift(&v.w1, &dir.w1, mk), lift(&v.w2, &dir.w2, mk), lift(&v.p, &dir.p, mk));
+        let xd: Vec<Dual64> = x.iter().map(|&a| Dual64::new(a, 0.0)).collect();
+        let r = v_generic(&w1, &w2, &p, &xd);
+        let mut w = Work::new(d, h, m);
+        v.forward(&x, &vec![0.0; d], &mut w);
+        prop_assert!(close(v.value_from(&x, &w), r.re, 1e-12));
+        let mut g = ParamGrad::zeros(&v, 0);
+        v.value_backward(&x, &w, 1.0, &mut g);
+        let closed = dot(&g.w1, &dir.w1) + dot(&g.w2, &dir.w2) + dot(&g.p, &dir.p);
+        prop_assert!(close(closed, r.eps, 1e-9), "closed {} vs dual {}", closed, r.eps);
+    }
+}
+
+/// ẋ = −x − x³ on D = [−1, 1]: the central trainer meets the decrease on its target set and
+/// the containment on the faces, its region covers most of D, and it is deterministic.
+#[test]
+fn central_training_meets_its_hinges_on_a_scalar_system() {
+    let dec: Vec<CentralSample> = (0..=200)
+        .map(|k| -1.0 + 2.0 * k as f64 / 200.0)
+        .filter(|x: &f64| x.abs() > 1e-9)
+        .map(|x| CentralSample {
+            x: vec![x],
+            f0: vec![-x - x * x * x],
+            bv: DMatrix::zeros(1, 0),
+        })
+        .collect();
+    let faces = vec![vec![-1.0], vec![1.0]];
+    let p0 = DMatrix::from_element(1, 1, 0.5);
+    let init = NeuralStorage::init(1, 4, 2, &p0, 3);
+    let opts = CentralTrainOptions {
+        epsilon: 0.01,
+        ..CentralTrainOptions::default()
+    };
+    let res = train_central(&dec, &faces, &init, None, &opts);
+    assert_eq!(res.decrease_violations, 0);
+    assert_eq!(
+        res.face_violations,
+        0,
+        "V(±1) = {}, {}",
+        res.storage.value(&[-1.0]),
+        res.storage.value(&[1.0])
+    );
+    assert!(res.storage.value(&[1.0]) >= 1.05 - 1e-9 && res.storage.value(&[-1.0]) >= 1.05 - 1e-9);
+    assert!(res.inside > 0.8, "share of D with V <= 1: {}", res.inside);
+    assert!(res.loss < 1e-2, "loss {}", res.loss);
+    // The region term pushed V down inside: more of D below 1 than at the start (V = x²/2
+    // + a small network, which is below 1 everywhere, but fails the faces).
+    assert!(init.value(&[1.0]) < 1.0);
+    let again = train_central(&dec, &faces, &init, None, &opts);
+    assert_eq!(bits(&again.storage.w1), bits(&res.storage.w1));
+    assert_eq!(bits(&again.storage.p), bits(&res.storage.p));
+}

@@ -245,7 +245,7 @@ pub(super) struct Adam {
 }
 
 impl Adam {
-    fn new(n: usize) -> Adam {
+    pub(super) fn new(n: usize) -> Adam {
         Adam {
             m: vec![0.0; n],
             v: vec![0.0; n],
@@ -253,7 +253,7 @@ impl Adam {
     }
 
     /// θ ← θ − lr·m̂/(√v̂ + ε), m̂ = m/(1 − β₁ᵗ), v̂ = v/(1 − β₂ᵗ) (t ≥ 1).
-    fn step(&mut self, theta: &mut [f64], grad: &[f64], t: i32, o: &TrainOptions) {
+    pub(super) fn step(&mut self, theta: &mut [f64], grad: &[f64], t: i32, o: &TrainOptions) {
         let c1 = 1.0 - o.beta1.powi(t);
         let c2 = 1.0 - o.beta2.powi(t);
         for (((th, g), m), v) in theta
