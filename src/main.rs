@@ -57,8 +57,10 @@ enum Cmd {
     Certify {
         /// The problem file.
         problem: PathBuf,
-        /// Method: quadratic (one SDP), dnl (neural storage functions, ADMM) or dncl (dnl
-        /// with secondary gains).
+        /// Method: quadratic (one SDP), dnl (neural storage functions, ADMM), dncl (dnl
+        /// with secondary gains), or a central baseline: ql, qcl (one quadratic V of the
+        /// whole network, without / with an LQR gain), cnl, cncl (one neural V, trained
+        /// centrally, without / with a trained gain).
         #[arg(long, default_value = "quadratic")]
         method: String,
         /// Storage-function form: quadratic, or neural (implied by --method dnl|dncl).
@@ -107,7 +109,7 @@ enum Cmd {
         /// Modes (comma-separated).
         #[arg(long, value_delimiter = ',', default_value = "exact")]
         modes: Vec<String>,
-        /// Methods (comma-separated): quadratic, dnl, dncl, ql, qcl.
+        /// Methods (comma-separated): quadratic, dnl, dncl, ql, qcl, cnl, cncl.
         #[arg(long, value_delimiter = ',', default_value = "quadratic")]
         methods: Vec<String>,
         /// Estimate each closed loop's basin from this many uniform samples of the domain

@@ -81,6 +81,8 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
             Some(s) if s.starts_with("rounded-") => {
                 run(&repo("certificates/feeder20/problem.toml"), cert)
             }
+            // The cnl-* defects are about mg3's CNL certificate (a neural central one).
+            Some(s) if s.starts_with("cnl-") => run(&repo("certificates/mg3/problem.toml"), cert),
             _ => run(&problem, cert),
         };
         assert_eq!(
@@ -95,8 +97,8 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
         n += 1;
     }
     assert_eq!(
-        n, 14,
-        "one golden certificate per defect of issue 3, two for format 2 (issue 11), two central (issue 9), two rounded LMI eliminations (issue 10)"
+        n, 16,
+        "one golden certificate per defect of issue 3, two for format 2 (issue 11), two central and two neural central (issue 9), two rounded LMI eliminations (issue 10)"
     );
 }
 

@@ -111,7 +111,7 @@ fn method_and_storage_must_agree() {
     let (code, _, err) = netlyap(&["certify", "problem.toml", "--method", "lyap"], &dir);
     assert_eq!(code, 2, "{err}");
     assert!(
-        err.contains("--method lyap: expected quadratic, dnl, dncl, ql or qcl"),
+        err.contains("--method lyap: expected quadratic, dnl, dncl, ql, qcl, cnl or cncl"),
         "{err}"
     );
 }

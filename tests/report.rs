@@ -143,9 +143,9 @@ fn report_refuses_bad_input_with_a_message() {
     let (code, _, err) = netlyap(&["report", "mg9"], dir.path());
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("unknown case `mg9`"), "{err}");
-    let (code, _, err) = netlyap(&["report", "mg3", "--methods", "cnl"], dir.path());
+    let (code, _, err) = netlyap(&["report", "mg3", "--methods", "lyap"], dir.path());
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("--methods: unknown method `cnl`"), "{err}");
+    assert!(err.contains("--methods: unknown method `lyap`"), "{err}");
     // The committed certificates of another case are refused by their problem file.
     let (code, _, err) = netlyap(
         &[

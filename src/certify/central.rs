@@ -35,6 +35,10 @@ pub enum Kind {
     Ql,
     /// The same with an LQR secondary controller v = Kx (Q = I, R = I).
     Qcl,
+    /// One neural Lyapunov function of the whole network, trained centrally, no controller.
+    Cnl,
+    /// The same with a linear controller v = Kx trained with it (from the LQR gain).
+    Cncl,
 }
 
 impl Kind {
@@ -43,6 +47,8 @@ impl Kind {
         match s {
             "ql" => Some(Kind::Ql),
             "qcl" => Some(Kind::Qcl),
+            "cnl" => Some(Kind::Cnl),
+            "cncl" => Some(Kind::Cncl),
             _ => None,
         }
     }
@@ -52,7 +58,19 @@ impl Kind {
         match self {
             Kind::Ql => "ql",
             Kind::Qcl => "qcl",
+            Kind::Cnl => "cnl",
+            Kind::Cncl => "cncl",
         }
+    }
+
+    /// A neural V (CNL, CNCL) rather than a quadratic one.
+    pub fn is_neural(self) -> bool {
+        matches!(self, Kind::Cnl | Kind::Cncl)
+    }
+
+    /// With a secondary controller (QCL, CNCL).
+    pub fn has_gain(self) -> bool {
+        matches!(self, Kind::Qcl | Kind::Cncl)
     }
 }
 
@@ -67,6 +85,18 @@ pub struct CentralOptions {
     pub refine: usize,
     /// Print progress lines on stderr.
     pub progress: bool,
+}
+
+impl CentralOptions {
+    /// The defaults for `kind`: a neural V's decrease tree needs more leaves than a
+    /// quadratic one's (250 000 against 60 000 per attempt).
+    pub fn for_kind(kind: Kind) -> CentralOptions {
+        let mut o = CentralOptions::default();
+        if kind.is_neural() {
+            o.prover.max_leaves = 250_000;
+        }
+        o
+    }
 }
 
 impl Default for CentralOptions {
@@ -120,7 +150,7 @@ pub struct CentralCertified {
 }
 
 /// ∂F/∂(variables 0..cols) at 0, rows = components of F, in f64.
-fn jacobian(field: &Field, cols: usize) -> DMatrix<f64> {
+pub(super) fn jacobian(field: &Field, cols: usize) -> DMatrix<f64> {
     let mut pool = field.pool.clone();
     let ids: Vec<Id> = field
         .f
@@ -175,20 +205,37 @@ pub fn lqr(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Option<DMatrix<f64>> {
 }
 
 /// A short dyadic rational at most `x` (12 significant bits).
-fn short_below(x: f64) -> BigRational {
+pub(super) fn short_below(x: f64) -> BigRational {
     let e = x.log2().floor() as i32 - 12;
     let u = 2f64.powi(e);
     BigRational::from_float((x / u).floor() * u).unwrap_or_default()
 }
 
-fn q_f64(q: &BigRational) -> f64 {
+pub(super) fn q_f64(q: &BigRational) -> f64 {
     use num_traits::ToPrimitive;
     q.to_f64().unwrap_or(f64::NAN)
 }
 
-fn say(opts: &CentralOptions, msg: &str) {
+pub(super) fn say(opts: &CentralOptions, msg: &str) {
     if opts.progress {
         eprintln!("{msg}");
+    }
+}
+
+/// The linearised coupling M (linearized mode; dyadic, 40 fractional bits) or `None`
+/// (exact mode); bounded mode is refused.
+pub(super) fn model_m(problem: &Problem, mode: Mode) -> Result<Option<QMat>, String> {
+    match mode {
+        Mode::Exact => Ok(None),
+        Mode::Linearized => {
+            let m = network::coupling_jacobian(problem);
+            Ok(Some(
+                (0..m.nrows())
+                    .map(|r| (0..m.ncols()).map(|c| dyadic(m[(r, c)], 40)).collect())
+                    .collect(),
+            ))
+        }
+        Mode::Bounded => Err("central certificates take --mode exact or linearized".into()),
     }
 }
 
@@ -199,22 +246,12 @@ pub fn run(
     kind: Kind,
     opts: &CentralOptions,
 ) -> Result<CentralCertified, String> {
+    if kind.is_neural() {
+        return super::cnl::run(problem, kind, opts);
+    }
     problem.check_identity_outputs()?;
     let t0 = Instant::now();
-    let mq: Option<QMat> = match opts.mode {
-        Mode::Exact => None,
-        Mode::Linearized => {
-            let m = network::coupling_jacobian(problem);
-            Some(
-                (0..m.nrows())
-                    .map(|r| (0..m.ncols()).map(|c| dyadic(m[(r, c)], 40)).collect())
-                    .collect(),
-            )
-        }
-        Mode::Bounded => {
-            return Err("central certificates take --mode exact or linearized".into());
-        }
-    };
+    let mq = model_m(problem, opts.mode)?;
     let n = problem.n_states();
     let nv: usize = problem.nodes.iter().map(|nd| nd.secondary.len()).sum();
     let free = query::network_field(problem, None, mq.as_ref())?;
@@ -222,10 +259,13 @@ pub fn run(
     let a = jac.columns(0, n).into_owned();
     let b = jac.columns(n, nv).into_owned();
     let k = match kind {
-        Kind::Ql => DMatrix::zeros(nv, n),
-        Kind::Qcl => {
+        Kind::Ql | Kind::Cnl => DMatrix::zeros(nv, n),
+        Kind::Qcl | Kind::Cncl => {
             if nv == 0 {
-                return Err("qcl needs secondary inputs (the problem has none)".into());
+                return Err(format!(
+                    "{} needs secondary inputs (the problem has none)",
+                    kind.name()
+                ));
             }
             lqr(&a, &b).ok_or("the Riccati iteration failed (is the linearisation Hurwitz?)")?
         }
@@ -278,7 +318,8 @@ pub fn run(
     let t1 = Instant::now();
     let last_reason = std::cell::RefCell::new(String::new());
     let attempt = |c: &BigRational| -> Result<Option<(Tree, Option<QMat>)>, String> {
-        let mut q = query::central_decrease(&field, &pq, &epsilon, c)?;
+        let storage = crate::sound::storage::Storage::Quadratic { p: pq.clone() };
+        let mut q = query::central_decrease(&field, &storage, &epsilon, c)?;
         q.basis = query::choose_basis(&q);
         let basis = q.basis.clone();
         Ok(match prover::prove(&q, &search) {
@@ -400,6 +441,7 @@ pub fn run(
             tree: tree.to_wire(),
             basis: basis.as_ref().map(mat_to_wire),
         },
+        containment: None,
         meta: serde_json::Value::Object(meta),
     };
     Ok(CentralCertified { cert, report })

@@ -266,7 +266,7 @@ pub struct CentralCertificate {
     pub level: Num,
     /// ε of (Z2).
     pub epsilon: Num,
-    /// V(x) = xᵀPx over the stacked states.
+    /// V over the stacked states: xᵀPx (QL, QCL) or neural (CNL, CNCL).
     pub storage: StorageCert,
     /// α of (Z1).
     pub alpha: Num,
@@ -277,6 +277,9 @@ pub struct CentralCertificate {
     pub linearized: Option<LinearizedCert>,
     /// (Z2).
     pub decrease: DecreaseCert,
+    /// (Z3') trees, one per face of D (neural storage only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub containment: Option<Vec<ProofCert>>,
     /// Producer information (ignored by the checker).
     pub meta: serde_json::Value,
 }

@@ -82,6 +82,8 @@ pub struct RegionF64 {
     exact: Vec<Storage>,
     /// A central certificate's P (then `storage` and `exact` are empty).
     central: Option<DMatrix<f64>>,
+    /// A neural central certificate's V (its P is `central`).
+    central_v: Option<StorageF64>,
     boxes: Vec<[f64; 2]>,
     scale: BigRational,
     level: f64,
@@ -147,10 +149,10 @@ impl RegionF64 {
     /// The region and gains of a central certificate: xᵀPx ≤ c, v = Kx (node i's rows).
     pub fn of_central(problem: &Problem, cert: &CentralCertificate) -> Result<RegionF64, String> {
         let n = problem.n_states();
-        let StorageCert::Quadratic { p } = &cert.storage else {
-            return Err("a central certificate's storage is quadratic".into());
-        };
-        let p = qmat_f64(&mat_from_wire(p)?);
+        let storage = cert.storage.to_storage()?;
+        let p = qmat_f64(storage.p());
+        let central_v =
+            matches!(cert.storage, StorageCert::Neural { .. }).then(|| storage.to_f64());
         if p.nrows() != n || p.ncols() != n {
             return Err(format!(
                 "P must be {n}x{n} (the certificate is about another problem)"
@@ -181,6 +183,7 @@ impl RegionF64 {
             storage: vec![],
             exact: vec![],
             central: Some(p),
+            central_v,
             boxes,
             scale: one,
             level,
@@ -221,6 +224,7 @@ impl RegionF64 {
             storage: exact.iter().map(Storage::to_f64).collect(),
             exact,
             central: None,
+            central_v: None,
             boxes,
             scale,
             level,
@@ -234,6 +238,9 @@ impl RegionF64 {
 
     /// Σ_i V_i(x_i) (central: xᵀPx).
     pub fn value(&self, problem: &Problem, x: &[f64]) -> f64 {
+        if let Some(v) = &self.central_v {
+            return v.eval(x);
+        }
         if let Some(p) = &self.central {
             let xv = DVector::from_column_slice(x);
             return xv.dot(&(p * &xv));
@@ -256,8 +263,25 @@ impl RegionF64 {
             && self.value(problem, x) <= self.level
     }
 
-    /// ln vol(Ω_c) (central: the ellipsoid's volume, exactly; it lies inside D).
+    /// ln vol(Ω_c) (central quadratic: the ellipsoid's volume, exactly; it lies inside D;
+    /// central neural: vol(D) times the share of 20 000 uniform points of D in Ω_c).
     pub fn log_volume(&self, problem: &Problem) -> f64 {
+        if self.central_v.is_some() {
+            let mut rng = ChaCha8Rng::seed_from_u64(0x636e_6c6d);
+            let total = 20_000;
+            let inside = (0..total)
+                .filter(|_| {
+                    let x: Vec<f64> = self
+                        .boxes
+                        .iter()
+                        .map(|[l, h]| rng.gen_range(*l..*h))
+                        .collect();
+                    self.contains(problem, &x)
+                })
+                .count();
+            let log_box: f64 = self.boxes.iter().map(|[l, h]| (h - l).ln()).sum();
+            return log_box + (inside as f64 / total as f64).ln();
+        }
         match &self.central {
             Some(p) => {
                 let n = p.nrows() as f64;

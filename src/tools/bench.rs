@@ -103,7 +103,7 @@ pub(crate) fn run_one(
         let mut opts = central::CentralOptions {
             mode,
             progress: true,
-            ..Default::default()
+            ..central::CentralOptions::for_kind(kind)
         };
         opts.prover.deadline = deadline;
         let base = peak::reset();

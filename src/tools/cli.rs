@@ -523,7 +523,7 @@ fn method_of(p: &Problem, a: &CertifyArgs) -> Result<Box<dyn Method>, CliError> 
         m if crate::methods::neural::Kind::parse(m).is_some() => true,
         m => {
             return Err(CliError::input(format!(
-                "--method {m}: expected quadratic, dnl, dncl, ql or qcl"
+                "--method {m}: expected quadratic, dnl, dncl, ql, qcl, cnl or cncl"
             )))
         }
     };
@@ -721,7 +721,8 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     Ok(())
 }
 
-/// `netlyap certify PROBLEM --method ql|qcl`: a central certificate (the paper's baselines).
+/// `netlyap certify PROBLEM --method ql|qcl|cnl|cncl`: a central certificate (the paper's
+/// baselines).
 fn certify_central(
     path: &Path,
     p: &Problem,
@@ -731,9 +732,14 @@ fn certify_central(
     output: Option<&Path>,
 ) -> R {
     use crate::certify::central;
-    if a.storage.as_deref().is_some_and(|s| s != "quadratic") {
+    let form = if kind.is_neural() {
+        "neural"
+    } else {
+        "quadratic"
+    };
+    if a.storage.as_deref().is_some_and(|s| s != form) {
         return Err(CliError::input(format!(
-            "--storage {}: --method {} is quadratic",
+            "--storage {}: --method {} is {form}",
             a.storage.as_deref().unwrap_or(""),
             kind.name()
         )));
@@ -742,7 +748,7 @@ fn certify_central(
     let mut opts = central::CentralOptions {
         mode,
         progress: !a.quiet,
-        ..Default::default()
+        ..central::CentralOptions::for_kind(kind)
     };
     opts.prover.deadline = deadline_after(t0, a.time_limit)?;
     let c = central::run(p, kind, &opts).map_err(|e| {

@@ -37,7 +37,7 @@ use crate::tools::plot::{self, HeatPanel, RegionGrid};
 use crate::tools::simulate::{self, SimOptions, Trajectory};
 
 /// The methods of the report, in the table's order.
-pub const METHODS: [&str; 5] = ["dncl", "dnl", "quadratic", "qcl", "ql"];
+pub const METHODS: [&str; 7] = ["dncl", "dnl", "quadratic", "cncl", "cnl", "qcl", "ql"];
 
 /// Options of `netlyap report`.
 #[derive(Clone, Debug)]
@@ -82,8 +82,9 @@ enum Claim {
     Larger(&'static [&'static str], &'static [&'static str]),
     /// The two regions are comparable (within a factor 1.5 in volume).
     Comparable(&'static str, &'static str),
-    /// A claim about the centralised neural baselines (CNL, CNCL), not built here.
-    Central,
+    /// The paper's verification of these methods did not converge: reproduced if they do
+    /// not certify here within the budget, exceeded if they do.
+    NoConvergence(&'static [&'static str]),
 }
 
 fn paper(case: &str) -> Option<Paper> {
@@ -105,7 +106,7 @@ fn paper(case: &str) -> Option<Paper> {
                 ),
                 (
                     "the RoAs of DNCL and DNL are smaller than those of the centralised CNCL and CNL",
-                    Claim::Central,
+                    Claim::Larger(&["cncl", "cnl"], &["dncl", "dnl"]),
                 ),
             ],
             trajectory: None,
@@ -136,7 +137,7 @@ fn paper(case: &str) -> Option<Paper> {
                 ),
                 (
                     "the SMT verification of CNL and CNCL did not converge",
-                    Claim::Central,
+                    Claim::NoConvergence(&["cnl", "cncl"]),
                 ),
             ],
             trajectory: Some(("Fig. 9", &[0.35, -0.35, 0.25, -0.25], true)),
@@ -159,7 +160,7 @@ fn paper(case: &str) -> Option<Paper> {
                 ),
                 (
                     "the SMT verification of CNCL and CNL failed to converge even after a long time",
-                    Claim::Central,
+                    Claim::NoConvergence(&["cncl", "cnl"]),
                 ),
             ],
             trajectory: Some((
@@ -702,7 +703,22 @@ fn verdict(rows: &[Row], mode: Mode, claim: Claim) -> String {
         None => format!("{} not run", m.to_uppercase()),
     };
     match claim {
-        Claim::Central => "not reproduced: CNL and CNCL are not built here (see below)".into(),
+        Claim::NoConvergence(ms) => {
+            let figures: Vec<String> = ms.iter().map(|m| show(m)).collect();
+            let certified = ms.iter().any(|m| share(m).is_some_and(|s| s.0.is_some()));
+            let run = ms.iter().all(|m| share(m).is_some());
+            match (run, certified) {
+                (false, _) => format!("not checked: {}", figures.join(", ")),
+                (true, true) => format!(
+                    "exceeded: the same prover certifies here ({}; the budget is per run, see the table)",
+                    figures.join(", ")
+                ),
+                (true, false) => format!(
+                    "reproduced: not certified within the budget here either ({})",
+                    figures.join(", ")
+                ),
+            }
+        }
         Claim::Larger(a, b) => {
             let get = |m: &str| share(m).and_then(|s| s.0);
             let all: Vec<String> = a.iter().chain(b.iter()).map(|m| show(m)).collect();
@@ -866,9 +882,12 @@ fn write_markdown(
     }
     let _ = writeln!(
         md,
-        "\nCNL and CNCL (one neural V for the whole network, trained centrally) are **not \
-         built**: the report has no row for them. The paper reports them larger than DNL/DNCL \
-         on case I only and not converging on cases II and III.\n"
+        "\nCNL and CNCL: one neural V = |W2 tanh(W1 x)|² + xᵀPx for the whole network \
+         (h = 16, m = 8), trained centrally on the paper's sample count (plus a fifth near the \
+         origin) to decrease on its target set, exceed its level on the faces of D and stay \
+         below it inside; CNCL trains a gain v = Kx with it, from the LQR gain. Proved by the \
+         same prover: one (Z2) tree over D and one (Z3') tree per face of D. The paper reports \
+         them larger than DNL/DNCL on case I and not converging on cases II and III.\n"
     );
     // Figures.
     let _ = writeln!(md, "## Certified regions on the paper's plane\n");
