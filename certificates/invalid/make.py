@@ -6,7 +6,9 @@ The last two defects set format_version 2 (leaf methods O and TB, a piece's basi
 central-* defects apply to certificates/mg4/qcl.cert.json, a central certificate (one
 Lyapunov function of the whole network) about the same problem. The rounded-* defects apply
 to certificates/feeder20/quadratic-linearized.cert.json (about certificates/feeder20/
-problem.toml), whose network LMI is proved by the rounded elimination (lmi.frac_bits).
+problem.toml), whose network LMI is proved by the rounded elimination (lmi.frac_bits). The
+cnl-* defects apply to certificates/mg3/cnl.cert.json (about certificates/mg3/problem.toml),
+a central certificate with a neural V and (Z3') face trees.
 
 Run from the repository root after `cargo build --release -p netlyap-check`; review the
 .expected files by hand: each must name the defect. tests/certificates.rs replays them."""
@@ -155,6 +157,21 @@ def central_outside_inside(c):
     raise SystemExit("no leaf at the origin")
 
 
+def cnl_level(c):
+    # (Z3'): the level raised to 1.2 c: the face trees prove V > c_old on the faces, and V is
+    # below 1.2 c_old somewhere on a face, so a face leaf does not prove.
+    from fractions import Fraction as F
+    c["level"] = str(F(c["level"]) * F(6, 5))
+
+
+def cnl_weight(c):
+    # A weight of the network part of V halved: V is another function, for which the
+    # recorded trees do not prove.
+    from fractions import Fraction as F
+    w = c["storage"]["W2"]
+    w[0][0] = str(F(w[0][0]) / 2)
+
+
 def rounded_pivot(c):
     # (C5), rounded elimination: pivot 5's numerator raised by one grid step 2^-frac_bits.
     num, den = c["lmi"]["pivots"][5].split("/")
@@ -197,15 +214,20 @@ DEFECTS = {
     "basis-singular": basis_singular,
     "central-level-beyond-face": central_level,
     "central-outside-leaf-inside": central_outside_inside,
+    "cnl-level-beyond-faces": cnl_level,
+    "cnl-changed-weight": cnl_weight,
     "rounded-pivot-changed": rounded_pivot,
     "rounded-grid-too-coarse": rounded_coarse,
 }
 central = json.load(open("certificates/mg4/qcl.cert.json"))
 rounded = json.load(open("certificates/feeder20/quadratic-linearized.cert.json"))
+cnl = json.load(open("certificates/mg3/cnl.cert.json"))
 
 for name, f in DEFECTS.items():
     if name.startswith("central-"):
         c, problem = copy.deepcopy(central), PROBLEM
+    elif name.startswith("cnl-"):
+        c, problem = copy.deepcopy(cnl), "certificates/mg3/problem.toml"
     elif name.startswith("rounded-"):
         c, problem = copy.deepcopy(rounded), "certificates/feeder20/problem.toml"
     else:
