@@ -222,6 +222,72 @@ pub(super) fn say(opts: &CentralOptions, msg: &str) {
     }
 }
 
+/// Whether the prover's deadline has passed.
+pub(super) fn deadline_passed(opts: &CentralOptions) -> bool {
+    opts.prover.deadline.is_some_and(|d| Instant::now() >= d)
+}
+
+/// The level search of every central method: from `start`, ×`shrink` after each failure
+/// while `go(c)` holds (and the deadline has not passed), then, after the first success
+/// and if a level failed, `opts.refine` geometric bisections between the best proved and
+/// the lowest failed level. Each level tried is rounded down to a short dyadic
+/// ([`short_below`]) and recorded in `report.tried`. Returns the best proved level and
+/// what `attempt` proved there, or `None`.
+pub(super) fn level_search<T>(
+    opts: &CentralOptions,
+    kind: Kind,
+    start: f64,
+    shrink: f64,
+    go: &mut dyn FnMut(f64) -> bool,
+    report: &mut CentralReport,
+    attempt: &mut dyn FnMut(&BigRational) -> Result<Option<T>, String>,
+) -> Result<Option<(BigRational, T)>, String> {
+    let mut tried =
+        |c: f64, report: &mut CentralReport| -> Result<(BigRational, Option<T>), String> {
+            let cq = short_below(c);
+            let ok = attempt(&cq)?;
+            let what = if ok.is_some() { "proved" } else { "not proved" };
+            say(
+                opts,
+                &format!("{}: level {:.4e}: {what}", kind.name(), q_f64(&cq)),
+            );
+            report.tried.push((q_f64(&cq), ok.is_some()));
+            Ok((cq, ok))
+        };
+    let mut best: Option<(BigRational, T)> = None;
+    let mut failed: Option<f64> = None;
+    let mut c = start;
+    while best.is_none() && go(c) && !deadline_passed(opts) {
+        match tried(c, report)? {
+            (cq, Some(t)) => best = Some((cq, t)),
+            (_, None) => {
+                failed = Some(c);
+                c *= shrink;
+            }
+        }
+    }
+    let Some(mut best) = best else {
+        return Ok(None);
+    };
+    let mut lo = q_f64(&best.0);
+    if let Some(mut hi) = failed {
+        for _ in 0..opts.refine {
+            if deadline_passed(opts) {
+                break;
+            }
+            let mid = (lo * hi).sqrt();
+            match tried(mid, report)? {
+                (cq, Some(t)) => {
+                    lo = mid;
+                    best = (cq, t);
+                }
+                (_, None) => hi = mid,
+            }
+        }
+    }
+    Ok(Some(best))
+}
+
 /// The linearised coupling M (linearized mode; dyadic, 40 fractional bits) or `None`
 /// (exact mode); bounded mode is refused.
 pub(super) fn model_m(problem: &Problem, mode: Mode) -> Result<Option<QMat>, String> {
@@ -317,7 +383,7 @@ pub fn run(
     };
     let t1 = Instant::now();
     let last_reason = std::cell::RefCell::new(String::new());
-    let attempt = |c: &BigRational| -> Result<Option<(Tree, Option<QMat>)>, String> {
+    let attempt = &mut |c: &BigRational| -> Result<Option<(Tree, Option<QMat>)>, String> {
         let storage = crate::sound::storage::Storage::Quadratic { p: pq.clone() };
         let mut q = query::central_decrease(&field, &storage, &epsilon, c)?;
         q.basis = query::choose_basis(&q);
@@ -330,32 +396,16 @@ pub fn run(
             }
         })
     };
-    let deadline_passed = || opts.prover.deadline.is_some_and(|d| Instant::now() >= d);
-    let mut best: Option<(BigRational, Tree, Option<QMat>)> = None;
-    let mut failed: Option<f64> = None;
-    let mut c = 0.98 * face_level;
-    while best.is_none() && c > 1e-12 * face_level && !deadline_passed() {
-        let cq = short_below(c);
-        let ok = attempt(&cq)?;
-        say(
-            opts,
-            &format!(
-                "{}: level {:.4e}: {}",
-                kind.name(),
-                q_f64(&cq),
-                if ok.is_some() { "proved" } else { "not proved" }
-            ),
-        );
-        report.tried.push((q_f64(&cq), ok.is_some()));
-        match ok {
-            Some((t, bs)) => best = Some((cq, t, bs)),
-            None => {
-                failed = Some(c);
-                c *= 0.25;
-            }
-        }
-    }
-    let Some(mut best) = best else {
+    let found = level_search(
+        opts,
+        kind,
+        0.98 * face_level,
+        0.25,
+        &mut |c| c > 1e-12 * face_level,
+        &mut report,
+        attempt,
+    )?;
+    let Some((level, (tree, basis))) = found else {
         report.t_prove = t1.elapsed().as_secs_f64();
         return Err(format!(
             "{}: no level proved (face bound {face_level:.4e}, cond(P) = {:.3e}; levels tried {:?}; the last: {}){}",
@@ -363,39 +413,10 @@ pub fn run(
             lmax / lmin,
             report.tried.iter().map(|t| t.0).collect::<Vec<_>>(),
             last_reason.borrow(),
-            if deadline_passed() { "; time limit reached" } else { "" }
+            if deadline_passed(opts) { "; time limit reached" } else { "" }
         ));
     };
-    let mut lo = q_f64(&best.0);
-    if let Some(mut hi) = failed {
-        for _ in 0..opts.refine {
-            if deadline_passed() {
-                break;
-            }
-            let mid = (lo * hi).sqrt();
-            let cq = short_below(mid);
-            let ok = attempt(&cq)?;
-            say(
-                opts,
-                &format!(
-                    "{}: level {:.4e}: {}",
-                    kind.name(),
-                    q_f64(&cq),
-                    if ok.is_some() { "proved" } else { "not proved" }
-                ),
-            );
-            report.tried.push((q_f64(&cq), ok.is_some()));
-            match ok {
-                Some((t, bs)) => {
-                    lo = mid;
-                    best = (cq, t, bs);
-                }
-                None => hi = mid,
-            }
-        }
-    }
     report.t_prove = t1.elapsed().as_secs_f64();
-    let (level, tree, basis) = best;
     report.level = q_f64(&level);
     report.inner_ball = (report.level / lmax).sqrt();
     let log_ball =

@@ -21,8 +21,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::central::{
-    jacobian, lqr, lyapunov, model_m, q_f64, say, short_below, CentralCertified, CentralOptions,
-    CentralReport, Kind,
+    deadline_passed, jacobian, level_search, lqr, lyapunov, model_m, q_f64, say, short_below,
+    CentralCertified, CentralOptions, CentralReport, Kind,
 };
 use super::certificate::{
     mat_to_wire, CentralCertificate, DecreaseCert, LinearizedCert, ProblemRef, ProofCert,
@@ -251,7 +251,7 @@ pub fn run(
     };
     let t1 = Instant::now();
     let last_reason = std::cell::RefCell::new(String::new());
-    let attempt = |c: &BigRational| -> Result<Option<Proved>, String> {
+    let attempt = &mut |c: &BigRational| -> Result<Option<Proved>, String> {
         let mut trees = Vec::new();
         for j in 0..n {
             for upper in [false, true] {
@@ -301,76 +301,30 @@ pub fn run(
             }
         })
     };
-    let deadline_passed = || opts.prover.deadline.is_some_and(|d| Instant::now() >= d);
-    let mut best: Option<(BigRational, Proved)> = None;
-    let mut failed: Option<f64> = None;
-    let mut c = 0.98 * face_min;
     let mut tries = 0;
-    while best.is_none() && tries < 24 && !deadline_passed() {
+    let mut go = |_: f64| {
         tries += 1;
-        let cq = short_below(c);
-        let ok = attempt(&cq)?;
-        say(
-            opts,
-            &format!(
-                "{}: level {:.4e}: {}",
-                kind.name(),
-                q_f64(&cq),
-                if ok.is_some() {
-                    "proved".to_string()
-                } else {
-                    last_reason.borrow().clone()
-                }
-            ),
-        );
-        report.tried.push((q_f64(&cq), ok.is_some()));
-        match ok {
-            Some(pr) => best = Some((cq, pr)),
-            None => {
-                failed = Some(c);
-                c *= 0.7;
-            }
-        }
-    }
-    let Some(mut best) = best else {
+        tries <= 24
+    };
+    let found = level_search(
+        opts,
+        kind,
+        0.98 * face_min,
+        0.7,
+        &mut go,
+        &mut report,
+        attempt,
+    )?;
+    let Some((level, proved)) = found else {
         return Err(format!(
             "{}: no level proved (trained V: smallest value sampled on the faces {face_min:.4e}; levels tried {:?}; the last: {}){}",
             kind.name(),
             report.tried.iter().map(|t| t.0).collect::<Vec<_>>(),
             last_reason.borrow(),
-            if deadline_passed() { "; time limit reached" } else { "" }
+            if deadline_passed(opts) { "; time limit reached" } else { "" }
         ));
     };
-    let mut lo = q_f64(&best.0);
-    if let Some(mut hi) = failed {
-        for _ in 0..opts.refine {
-            if deadline_passed() {
-                break;
-            }
-            let mid = (lo * hi).sqrt();
-            let cq = short_below(mid);
-            let ok = attempt(&cq)?;
-            say(
-                opts,
-                &format!(
-                    "{}: level {:.4e}: {}",
-                    kind.name(),
-                    q_f64(&cq),
-                    if ok.is_some() { "proved" } else { "not proved" }
-                ),
-            );
-            report.tried.push((q_f64(&cq), ok.is_some()));
-            match ok {
-                Some(pr) => {
-                    lo = mid;
-                    best = (cq, pr);
-                }
-                None => hi = mid,
-            }
-        }
-    }
     report.t_prove = t1.elapsed().as_secs_f64();
-    let (level, proved) = best;
     report.level = q_f64(&level);
     let (share, ball) = measure(&vf, &dbox, report.level);
     report.share = share;
