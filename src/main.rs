@@ -133,7 +133,7 @@ enum Cmd {
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "dncl,dnl,quadratic,qcl,ql"
+            default_value = "dncl,dnl,quadratic,cncl,cnl,qcl,ql"
         )]
         methods: Vec<String>,
         /// Budget of each certify run, seconds.
