@@ -38,9 +38,11 @@ use crate::sound::prover::{self, ProverOptions, Tree, Verdict};
 use crate::sound::query::{self, Field};
 use crate::sound::storage::{QMat, StorageF64};
 
-/// Hidden width h and output width m of the central network.
-const HIDDEN: usize = 8;
-const OUTPUTS: usize = 4;
+/// Hidden width h of the central network (measured on mg3: h = 16, m = 8 gave share 0.782
+/// against 0.791, 13 % more leaves and a checker about twice as slow, under the same load).
+pub const HIDDEN: usize = 8;
+/// Output width m of the central network.
+pub const OUTPUTS: usize = 4;
 /// Share of P̂ kept as the quadratic part of the initial V.
 const KEEP_P: f64 = 0.5;
 /// Fractional bits of the rationalised weights, P and K.

@@ -27,7 +27,7 @@
 
 pub mod central;
 pub mod certificate;
-mod cnl;
+pub mod cnl;
 pub mod finish;
 pub mod lmi;
 pub mod measure;

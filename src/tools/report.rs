@@ -883,11 +883,13 @@ fn write_markdown(
     let _ = writeln!(
         md,
         "\nCNL and CNCL: one neural V = |W2 tanh(W1 x)|² + xᵀPx for the whole network \
-         (h = 16, m = 8), trained centrally on the paper's sample count (plus a fifth near the \
+         (h = {}, m = {}), trained centrally on the paper's sample count (plus a fifth near the \
          origin) to decrease on its target set, exceed its level on the faces of D and stay \
          below it inside; CNCL trains a gain v = Kx with it, from the LQR gain. Proved by the \
          same prover: one (Z2) tree over D and one (Z3') tree per face of D. The paper reports \
-         them larger than DNL/DNCL on case I and not converging on cases II and III.\n"
+         them larger than DNL/DNCL on case I and not converging on cases II and III.\n",
+        crate::certify::cnl::HIDDEN,
+        crate::certify::cnl::OUTPUTS
     );
     // Figures.
     let _ = writeln!(md, "## Certified regions on the paper's plane\n");
