@@ -15,8 +15,8 @@ use nalgebra::DMatrix;
 use num_rational::BigRational;
 
 use super::certificate::{
-    mat_to_wire, CentralCertificate, DecreaseCert, LinearizedCert, ProblemRef, StorageCert,
-    FORMAT_VERSION,
+    mat_to_wire, CentralCertificate, DecreaseCert, LinearizedCert, ProblemRef, ProofCert,
+    StorageCert, FORMAT_VERSION,
 };
 use super::round::dyadic;
 use super::Mode;
@@ -219,6 +219,85 @@ pub(super) fn q_f64(q: &BigRational) -> f64 {
 pub(super) fn say(opts: &CentralOptions, msg: &str) {
     if opts.progress {
         eprintln!("{msg}");
+    }
+}
+
+/// What a central certificate records, as the producer holds it.
+pub(super) struct Parts<'a> {
+    pub level: &'a BigRational,
+    pub epsilon: &'a BigRational,
+    pub storage: &'a crate::sound::storage::Storage,
+    pub alpha: &'a BigRational,
+    pub gain: &'a QMat,
+    pub m: Option<&'a QMat>,
+    /// D (the decrease box).
+    pub bx: &'a [[BigRational; 2]],
+    pub decrease: &'a Tree,
+    pub basis: Option<&'a QMat>,
+    /// (Z3') trees in face order (neural V only).
+    pub containment: Option<&'a [Tree]>,
+}
+
+/// The central certificate of `kind` about `problem` (every central method writes it
+/// here); `meta` gets the producer and the method, then `extra`.
+pub(super) fn assemble(
+    problem: &Problem,
+    kind: Kind,
+    mode: Mode,
+    c: Parts,
+    extra: Vec<(&str, serde_json::Value)>,
+) -> CentralCertificate {
+    let wbox = |bx: &[[BigRational; 2]]| -> Vec<[String; 2]> {
+        bx.iter()
+            .map(|[l, h]| [format_rational(l), format_rational(h)])
+            .collect()
+    };
+    let mut meta = serde_json::Map::new();
+    meta.insert(
+        "producer".into(),
+        format!("netlyap {}", env!("CARGO_PKG_VERSION")).into(),
+    );
+    meta.insert("method".into(), kind.name().into());
+    for (k, v) in extra {
+        meta.insert(k.into(), v);
+    }
+    let n = c.bx.len();
+    let containment = c.containment.map(|trees| {
+        (0..n)
+            .flat_map(|j| [false, true].map(|u| (j, u)))
+            .zip(trees)
+            .map(|((j, upper), t)| {
+                let mut fb = c.bx.to_vec();
+                let b = fb[j][usize::from(upper)].clone();
+                fb[j] = [b.clone(), b];
+                ProofCert {
+                    bx: wbox(&fb),
+                    tree: t.to_wire(),
+                }
+            })
+            .collect()
+    });
+    CentralCertificate {
+        format_version: FORMAT_VERSION,
+        kind: "central".into(),
+        problem: ProblemRef {
+            name: problem.name.clone(),
+            sha256: sha256_hex(problem.text.as_bytes()),
+        },
+        mode: mode.name().into(),
+        level: format_rational(c.level),
+        epsilon: format_rational(c.epsilon),
+        storage: StorageCert::from(c.storage),
+        alpha: format_rational(c.alpha),
+        gain: mat_to_wire(c.gain),
+        linearized: c.m.map(|m| LinearizedCert { m: mat_to_wire(m) }),
+        decrease: DecreaseCert {
+            bx: wbox(c.bx),
+            tree: c.decrease.to_wire(),
+            basis: c.basis.map(mat_to_wire),
+        },
+        containment,
+        meta: serde_json::Value::Object(meta),
     }
 }
 
@@ -430,40 +509,23 @@ pub fn run(
     report.share = (log_ball + 0.5 * n as f64 * report.level.ln() - 0.5 * log_det - log_box).exp();
     report.leaves = tree.leaves();
     report.methods = tree.method_counts();
-    let mut meta = serde_json::Map::new();
-    meta.insert(
-        "producer".into(),
-        format!("netlyap {}", env!("CARGO_PKG_VERSION")).into(),
+    let cert = assemble(
+        problem,
+        kind,
+        opts.mode,
+        Parts {
+            level: &level,
+            epsilon: &epsilon,
+            storage: &crate::sound::storage::Storage::Quadratic { p: pq },
+            alpha: &alpha,
+            gain: &kq,
+            m: mq.as_ref(),
+            bx: &field.bx,
+            decrease: &tree,
+            basis: basis.as_ref(),
+            containment: None,
+        },
+        vec![("face_level", format!("{face_level:.6e}").into())],
     );
-    meta.insert("method".into(), kind.name().into());
-    meta.insert("face_level".into(), format!("{face_level:.6e}").into());
-    let cert = CentralCertificate {
-        format_version: FORMAT_VERSION,
-        kind: "central".into(),
-        problem: ProblemRef {
-            name: problem.name.clone(),
-            sha256: sha256_hex(problem.text.as_bytes()),
-        },
-        mode: opts.mode.name().into(),
-        level: format_rational(&level),
-        epsilon: format_rational(&epsilon),
-        storage: StorageCert::Quadratic {
-            p: mat_to_wire(&pq),
-        },
-        alpha: format_rational(&alpha),
-        gain: mat_to_wire(&kq),
-        linearized: mq.as_ref().map(|m| LinearizedCert { m: mat_to_wire(m) }),
-        decrease: DecreaseCert {
-            bx: field
-                .bx
-                .iter()
-                .map(|[l, h]| [format_rational(l), format_rational(h)])
-                .collect(),
-            tree: tree.to_wire(),
-            basis: basis.as_ref().map(mat_to_wire),
-        },
-        containment: None,
-        meta: serde_json::Value::Object(meta),
-    };
     Ok(CentralCertified { cert, report })
 }

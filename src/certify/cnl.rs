@@ -21,19 +21,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::central::{
-    deadline_passed, jacobian, level_search, lqr, lyapunov, model_m, q_f64, say, short_below,
-    CentralCertified, CentralOptions, CentralReport, Kind,
-};
-use super::certificate::{
-    mat_to_wire, CentralCertificate, DecreaseCert, LinearizedCert, ProblemRef, ProofCert,
-    StorageCert, FORMAT_VERSION,
+    assemble, deadline_passed, jacobian, level_search, lqr, lyapunov, model_m, q_f64, say,
+    short_below, CentralCertified, CentralOptions, CentralReport, Kind, Parts,
 };
 use super::method::seed_for;
 use super::round::dyadic;
 use crate::methods::learn::{train_central, CentralSample, CentralTrainOptions, NeuralStorage};
 use crate::model::expr::{Id, Tape};
-use crate::model::problem::{sha256_hex, Problem};
-use crate::sound::exact::format_rational;
+use crate::model::problem::Problem;
 use crate::sound::prover::{self, ProverOptions, Tree, Verdict};
 use crate::sound::query::{self, Field};
 use crate::sound::storage::{QMat, StorageF64};
@@ -333,58 +328,31 @@ pub fn run(
     report.inner_ball = ball;
     report.leaves = proved.decrease.leaves();
     report.methods = proved.decrease.method_counts();
-    let mut meta = serde_json::Map::new();
-    meta.insert(
-        "producer".into(),
-        format!("netlyap {}", env!("CARGO_PKG_VERSION")).into(),
-    );
-    meta.insert("method".into(), kind.name().into());
-    meta.insert("face_min_sampled".into(), format!("{face_min:.6e}").into());
-    meta.insert(
-        "w2_norm".into(),
-        format!("{w2_before:.4} -> {:.4}", trained.storage.w2.norm()).into(),
-    );
-    meta.insert("train_epochs".into(), trained.epochs.into());
-    let wbox = |bx: &[[BigRational; 2]]| {
-        bx.iter()
-            .map(|[l, h]| [format_rational(l), format_rational(h)])
-            .collect()
-    };
-    let containment = (0..n)
-        .flat_map(|j| [false, true].map(|u| (j, u)))
-        .zip(&proved.faces)
-        .map(|((j, upper), t)| {
-            let mut fb = field.bx[..n].to_vec();
-            let b = fb[j][usize::from(upper)].clone();
-            fb[j] = [b.clone(), b];
-            ProofCert {
-                bx: wbox(&fb),
-                tree: t.to_wire(),
-            }
-        })
-        .collect();
-    let cert = CentralCertificate {
-        format_version: FORMAT_VERSION,
-        kind: "central".into(),
-        problem: ProblemRef {
-            name: problem.name.clone(),
-            sha256: sha256_hex(problem.text.as_bytes()),
+    let cert = assemble(
+        problem,
+        kind,
+        opts.mode,
+        Parts {
+            level: &level,
+            epsilon: &epsilon,
+            storage: &storage,
+            alpha: &alpha,
+            gain: &kq,
+            m: mq.as_ref(),
+            bx: &field.bx[..n],
+            decrease: &proved.decrease,
+            basis: proved.basis.as_ref(),
+            containment: Some(&proved.faces),
         },
-        mode: opts.mode.name().into(),
-        level: format_rational(&level),
-        epsilon: format_rational(&epsilon),
-        storage: StorageCert::from(&storage),
-        alpha: format_rational(&alpha),
-        gain: mat_to_wire(&kq),
-        linearized: mq.as_ref().map(|m| LinearizedCert { m: mat_to_wire(m) }),
-        decrease: DecreaseCert {
-            bx: wbox(&field.bx[..n]),
-            tree: proved.decrease.to_wire(),
-            basis: proved.basis.as_ref().map(mat_to_wire),
-        },
-        containment: Some(containment),
-        meta: serde_json::Value::Object(meta),
-    };
+        vec![
+            ("face_min_sampled", format!("{face_min:.6e}").into()),
+            (
+                "w2_norm",
+                format!("{w2_before:.4} -> {:.4}", trained.storage.w2.norm()).into(),
+            ),
+            ("train_epochs", trained.epochs.into()),
+        ],
+    );
     Ok(CentralCertified { cert, report })
 }
 
