@@ -359,11 +359,8 @@ pub fn run(
 /// vol(Ω_c)/vol(D) by 20 000 uniform points of D (fixed seed), and the largest ball about
 /// 0 inside Ω_c, by bisection along 2000 random directions (both estimates, for the report).
 fn measure(v: &StorageF64, dbox: &[[f64; 2]], c: f64) -> (f64, f64) {
-    let mut rng = ChaCha8Rng::seed_from_u64(0x636e_6c6d);
-    let total = 20_000;
-    let inside = (0..total)
-        .filter(|_| v.eval(&uniform(&mut rng, dbox, 1.0)) <= c)
-        .count();
+    let mut rng = ChaCha8Rng::seed_from_u64(super::measure::BOX_SHARE_SEED);
+    let share = super::measure::share_of_box(v, dbox, c, &mut rng);
     let n = dbox.len();
     let rmax = dbox
         .iter()
@@ -388,5 +385,5 @@ fn measure(v: &StorageF64, dbox: &[[f64; 2]], c: f64) -> (f64, f64) {
         }
         ball = lo;
     }
-    (inside as f64 / total as f64, ball)
+    (share, ball)
 }

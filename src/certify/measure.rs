@@ -172,6 +172,22 @@ pub(crate) fn ln_gamma(x: f64) -> f64 {
     0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
 }
 
+/// Seed of [`share_of_box`]'s points when the caller starts a fresh generator.
+pub const BOX_SHARE_SEED: u64 = 0x636e_6c6d;
+
+/// The share of 20 000 uniform points of `dbox` (drawn from `rng`) where `v ≤ c`: the
+/// Monte Carlo vol(Ω_c)/vol(D) of a central neural certificate (a measurement, not a claim).
+pub fn share_of_box(v: &StorageF64, dbox: &[[f64; 2]], c: f64, rng: &mut ChaCha8Rng) -> f64 {
+    let total = 20_000;
+    let inside = (0..total)
+        .filter(|_| {
+            let x: Vec<f64> = dbox.iter().map(|[l, h]| rng.gen_range(*l..*h)).collect();
+            v.eval(&x) <= c
+        })
+        .count();
+    inside as f64 / total as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -266,21 +266,11 @@ impl RegionF64 {
     /// ln vol(Ω_c) (central quadratic: the ellipsoid's volume, exactly; it lies inside D;
     /// central neural: vol(D) times the share of 20 000 uniform points of D in Ω_c).
     pub fn log_volume(&self, problem: &Problem) -> f64 {
-        if self.central_v.is_some() {
-            let mut rng = ChaCha8Rng::seed_from_u64(0x636e_6c6d);
-            let total = 20_000;
-            let inside = (0..total)
-                .filter(|_| {
-                    let x: Vec<f64> = self
-                        .boxes
-                        .iter()
-                        .map(|[l, h]| rng.gen_range(*l..*h))
-                        .collect();
-                    self.contains(problem, &x)
-                })
-                .count();
+        if let Some(v) = &self.central_v {
+            let mut rng = ChaCha8Rng::seed_from_u64(crate::certify::measure::BOX_SHARE_SEED);
+            let share = crate::certify::measure::share_of_box(v, &self.boxes, self.level, &mut rng);
             let log_box: f64 = self.boxes.iter().map(|[l, h]| (h - l).ln()).sum();
-            return log_box + (inside as f64 / total as f64).ln();
+            return log_box + share.ln();
         }
         match &self.central {
             Some(p) => {
