@@ -20,7 +20,7 @@ use crate::certify::method::{
 };
 use crate::certify::target::{Ellipsoid, FieldData, Target};
 use crate::certify::{Certified, Mode};
-use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
+use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SparseSym, SymMat};
 use crate::model::expr::Tape;
 use crate::sound::interval::Interval;
 use crate::sound::query::{box_f64, Field};
@@ -490,7 +490,7 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
         }
     }
     let mut qs: Vec<Vec<SymMat>> = Vec::new();
-    let mut phi = AffMat::zeros(ny, ny);
+    let mut phi = SparseSym::zeros(ny);
     for i in 0..n {
         let mut qi = Vec::new();
         for (k, piece) in t.nodes[i].pieces.iter().enumerate() {
@@ -540,8 +540,9 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
                 let sel = &piece.sel;
                 for a in 0..dim {
                     for b in 0..dim {
-                        let v = phi[(sel[a], sel[b])].clone() + qm[(a, b)].clone();
-                        phi.set(sel[a], sel[b], v);
+                        if sel[a] <= sel[b] {
+                            phi.add_entry(sel[a], sel[b], &qm[(a, b)]);
+                        }
                     }
                 }
             }
@@ -552,30 +553,20 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
     let mut taus = Vec::new();
     match t.mode {
         Mode::Exact => {
-            let mut a = -phi;
-            for j in 0..ny {
-                let v = a[(j, j)].clone() - eps.clone();
-                a.set(j, j, v);
-            }
-            sdp.psd(&a).map_err(|e| e.to_string())?;
+            sdp.psd_sparse(&phi.neg_minus_diagonal(&eps))
+                .map_err(|e| e.to_string())?;
         }
         Mode::Linearized | Mode::Bounded => {
-            let mut phi = AffMat::zeros(ny, ny);
+            let mut phi = SparseSym::zeros(ny);
             for i in 0..n {
-                let c = qs[i][0]
-                    .as_mat()
-                    .congruence(&t.maps[i])
+                phi.add_congruence(qs[i][0].as_mat(), &t.maps[i])
                     .map_err(|e| e.to_string())?;
-                phi = phi.try_add(&c).map_err(|e| e.to_string())?;
             }
             if t.mode == Mode::Linearized {
-                let mut a = -phi;
-                for j in 0..ny {
-                    let v = a[(j, j)].clone() - eps.clone();
-                    a.set(j, j, v);
-                }
-                sdp.psd(&a).map_err(|e| e.to_string())?;
+                sdp.psd_sparse(&phi.neg_minus_diagonal(&eps))
+                    .map_err(|e| e.to_string())?;
             } else {
+                let phi = phi.to_dense();
                 let kt = problem.couplings.len();
                 let tau: Vec<_> = (0..kt).map(|_| sdp.var()).collect();
                 for &tv in &tau {

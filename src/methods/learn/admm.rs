@@ -277,7 +277,7 @@ pub(super) fn mix_seed(base: u64, node: usize, iter: usize) -> u64 {
 pub fn admm(
     nodes: &mut [NodeLearner],
     z0: &[DMatrix<f64>],
-    phi: &dyn Fn(&[AffMat]) -> AffMat,
+    phi: &dyn Fn(&[AffMat]) -> SparseSym,
     opts: &AdmmOptions,
     progress: &dyn Fn(usize, f64) -> bool,
 ) -> Result<AdmmResult, String> {
@@ -356,7 +356,7 @@ pub fn admm(
 pub fn joint_fit(
     nodes: &[NodeLearner],
     targets: &[DMatrix<f64>],
-    phi: &dyn Fn(&[AffMat]) -> AffMat,
+    phi: &dyn Fn(&[AffMat]) -> SparseSym,
     eps: f64,
     mu: f64,
 ) -> Option<Vec<Vec<DMatrix<f64>>>> {
@@ -385,11 +385,7 @@ pub fn joint_fit(
         rs.push(r);
         qs.push(qn);
     }
-    let ph = phi(&rs);
-    if ph.nrows() != ph.ncols() {
-        return None;
-    }
-    sdp.psd(&lmi_slack(&ph, eps)).ok()?;
+    sdp.psd_sparse(&lmi_slack(&phi(&rs), eps)).ok()?;
     let sol = sdp.solve(&SolveOptions::default());
     if !sol.status.is_solved() {
         return None;

@@ -255,7 +255,7 @@ impl ZBlock {
 /// `None` if the shapes are inconsistent or the solver does not report success.
 pub fn z_update(
     r_plus_s: &[DMatrix<f64>],
-    phi: &dyn Fn(&[AffMat]) -> AffMat,
+    phi: &dyn Fn(&[AffMat]) -> SparseSym,
     eps: f64,
     blocks: &[ZBlock],
 ) -> Option<Vec<DMatrix<f64>>> {
@@ -286,11 +286,7 @@ pub fn z_update(
         }
     }
     let mats: Vec<AffMat> = zs.iter().map(|z| z.as_mat().clone()).collect();
-    let ph = phi(&mats);
-    if ph.nrows() != ph.ncols() {
-        return None;
-    }
-    sdp.psd(&lmi_slack(&ph, eps)).ok()?;
+    sdp.psd_sparse(&lmi_slack(&phi(&mats), eps)).ok()?;
     let sol = sdp.solve(&SolveOptions::default());
     if !sol.status.is_solved() {
         return None;
@@ -299,13 +295,8 @@ pub fn z_update(
 }
 
 /// −Φ − εI.
-pub(super) fn lmi_slack(phi: &AffMat, eps: f64) -> AffMat {
-    let mut a = -phi;
-    for j in 0..a.nrows() {
-        let v = a[(j, j)].clone() - eps;
-        a.set(j, j, v);
-    }
-    a
+pub(super) fn lmi_slack(phi: &SparseSym, eps: f64) -> SparseSym {
+    phi.neg_minus_diagonal(&AffExpr::constant(eps))
 }
 
 /// Φ(Z) = Σ_i T_iᵀZ_iT_i for constant maps T_i = [M_i; E_i] from y to [u_i; x_i] (rows
@@ -314,17 +305,13 @@ pub(super) fn lmi_slack(phi: &AffMat, eps: f64) -> AffMat {
 ///
 /// # Panics
 /// The returned closure panics if a Z_i does not have T_i's row count.
-pub fn congruence_phi(maps: Vec<DMatrix<f64>>) -> impl Fn(&[AffMat]) -> AffMat {
+pub fn congruence_phi(maps: Vec<DMatrix<f64>>) -> impl Fn(&[AffMat]) -> SparseSym {
     move |z: &[AffMat]| {
         let ny = maps.first().map_or(0, |t| t.ncols());
-        let mut acc = AffMat::zeros(ny, ny);
+        let mut acc = SparseSym::zeros(ny);
         for (zi, t) in z.iter().zip(&maps) {
-            let c = zi
-                .congruence(t)
-                .expect("congruence_phi: Z_i and T_i do not fit");
-            acc = acc
-                .try_add(&c)
-                .expect("congruence_phi: maps of different widths");
+            acc.add_congruence(zi, t)
+                .expect("congruence_phi: Z_i and T_i do not fit, or maps of different widths");
         }
         acc
     }

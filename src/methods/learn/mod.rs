@@ -73,7 +73,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SymMat};
+use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SparseSym, SymMat};
 use crate::sound::exact::{round_matrix_dyadic, round_symmetric_dyadic};
 use crate::sound::storage::Storage;
 

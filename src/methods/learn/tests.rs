@@ -530,7 +530,7 @@ fn split_and_zero_structure() {
 // ---- Z-update and ADMM ------------------------------------------------------------------
 
 /// Two nodes, y = [x1, x2]; node 1 reads x2, node 2 reads x1; R_i over [x_other; x_self].
-fn two_node_phi() -> impl Fn(&[AffMat]) -> AffMat {
+fn two_node_phi() -> impl Fn(&[AffMat]) -> SparseSym {
     congruence_phi(vec![selection_map(&[1, 0], 2), selection_map(&[0, 1], 2)])
 }
 

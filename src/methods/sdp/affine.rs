@@ -120,6 +120,12 @@ impl AffExpr {
         }
     }
 
+    /// No variable and a constant of exactly zero (either sign): what clarabel's chordal
+    /// decomposition reads as a structural zero of a PSD cone.
+    pub(super) fn is_structural_zero(&self) -> bool {
+        self.terms.is_empty() && self.constant == 0.0
+    }
+
     /// a·self.
     pub fn scale(&self, a: f64) -> AffExpr {
         AffExpr::lin_comb([(a, self)])
@@ -755,3 +761,138 @@ pub(super) fn check_finite_matrix(m: &DMatrix<f64>, what: &'static str) -> Resul
 }
 
 // ---------------------------------------------------------------------------------------
+
+// ---------------------------------------------------------------------------------------
+// Sparse symmetric matrices of affine expressions
+// ---------------------------------------------------------------------------------------
+
+/// A symmetric n×n matrix of [`AffExpr`] stored by its structural non-zeros, upper triangle
+/// (i ≤ j) only, for network LMIs: Φ = Σ_i T_iᵀZ_iT_i of a network of N nodes has O(N)
+/// non-zeros, so building it densely (N congruences of n×n, n the network's output count)
+/// costs O(N·n²) and n² memory, which at N = 1000 microgrids (n = 2000) is 4·10⁹ expression
+/// operations. An entry that was never added to is a structural zero and reaches clarabel
+/// as an empty row (its chordal decomposition reads the pattern from those).
+///
+/// Arithmetic is the dense [`AffMat`]'s, operation for operation: each stored entry is the
+/// same sequence of [`AffExpr::lin_comb`] calls as the corresponding dense entry, so an LMI
+/// built either way gives clarabel bit-identical data.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct SparseSym {
+    n: usize,
+    entries: BTreeMap<(usize, usize), AffExpr>,
+}
+
+impl SparseSym {
+    /// The n×n zero matrix.
+    pub fn zeros(n: usize) -> Self {
+        SparseSym {
+            n,
+            entries: BTreeMap::new(),
+        }
+    }
+
+    /// The dimension n.
+    pub fn dim(&self) -> usize {
+        self.n
+    }
+
+    /// Number of stored entries of the upper triangle.
+    pub fn stored(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Entry (i, j) = (j, i) (zero if not stored or out of range).
+    pub fn get(&self, i: usize, j: usize) -> AffExpr {
+        let key = if i <= j { (i, j) } else { (j, i) };
+        self.entries.get(&key).cloned().unwrap_or_default()
+    }
+
+    /// The stored entries of the upper triangle, ((i, j), X_ij) with i ≤ j, in order.
+    pub fn upper(&self) -> impl Iterator<Item = (&(usize, usize), &AffExpr)> {
+        self.entries.iter()
+    }
+
+    /// X_ij = X_ji ← X_ij + e (as the dense `X + E` does entry by entry); `false` (and
+    /// nothing changes) out of range.
+    pub fn add_entry(&mut self, i: usize, j: usize, e: &AffExpr) -> bool {
+        if i >= self.n || j >= self.n {
+            return false;
+        }
+        let key = if i <= j { (i, j) } else { (j, i) };
+        let slot = self.entries.entry(key).or_default();
+        *slot = AffExpr::lin_comb([(1.0, &*slot), (1.0, e)]);
+        true
+    }
+
+    /// X ← X + TᵀZT for a square, exactly symmetric r×r Z and a constant r×n T, computed
+    /// like [`AffMat::congruence`] but only over the columns of T that have a non-zero
+    /// entry (the other rows and columns of TᵀZT are exactly zero).
+    ///
+    /// Errors: `NotSquare`, `ShapeMismatch`, `NonFinite` (T), `NotSymmetric` (Z not
+    /// bitwise symmetric).
+    pub fn add_congruence(&mut self, z: &AffMat, t: &DMatrix<f64>) -> Result<(), SdpError> {
+        if z.rows != z.cols {
+            return Err(SdpError::NotSquare {
+                rows: z.rows,
+                cols: z.cols,
+            });
+        }
+        if t.nrows() != z.rows || t.ncols() != self.n {
+            return Err(SdpError::ShapeMismatch {
+                op: "add_congruence",
+                left: z.shape(),
+                right: t.shape(),
+            });
+        }
+        check_finite_matrix(t, "congruence map")?;
+        if !z.is_exactly_symmetric() {
+            return Err(SdpError::NotSymmetric {
+                row: 0,
+                col: 0,
+                defect: f64::NAN,
+            });
+        }
+        let r = z.rows;
+        let cols: Vec<usize> = (0..t.ncols())
+            .filter(|&c| (0..r).any(|k| t[(k, c)] != 0.0))
+            .collect();
+        // Y = Z·T on those columns, entry (k, c) as AffMat::postmul forms it.
+        let y: Vec<Vec<AffExpr>> = (0..r)
+            .map(|k| {
+                cols.iter()
+                    .map(|&c| AffExpr::lin_comb((0..r).map(|l| (t[(l, c)], z.at(k, l)))))
+                    .collect()
+            })
+            .collect();
+        for (b, &cb) in cols.iter().enumerate() {
+            for &ca in &cols[..=b] {
+                let e = AffExpr::lin_comb((0..r).map(|k| (t[(k, ca)], &y[k][b])));
+                self.add_entry(ca, cb, &e);
+            }
+        }
+        Ok(())
+    }
+
+    /// −X − cI (the slack of the LMI X + cI ⪯ 0), as the dense `-X` then `X_jj − c` forms it.
+    pub fn neg_minus_diagonal(&self, c: &AffExpr) -> SparseSym {
+        let mut out = SparseSym::zeros(self.n);
+        for (&k, e) in &self.entries {
+            out.entries.insert(k, -e);
+        }
+        for j in 0..self.n {
+            let slot = out.entries.entry((j, j)).or_default();
+            *slot = &*slot - c;
+        }
+        out
+    }
+
+    /// The dense matrix.
+    pub fn to_dense(&self) -> AffMat {
+        let mut m = AffMat::zeros(self.n, self.n);
+        for (&(i, j), e) in &self.entries {
+            m.set(i, j, e.clone());
+            m.set(j, i, e.clone());
+        }
+        m
+    }
+}

@@ -15,8 +15,9 @@ pub struct Sdp {
     pub(super) nonneg_rows: Vec<AffExpr>,
     /// Each cone: (t, x₁, …, x_k), k ≥ 1.
     socs: Vec<Vec<AffExpr>>,
-    /// Each cone: (n, svec rows already scaled by √2 off the diagonal), n ≥ 2.
-    pub(super) psds: Vec<(usize, Vec<AffExpr>)>,
+    /// Each cone: (n, its svec rows already scaled by √2 off the diagonal, as (svec index,
+    /// row) for the rows that are not structural zeros, in increasing index), n ≥ 2.
+    pub(super) psds: Vec<(usize, Vec<(usize, AffExpr)>)>,
     /// Linear objective set by `minimize`.
     objective: AffExpr,
     /// Affine part accumulated by the quadratic terms (linear and constant terms of the
@@ -208,6 +209,44 @@ impl Sdp {
                     }
                 }
                 debug_assert_eq!(rows.len(), svec_index(n - 1, n - 1) + 1);
+                let rows = rows
+                    .into_iter()
+                    .enumerate()
+                    .filter(|(_, e)| !e.is_structural_zero())
+                    .collect();
+                self.psds.push((n, rows));
+            }
+        }
+        Ok(())
+    }
+
+    /// The LMI X ⪰ 0 for a [`SparseSym`] X (symmetric by construction): the same cone as
+    /// [`Sdp::psd`] of its dense form, built from the stored entries only, so a network LMI
+    /// of dimension n with O(n) non-zeros costs O(n) here (plus clarabel's n(n+1)/2 slack
+    /// rows, empty but for the pattern).
+    ///
+    /// Errors: `NonFinite`, `ForeignVariable`. Nothing is added on error.
+    pub fn psd_sparse(&mut self, x: &SparseSym) -> Result<(), SdpError> {
+        for (_, e) in x.upper() {
+            self.check_expr(e, "psd constraint")?;
+        }
+        match x.dim() {
+            0 => {}
+            1 => self.nonneg_rows.push(x.get(0, 0)),
+            n => {
+                let mut rows: Vec<(usize, AffExpr)> = x
+                    .upper()
+                    .map(|(&(i, j), e)| {
+                        let row = if i == j {
+                            e.clone()
+                        } else {
+                            e.scale(std::f64::consts::SQRT_2)
+                        };
+                        (svec_index(i, j), row)
+                    })
+                    .filter(|(_, e)| !e.is_structural_zero())
+                    .collect();
+                rows.sort_by_key(|r| r.0);
                 self.psds.push((n, rows));
             }
         }
@@ -341,20 +380,29 @@ impl Sdp {
             rows.extend(cone);
             cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
         }
-        for (dim, svec) in &self.psds {
-            rows.extend(svec);
-            cones.push(SupportedConeT::PSDTriangleConeT(*dim));
-        }
         // s = e(x) = g·x + h  ⇔  A row = −g, b = h.
-        let m = rows.len();
         let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
-        let mut b = Vec::with_capacity(m);
-        for (r, e) in rows.iter().enumerate() {
+        let mut b = Vec::with_capacity(rows.len());
+        let mut put = |r: usize, e: &AffExpr, b: &mut Vec<f64>| {
             for &(i, a) in &e.terms {
                 cols[i].push((r, -a)); // rows visited in increasing order: sorted columns
             }
-            b.push(e.constant);
+            b[r] = e.constant;
+        };
+        b.resize(rows.len(), 0.0);
+        for (r, e) in rows.iter().enumerate() {
+            put(r, e, &mut b);
         }
+        // PSD cones: structural-zero rows are empty rows with b = 0.
+        for (dim, svec) in &self.psds {
+            let base = b.len();
+            b.resize(base + svec_index(dim - 1, dim - 1) + 1, 0.0);
+            for (k, e) in svec {
+                put(base + k, e, &mut b);
+            }
+            cones.push(SupportedConeT::PSDTriangleConeT(*dim));
+        }
+        let m = b.len();
         let nnz = cols.iter().map(Vec::len).sum();
         let mut colptr = Vec::with_capacity(n + 1);
         let mut rowval = Vec::with_capacity(nnz);
