@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+use netlyap::methods::MethodArgs;
 use netlyap::tools::cli;
 
 #[derive(Parser)]
@@ -82,6 +83,11 @@ enum Cmd {
         /// dnl/dncl: ADMM iteration budget per box scale.
         #[arg(long, default_value_t = 8)]
         admm_iters: usize,
+        /// quadratic, dnl, dncl: attempts of the level search after the box search (default:
+        /// 8 for quadratic, 10 for dnl/dncl; 0: certify the box search's region only). A
+        /// bound for large networks, where every attempt is a network-wide synthesis.
+        #[arg(long)]
+        level_steps: Option<usize>,
         /// Interconnection mode: exact (the true network), linearized (the paper's model) or bounded.
         #[arg(long, default_value = "exact")]
         mode: String,
@@ -119,6 +125,9 @@ enum Cmd {
         /// End each run after this many seconds (reported as not proved).
         #[arg(long, allow_hyphen_values = true)]
         time_limit: Option<f64>,
+        /// quadratic, dnl, dncl: level-search attempts (as `certify --level-steps`).
+        #[arg(long)]
+        level_steps: Option<usize>,
         /// Output file (default: stdout).
         #[arg(short, long)]
         output: Option<PathBuf>,
@@ -380,6 +389,7 @@ fn main() -> ExitCode {
             methods,
             basin,
             time_limit,
+            level_steps,
             output,
         } => netlyap::tools::bench::bench(
             &cases,
@@ -387,6 +397,10 @@ fn main() -> ExitCode {
             &methods,
             basin,
             time_limit,
+            &MethodArgs {
+                level_steps,
+                ..MethodArgs::default()
+            },
             output.as_deref(),
         ),
         Cmd::Report {
@@ -420,6 +434,7 @@ fn main() -> ExitCode {
             samples,
             epochs,
             admm_iters,
+            level_steps,
             time_limit,
             quiet,
         } => cli::certify(
@@ -434,6 +449,7 @@ fn main() -> ExitCode {
                 samples,
                 epochs,
                 admm_iters,
+                level_steps,
                 time_limit,
                 quiet,
             },

@@ -18,7 +18,8 @@ use super::round::{dyadic_down, Exact};
 use super::target::{node_sel, Target};
 use super::{CertifyOptions, Mode, Report};
 use crate::sound::exact::{
-    check_positive_definite, format_rational, ldlt_pivots, min_degree_order, rounded_pivots,
+    check_positive_definite, format_rational, ldlt_pivots_short, min_degree_order_sparse,
+    rounded_pivots_sparse, SymSparse,
 };
 use crate::sound::prover::Verdict;
 use crate::sound::query::{box_f64, node_box, QBox, Query};
@@ -295,7 +296,7 @@ pub(crate) fn finish(
     // Supply rates R_i and the exact LMI.
     let supplies = supplies(t, ex);
     let a = lmi_matrix(t, &supplies, &ex.tau, &ex.eps)?;
-    let order = min_degree_order(&a);
+    let order = min_degree_order_sparse(&a);
     // Rank 0 runs the exact LMI and broadcasts its pivots (one process: a call).
     let (pivots, frac_bits) = crate::dist::root(|| lmi_pivots(&a, &order))?;
     // Assemble: the queries and verdicts are in node order, so each node takes its share.
@@ -437,25 +438,23 @@ const MAX_EXACT_PIVOT_LEN: usize = 1000;
 /// certificates of the small cases), else the rounded elimination on the grid 2^−B for the
 /// first B of 64, 128, 256 whose pivots are all > 0 (`frac_bits` = Some(B)).
 fn lmi_pivots(
-    a: &[Vec<BigRational>],
+    a: &SymSparse,
     order: &[usize],
 ) -> Result<(Vec<BigRational>, Option<u32>), String> {
-    let pivots = ldlt_pivots(a, order).map_err(|e| format!("not proved: network LMI: {e:?}"))?;
-    if let Some((k, p)) = pivots.iter().enumerate().find(|(_, p)| !p.is_positive()) {
-        return Err(format!(
-            "not proved: network LMI pivot {k} is {} ≤ 0",
-            format_rational(p)
-        ));
-    }
-    if pivots
-        .iter()
-        .all(|p| format_rational(p).len() <= MAX_EXACT_PIVOT_LEN)
-    {
+    let short = ldlt_pivots_short(a, order, MAX_EXACT_PIVOT_LEN)
+        .map_err(|e| format!("not proved: network LMI: {e:?}"))?;
+    if let Some(pivots) = short {
+        if let Some((k, p)) = pivots.iter().enumerate().find(|(_, p)| !p.is_positive()) {
+            return Err(format!(
+                "not proved: network LMI pivot {k} is {} ≤ 0",
+                format_rational(p)
+            ));
+        }
         return Ok((pivots, None));
     }
     let mut last = String::new();
     for bits in [64, 128, 256] {
-        match rounded_pivots(a, order, bits) {
+        match rounded_pivots_sparse(a, order, bits) {
             Ok(p) => return Ok((p, Some(bits))),
             Err(e) => last = e.to_string(),
         }

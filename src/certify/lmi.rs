@@ -9,7 +9,9 @@ use num_traits::Zero;
 
 use super::target::Target;
 use super::Mode;
+use crate::sound::exact::SymSparse;
 use crate::sound::storage::QMat;
+use std::collections::BTreeMap;
 
 fn q(x: i64) -> BigRational {
     BigRational::from_integer(BigInt::from(x))
@@ -19,57 +21,56 @@ fn zeros(r: usize, c: usize) -> QMat {
     vec![vec![BigRational::zero(); c]; r]
 }
 
-/// The exact matrix A whose positive definiteness is the network LMI (certificates/README.md).
+/// The exact matrix A whose positive definiteness is the network LMI (certificates/README.md),
+/// by its non-zero entries: Φ = Σ_i T_iᵀR_iT_i is accumulated from the sparse rows of each
+/// T_i, so a network of N nodes costs O(N) entries and work (the bounded mode's
+/// S-procedure matrix is assembled densely, for the small networks that mode is for).
 pub fn lmi_matrix(
     t: &Target,
     supplies: &[QMat],
     tau: &[BigRational],
     eps: &BigRational,
-) -> Result<QMat, String> {
+) -> Result<SymSparse, String> {
     let (problem, mode) = (t.problem, t.mode);
     let ny = problem.n_outputs();
     let n = problem.nodes.len();
-    let mut phi = zeros(ny, ny);
-    // Φ = Σ_i T_iᵀ R_i T_i with T_i = [M_i; E_i].
-    let maps: Vec<QMat> = (0..n)
-        .map(|i| match mode {
-            Mode::Exact => {
-                let sel = super::target::node_sel(problem, i);
-                let mut ti = zeros(sel.len(), ny);
-                for (a, &g) in sel.iter().enumerate() {
-                    ti[a][g] = q(1);
-                }
-                ti
-            }
+    let mut phi = SymSparse::zeros(ny);
+    // Φ = Σ_i T_iᵀ R_i T_i with T_i = [M_i; E_i], each row of T_i as (column, value) pairs.
+    for i in 0..n {
+        let ti: Vec<Vec<(usize, BigRational)>> = match mode {
+            Mode::Exact => super::target::node_sel(problem, i)
+                .into_iter()
+                .map(|g| vec![(g, q(1))])
+                .collect(),
             _ => {
                 let m = t.m.as_ref().expect("M in a free-input mode");
                 let nu = problem.nodes[i].inputs.len();
                 let d = problem.nodes[i].states.len();
                 let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
-                let mut ti = zeros(nu + d, ny);
-                for r in 0..nu {
-                    ti[r].clone_from(&m[ro + r]);
-                }
-                for r in 0..d {
-                    ti[nu + r][yo + r] = q(1);
-                }
+                let mut ti: Vec<Vec<(usize, BigRational)>> = (0..nu)
+                    .map(|r| {
+                        m[ro + r]
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, v)| !v.is_zero())
+                            .map(|(c, v)| (c, v.clone()))
+                            .collect()
+                    })
+                    .collect();
+                ti.extend((0..d).map(|r| vec![(yo + r, q(1))]));
                 ti
             }
-        })
-        .collect();
-    for i in 0..n {
-        congruence_add(&mut phi, &supplies[i], &maps[i]);
+        };
+        congruence_add(&mut phi, &supplies[i], &ti);
     }
     if mode != Mode::Bounded {
-        let mut a = zeros(ny, ny);
+        let mut a = phi.neg();
         for r in 0..ny {
-            for c in 0..ny {
-                a[r][c] = -phi[r][c].clone();
-            }
-            a[r][r] -= eps;
+            a.add(r, r, &-eps);
         }
         return Ok(a);
     }
+    let phi = phi.to_dense();
     let (nu, kt) = (problem.n_inputs(), problem.couplings.len());
     let m = t.m.as_ref().ok_or("bounded target without M")?;
     let mut r11 = zeros(nu, nu);
@@ -130,37 +131,40 @@ pub fn lmi_matrix(
         }
         l[ny + k][ny + k] -= &tau[k];
     }
-    Ok(l.iter()
+    let l: QMat = l
+        .iter()
         .map(|row| row.iter().map(|v| -v.clone()).collect())
-        .collect())
+        .collect();
+    SymSparse::from_dense(&l).map_err(|e| format!("the bounded-mode LMI matrix: {e:?}"))
 }
 
-fn congruence_add(acc: &mut QMat, r: &QMat, t: &QMat) {
-    // acc += Tᵀ R T.
-    let (rows, cols) = (t.len(), acc.len());
-    let mut rt = zeros(rows, cols);
-    for a in 0..rows {
-        for b in 0..rows {
-            if r[a][b].is_zero() {
-                continue;
-            }
-            for c in 0..cols {
-                if !t[b][c].is_zero() {
-                    rt[a][c] += &r[a][b] * &t[b][c];
+/// acc += TᵀRT, T by its sparse rows (R square, of T's row count).
+fn congruence_add(acc: &mut SymSparse, r: &QMat, t: &[Vec<(usize, BigRational)>]) {
+    // RT, row a: Σ_b R_ab T_b, as a sparse row.
+    let rt: Vec<BTreeMap<usize, BigRational>> = (0..t.len())
+        .map(|a| {
+            let mut row: BTreeMap<usize, BigRational> = BTreeMap::new();
+            for (b, tb) in t.iter().enumerate() {
+                if r[a][b].is_zero() {
+                    continue;
                 }
+                for (c, v) in tb {
+                    *row.entry(*c).or_insert_with(BigRational::zero) += &r[a][b] * v;
+                }
+            }
+            row
+        })
+        .collect();
+    // (TᵀRT)_cd = Σ_a T_ac (RT)_ad, added for c ≤ d (the matrix is symmetric).
+    let mut out: BTreeMap<(usize, usize), BigRational> = BTreeMap::new();
+    for (ta, rta) in t.iter().zip(&rt) {
+        for (c, tv) in ta {
+            for (d, v) in rta.range(c..) {
+                *out.entry((*c, *d)).or_insert_with(BigRational::zero) += tv * v;
             }
         }
     }
-    for a in 0..rows {
-        for c in 0..cols {
-            if t[a][c].is_zero() {
-                continue;
-            }
-            for d in 0..cols {
-                if !rt[a][d].is_zero() {
-                    acc[c][d] += &t[a][c] * &rt[a][d];
-                }
-            }
-        }
+    for ((c, d), v) in out {
+        acc.add(c, d, &v);
     }
 }

@@ -24,6 +24,9 @@ pub struct MethodArgs {
     pub epochs: usize,
     /// dnl/dncl: ADMM iteration budget per target.
     pub admm_iters: usize,
+    /// Attempts of the level search after the box search (`None`: the method's default,
+    /// 8 for quadratic, 10 for dnl/dncl; 0: the box search only).
+    pub level_steps: Option<usize>,
 }
 
 impl Default for MethodArgs {
@@ -34,6 +37,7 @@ impl Default for MethodArgs {
             samples: None,
             epochs: 300,
             admm_iters: 8,
+            level_steps: None,
         }
     }
 }
@@ -50,6 +54,9 @@ pub fn by_name(name: &str, args: &MethodArgs, n_states: usize) -> Option<Box<dyn
             if let Some(s) = args.samples {
                 q.samples = s;
             }
+            if let Some(k) = args.level_steps {
+                q.level_steps = k;
+            }
             Some(Box::new(q))
         }
         _ => {
@@ -62,6 +69,9 @@ pub fn by_name(name: &str, args: &MethodArgs, n_states: usize) -> Option<Box<dyn
                 .unwrap_or(if n_states > 8 { 4000 } else { 2000 });
             m.epochs = args.epochs;
             m.admm_iters = args.admm_iters;
+            if let Some(k) = args.level_steps {
+                m.level_steps = k;
+            }
             Some(Box::new(m))
         }
     }

@@ -327,7 +327,10 @@ pub fn add_storage_bounds(sdp: &mut Sdp, p: &SymMat, beta: f64) -> Result<(), St
 
 /// Default solver options for synthesis.
 pub fn solve_options() -> SolveOptions {
-    SolveOptions::default()
+    SolveOptions {
+        verbose: std::env::var_os("NETLYAP_SDP_VERBOSE").is_some(),
+        ..SolveOptions::default()
+    }
 }
 
 /// The symmetric part of a float matrix.

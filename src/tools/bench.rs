@@ -96,6 +96,7 @@ pub(crate) fn run_one(
     time_limit: Option<f64>,
     basins: &mut Vec<(String, Gains, f64)>,
     basin_samples: usize,
+    margs: &MethodArgs,
 ) -> Result<Result<BenchOk, String>, CliError> {
     let t0 = std::time::Instant::now();
     let deadline = deadline_after(t0, time_limit)?;
@@ -135,7 +136,7 @@ pub(crate) fn run_one(
             })
         })
     } else {
-        let method = crate::methods::by_name(name, &MethodArgs::default(), p.n_outputs())
+        let method = crate::methods::by_name(name, margs, p.n_outputs())
             .ok_or_else(|| CliError::input(format!("unknown method `{name}`")))?;
         let mut opts = CertifyOptions {
             mode,
@@ -200,6 +201,7 @@ pub fn bench(
     methods: &[String],
     basin_samples: usize,
     time_limit: Option<f64>,
+    margs: &MethodArgs,
     output: Option<&Path>,
 ) -> Result<(), CliError> {
     let mut rows = Vec::new();
@@ -233,6 +235,7 @@ pub fn bench(
                     time_limit,
                     &mut basins,
                     basin_samples,
+                    margs,
                 )?;
                 rows.push(BenchRow {
                     case: case.clone(),

@@ -510,6 +510,8 @@ pub struct CertifyArgs {
     pub epochs: usize,
     /// dnl/dncl: ADMM iterations per scale.
     pub admm_iters: usize,
+    /// Level-search attempts (`None`: the method's default).
+    pub level_steps: Option<usize>,
     /// Seconds after which the run ends without a certificate (exit code 3).
     pub time_limit: Option<f64>,
     /// No progress bars or lines.
@@ -543,6 +545,7 @@ fn method_of(p: &Problem, a: &CertifyArgs) -> Result<Box<dyn Method>, CliError> 
         samples: a.samples,
         epochs: a.epochs,
         admm_iters: a.admm_iters,
+        level_steps: a.level_steps,
     };
     crate::methods::by_name(&a.method, &args, p.n_outputs())
         .ok_or_else(|| CliError::input(format!("--method {}: unknown", a.method)))

@@ -272,6 +272,7 @@ pub fn report(case: &str, o: &ReportOptions) -> Result<(), CliError> {
                 Some(o.time_limit),
                 &mut basins,
                 o.basin_samples,
+                &crate::methods::MethodArgs::default(),
             )?;
             let secs = t0.elapsed().as_secs_f64();
             let committed = o.cert_dir.join(cert_name(method, mode));

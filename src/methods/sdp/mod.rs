@@ -118,6 +118,10 @@ pub use model::*;
 /// matrix is exactly symmetric and needs no tolerance at all.
 pub const SYMMETRY_RTOL: f64 = 1e-9;
 
+/// Largest PSD cone dimension for which [`Sdp::solve`] lets clarabel merge cliques by its
+/// default "clique_graph" strategy; above it, "parent_child" (`Sdp::merge_method`).
+pub const CLIQUE_GRAPH_MAX_DIM: usize = 256;
+
 /// Model tag of an expression without variables (a constant).
 const NO_MODEL: u64 = 0;
 /// Model tag of an expression that combines variables of two different models.

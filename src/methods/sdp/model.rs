@@ -426,6 +426,20 @@ impl Sdp {
         }
     }
 
+    /// Clarabel's clique-merge strategy for the chordal decomposition: its default,
+    /// "clique_graph" (merges cliques whose union costs less than the separate blocks), up
+    /// to PSD cones of dimension [`CLIQUE_GRAPH_MAX_DIM`]; "parent_child" (merges along the
+    /// clique tree only) above. Measured here: on the 2000-dimensional network LMI of a
+    /// radial feeder of 1000 microgrids, clique_graph's post-processing had not finished
+    /// after 60 s (90 % of the run's samples in `post_process_merge`), while every
+    /// committed certificate's LMI (dimension ≤ 200) keeps the default and its bytes.
+    fn merge_method(&self) -> &'static str {
+        match self.psds.iter().map(|(n, _)| *n).max() {
+            Some(n) if n > CLIQUE_GRAPH_MAX_DIM => "parent_child",
+            _ => "clique_graph",
+        }
+    }
+
     /// Solve with clarabel. Never fails: every outcome (including invalid `opts`, which
     /// gives `SdpStatus::Other`, and a solver panic, caught and reported as `Other`) is
     /// reported in the returned [`Solution`]'s status.
@@ -458,6 +472,7 @@ impl Sdp {
             .max_threads(1)
             .direct_solve_method("qdldl".to_string())
             .chordal_decomposition_enable(true)
+            .chordal_decomposition_merge_method(self.merge_method().to_string())
             .build();
         let settings = match settings {
             Ok(s) => s,

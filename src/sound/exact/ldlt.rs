@@ -20,6 +20,19 @@ pub(super) enum Stop {
     AtZeroBeforeLast,
     /// Stop at the first pivot ≤ 0.
     AtNonPositive,
+    /// Stop at a zero pivot that is not the last, or at a pivot whose decimal form
+    /// ([`format_rational`]) has more than this many characters.
+    AtZeroBeforeLastOrLonger(usize),
+}
+
+/// True if `format_rational(q)` has more than `max` characters (decided from the bit
+/// lengths when they suffice: a b-bit integer has at most ⌊b·log₁₀2⌋ + 1 digits).
+fn longer_than(q: &BigRational, max: usize) -> bool {
+    let bits = q.numer().bits() + q.denom().bits();
+    if (bits as f64) * std::f64::consts::LOG10_2 + 4.0 < max as f64 {
+        return false;
+    }
+    format_rational(q).len() > max
 }
 
 /// Row i of the current Schur complement, entries j ≥ i, as integers over one common
@@ -108,6 +121,9 @@ pub(super) fn ldlt_core(
         let bad = match stop {
             Stop::AtZeroBeforeLast => d.is_zero() && k + 1 < n,
             Stop::AtNonPositive => !d.is_positive(),
+            Stop::AtZeroBeforeLastOrLonger(max) => {
+                (d.is_zero() && k + 1 < n) || longer_than(&d, max)
+            }
         };
         if bad {
             return Err((k, d));
@@ -175,6 +191,26 @@ pub fn ldlt_pivots(a: &[Vec<BigRational>], order: &[usize]) -> Result<Vec<BigRat
             position,
             index: order[position],
         })
+}
+
+/// [`ldlt_pivots`], but `Ok(None)` as soon as a pivot's decimal form has more than
+/// `max_len` characters: the elimination stops there instead of running on with numbers
+/// that grow along every chain (a radial feeder of N microgrids has pivots of O(N) times an
+/// entry's length, so the full exact elimination would cost O(N²) long multiplications).
+pub fn ldlt_pivots_short(
+    a: &SymSparse,
+    order: &[usize],
+    max_len: usize,
+) -> Result<Option<Vec<BigRational>>, LdlError> {
+    let rows = a.permuted_upper(order)?;
+    match ldlt_core(rows, Stop::AtZeroBeforeLastOrLonger(max_len)) {
+        Ok(e) => Ok(Some(e.pivots)),
+        Err((_, d)) if !d.is_zero() => Ok(None),
+        Err((position, _)) => Err(LdlError::ZeroPivot {
+            position,
+            index: order[position],
+        }),
+    }
 }
 
 /// Proves A ≻ 0: runs the elimination of [`ldlt_pivots`] and returns the pivots if every one
@@ -316,25 +352,38 @@ pub fn min_degree_order(a: &[Vec<BigRational>]) -> Vec<usize> {
             }
         }
     }
-    let mut alive = vec![true; n];
+    min_degree_core(adj)
+}
+
+/// [`min_degree_order`] of a [`SymSparse`] (the same order for the same pattern), in
+/// O(n log n + fill) for a sparse pattern: the vertices are kept in a set ordered by
+/// (current degree, index), so each step takes the least one without a scan.
+pub fn min_degree_order_sparse(a: &SymSparse) -> Vec<usize> {
+    let n = a.dim();
+    let adj: Vec<BTreeSet<usize>> = (0..n)
+        .map(|i| a.row(i).map(|(j, _)| j).filter(|&j| j != i).collect())
+        .collect();
+    min_degree_core(adj)
+}
+
+/// Minimum-degree elimination on a symmetric adjacency (no self loops): least (degree,
+/// index) first, its neighbours joined into a clique.
+fn min_degree_core(mut adj: Vec<BTreeSet<usize>>) -> Vec<usize> {
+    let n = adj.len();
+    let mut queue: BTreeSet<(usize, usize)> = (0..n).map(|i| (adj[i].len(), i)).collect();
     let mut order = Vec::with_capacity(n);
-    for _ in 0..n {
-        let Some(v) = (0..n)
-            .filter(|&i| alive[i])
-            .min_by_key(|&i| (adj[i].len(), i))
-        else {
-            break;
-        };
-        alive[v] = false;
+    while let Some((_, v)) = queue.pop_first() {
         order.push(v);
         let nbrs: Vec<usize> = std::mem::take(&mut adj[v]).into_iter().collect();
         for &u in &nbrs {
+            queue.remove(&(adj[u].len(), u));
             adj[u].remove(&v);
             for &w in &nbrs {
                 if w != u {
                     adj[u].insert(w);
                 }
             }
+            queue.insert((adj[u].len(), u));
         }
     }
     order
@@ -368,19 +417,26 @@ pub fn rounded_pivots(
     order: &[usize],
     frac_bits: u32,
 ) -> Result<Vec<BigRational>, PdError> {
-    let n = square_dim(a).map_err(PdError::Matrix)?;
-    symmetric_dim(a, show_rational).map_err(PdError::Matrix)?;
-    check_order(order, n).map_err(PdError::Matrix)?;
+    square_dim(a).map_err(PdError::Matrix)?;
+    let a = SymSparse::from_dense(a).map_err(PdError::Matrix)?;
+    rounded_pivots_sparse(&a, order, frac_bits)
+}
+
+/// [`rounded_pivots`] of a [`SymSparse`]: the same pivots, in O(nnz + fill) work.
+pub fn rounded_pivots_sparse(
+    a: &SymSparse,
+    order: &[usize],
+    frac_bits: u32,
+) -> Result<Vec<BigRational>, PdError> {
+    let n = a.dim();
+    let up = a.permuted_upper(order).map_err(PdError::Matrix)?;
     let grid = BigInt::one() << frac_bits;
-    // cols[j]: the entries (i ≥ j) of column j of the lower triangle of Ñ.
+    // cols[j]: the entries (i ≥ j) of column j of the lower triangle of Ñ (the upper
+    // triangle's row j, transposed).
     let mut cols: Vec<BTreeMap<usize, BigInt>> = vec![BTreeMap::new(); n];
     let mut lower = vec![0usize; n];
-    for i in 0..n {
-        for j in 0..=i {
-            let q = &a[order[i]][order[j]];
-            if q.is_zero() {
-                continue;
-            }
+    for (j, row) in up.into_iter().enumerate() {
+        for (i, q) in row {
             cols[j].insert(i, (q.numer() << frac_bits).div_floor(q.denom()));
             if j < i {
                 lower[i] += 1;

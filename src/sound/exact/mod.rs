@@ -352,6 +352,121 @@ fn permuted_upper<T: PartialEq + Zero, U>(
         .collect())
 }
 
+/// A symmetric n×n rational matrix by its non-zero entries: `rows[i]` maps j to A_ij ≠ 0,
+/// both triangles stored (A_ij and A_ji are the same number). The network LMI of a network
+/// of N nodes has O(N) non-zeros; as dense rows it would need n² numbers (4·10⁶ at
+/// N = 1000 microgrids, n = 2000) and every dense pass n² steps.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SymSparse {
+    rows: Vec<BTreeMap<usize, BigRational>>,
+}
+
+impl SymSparse {
+    /// The n×n zero matrix.
+    pub fn zeros(n: usize) -> Self {
+        SymSparse {
+            rows: vec![BTreeMap::new(); n],
+        }
+    }
+
+    /// The dimension n.
+    pub fn dim(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// Number of stored (non-zero) entries, both triangles.
+    pub fn nnz(&self) -> usize {
+        self.rows.iter().map(BTreeMap::len).sum()
+    }
+
+    /// A_ij (zero if not stored).
+    pub fn get(&self, i: usize, j: usize) -> BigRational {
+        self.rows
+            .get(i)
+            .and_then(|r| r.get(&j))
+            .cloned()
+            .unwrap_or_else(BigRational::zero)
+    }
+
+    /// The non-zero entries of row i, (j, A_ij) in increasing j.
+    pub fn row(&self, i: usize) -> impl Iterator<Item = (usize, &BigRational)> {
+        self.rows[i].iter().map(|(&j, v)| (j, v))
+    }
+
+    /// A_ij = A_ji ← A_ij + v (an entry that becomes zero is removed). Panics out of range.
+    pub fn add(&mut self, i: usize, j: usize, v: &BigRational) {
+        if v.is_zero() {
+            return;
+        }
+        let mut put = |r: usize, c: usize| {
+            let e = self.rows[r].entry(c).or_insert_with(BigRational::zero);
+            *e += v;
+            if e.is_zero() {
+                self.rows[r].remove(&c);
+            }
+        };
+        put(i, j);
+        if i != j {
+            put(j, i);
+        }
+    }
+
+    /// The sparse matrix of a dense one; `Err` if it is not square or not exactly
+    /// symmetric.
+    pub fn from_dense(a: &[Vec<BigRational>]) -> Result<Self, MatrixError> {
+        let n = symmetric_dim(a, show_rational)?;
+        Ok(SymSparse {
+            rows: (0..n)
+                .map(|i| {
+                    (0..n)
+                        .filter(|&j| !a[i][j].is_zero())
+                        .map(|j| (j, a[i][j].clone()))
+                        .collect()
+                })
+                .collect(),
+        })
+    }
+
+    /// The dense rows.
+    pub fn to_dense(&self) -> Vec<Vec<BigRational>> {
+        let n = self.dim();
+        (0..n)
+            .map(|i| (0..n).map(|j| self.get(i, j)).collect())
+            .collect()
+    }
+
+    /// −A.
+    pub fn neg(&self) -> Self {
+        SymSparse {
+            rows: self
+                .rows
+                .iter()
+                .map(|r| r.iter().map(|(&j, v)| (j, -v)).collect())
+                .collect(),
+        }
+    }
+
+    /// The sparse upper triangle of A[order, order] (the order validated), in
+    /// O(nnz log n).
+    fn permuted_upper(&self, order: &[usize]) -> Result<SparseUpper<BigRational>, MatrixError> {
+        let n = self.dim();
+        check_order(order, n)?;
+        let mut pos = vec![0; n];
+        for (k, &o) in order.iter().enumerate() {
+            pos[o] = k;
+        }
+        let mut up: SparseUpper<BigRational> = vec![BTreeMap::new(); n];
+        for (i, row) in self.rows.iter().enumerate() {
+            for (&j, v) in row {
+                if pos[i] <= pos[j] {
+                    up[pos[i]].insert(pos[j], v.clone());
+                }
+            }
+        }
+        Ok(up)
+    }
+}
+
 // Small helpers
 // ---------------------------------------------------------------------------------------------
 

@@ -253,6 +253,32 @@ proptest! {
     }
 
     #[test]
+    fn short_ldlt_is_ldlt_or_a_pivot_too_long(
+        (a, order) in sym_and_order(rat_entry()),
+        max_len in 1usize..12,
+    ) {
+        let expected = expected_pivots(&a, &order);
+        match (ldlt_pivots_short(&SymSparse::from_dense(&a).unwrap(), &order, max_len), expected) {
+            (Ok(Some(p)), Ok(e)) => {
+                prop_assert_eq!(&p, &e);
+                prop_assert!(p.iter().all(|d| format_rational(d).len() <= max_len));
+            }
+            // Stopped early: some pivot of the full elimination is longer than the limit.
+            (Ok(None), Ok(e)) => {
+                prop_assert!(e.iter().any(|d| format_rational(d).len() > max_len));
+            }
+            (Ok(None), Err(LdlError::ZeroPivot { position, .. })) => {
+                let full = leading_dets(&a, &order);
+                let pivots: Vec<BigRational> = (0..position)
+                    .map(|k| if k == 0 { full[0].clone() } else { &full[k] / &full[k - 1] })
+                    .collect();
+                prop_assert!(pivots.iter().any(|d| format_rational(d).len() > max_len));
+            }
+            (got, e) => prop_assert_eq!(got.map(|p| p.unwrap_or_default()), e),
+        }
+    }
+
+    #[test]
     fn check_pd_matches_oracle((a, order) in sym_and_order(int_entry())) {
         let got = check_positive_definite(&a, &order);
         match expected_pd(&a, &order) {
