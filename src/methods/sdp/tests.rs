@@ -543,3 +543,133 @@ fn expressions_keep_structural_zeros() {
     m.set(1, 0, y * (1.0 + 1e-13));
     sdp.psd(&m).unwrap();
 }
+
+// ---- Sparse network LMIs --------------------------------------------------------------
+
+/// Maps T_k (rows × n) with mostly zero entries, from a seed (a small LCG: the test needs
+/// structure, not statistics).
+fn sparse_maps(seed: u64, n: usize, nodes: usize) -> Vec<DMatrix<f64>> {
+    let mut s = seed | 1;
+    let mut next = move || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (s >> 33) as f64 / (1u64 << 31) as f64
+    };
+    (0..nodes)
+        .map(|_| {
+            let rows = 1 + (next() * 3.0) as usize;
+            DMatrix::from_fn(rows, n, |_, _| {
+                let u = next();
+                if u < 0.7 {
+                    0.0
+                } else {
+                    (u - 0.85) * 7.3
+                }
+            })
+        })
+        .collect()
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    /// The sparse Φ = Σ T_kᵀZ_kT_k and its LMI slack equal the dense ones entry for entry,
+    /// bit for bit (the same floating-point operations), and the PSD rows that reach
+    /// clarabel are the dense rows without their structural zeros.
+    #[test]
+    fn sparse_congruence_is_the_dense_one_bit_for_bit(
+        seed in proptest::prelude::any::<u64>(),
+        n in 1usize..7,
+        nodes in 1usize..4,
+    ) {
+        let maps = sparse_maps(seed, n, nodes);
+        let mut sdp = Sdp::new();
+        let zs: Vec<SymMat> = maps.iter().map(|t| sdp.sym_matrix(t.nrows())).collect();
+        let eps = AffExpr::from(sdp.var());
+        let mut dense = AffMat::zeros(n, n);
+        let mut sparse = SparseSym::zeros(n);
+        for (z, t) in zs.iter().zip(&maps) {
+            dense = dense.try_add(&z.as_mat().congruence(t).unwrap()).unwrap();
+            sparse.add_congruence(z.as_mat(), t).unwrap();
+        }
+        let mut slack = -&dense;
+        for j in 0..n {
+            let v = slack[(j, j)].clone() - eps.clone();
+            slack.set(j, j, v);
+        }
+        let sparse_slack = sparse.neg_minus_diagonal(&eps);
+        for i in 0..n {
+            for j in 0..n {
+                proptest::prop_assert_eq!(&sparse.get(i, j), &dense[(i, j)]);
+                let (a, b) = (sparse_slack.get(i, j), &slack[(i, j)]);
+                proptest::prop_assert!(a == *b || (a.is_structural_zero() && b.is_structural_zero()));
+            }
+        }
+        proptest::prop_assert_eq!(sparse_slack.to_dense().shape(), (n, n));
+        let (mut a, mut b) = (sdp.clone(), sdp);
+        a.psd(&slack).unwrap();
+        b.psd_sparse(&sparse_slack).unwrap();
+        proptest::prop_assert_eq!(a.psds.len(), b.psds.len());
+        for ((na, ra), (nb, rb)) in a.psds.iter().zip(&b.psds) {
+            proptest::prop_assert_eq!(na, nb);
+            proptest::prop_assert_eq!(ra, rb);
+        }
+        // A structural zero never reaches the cone's stored rows.
+        proptest::prop_assert!(b.psds.iter().all(|(_, r)| r.iter().all(|(_, e)| !e.is_structural_zero())));
+    }
+}
+
+#[test]
+fn sparse_lmi_solves_like_the_dense_one() {
+    // A banded Lyapunov-like LMI built both ways solves to the same bits.
+    let n = 12;
+    let maps: Vec<DMatrix<f64>> = (0..n - 1)
+        .map(|k| {
+            let mut t = DMatrix::zeros(2, n);
+            t[(0, k)] = 1.0;
+            t[(1, k + 1)] = 1.0;
+            t
+        })
+        .collect();
+    let solve = |sparse: bool| {
+        let mut sdp = Sdp::new();
+        let zs: Vec<SymMat> = maps.iter().map(|_| sdp.sym_matrix(2)).collect();
+        let mut target = DMatrix::zeros(2, 2);
+        target[(0, 0)] = -1.0;
+        target[(1, 1)] = -1.0;
+        target[(0, 1)] = 0.4;
+        target[(1, 0)] = 0.4;
+        for z in &zs {
+            sdp.minimize_sq_frobenius_distance(z.as_mat(), &target).unwrap();
+        }
+        let eps = AffExpr::constant(0.1);
+        if sparse {
+            let mut phi = SparseSym::zeros(n);
+            for (z, t) in zs.iter().zip(&maps) {
+                phi.add_congruence(z.as_mat(), t).unwrap();
+            }
+            sdp.psd_sparse(&phi.neg_minus_diagonal(&eps)).unwrap();
+        } else {
+            let mut phi = AffMat::zeros(n, n);
+            for (z, t) in zs.iter().zip(&maps) {
+                phi = phi.try_add(&z.as_mat().congruence(t).unwrap()).unwrap();
+            }
+            let mut a = -phi;
+            for j in 0..n {
+                let v = a[(j, j)].clone() - eps.clone();
+                a.set(j, j, v);
+            }
+            sdp.psd(&a).unwrap();
+        }
+        let sol = sdp.solve(&opts());
+        assert!(sol.status.is_solved(), "{:?}", sol.status);
+        zs.iter().map(|z| sol.matrix(z.as_mat())).collect::<Vec<_>>()
+    };
+    let (a, b) = (solve(false), solve(true));
+    assert_eq!(a, b);
+    // The solution is feasible: −Φ − εI ⪰ 0 up to solver tolerance.
+    let mut phi = DMatrix::zeros(n, n);
+    for (z, t) in a.iter().zip(&maps) {
+        phi += t.transpose() * z * t;
+    }
+    assert!(max_eig(&phi) <= -0.1 + 1e-6);
+}

@@ -17,12 +17,12 @@ pub(super) struct Elimination {
 
 pub(super) enum Stop {
     /// Stop (error) at a zero pivot that is not the last.
-    AtZeroBeforeLast,
+    ZeroBeforeLast,
     /// Stop at the first pivot ≤ 0.
-    AtNonPositive,
+    NonPositive,
     /// Stop at a zero pivot that is not the last, or at a pivot whose decimal form
     /// ([`format_rational`]) has more than this many characters.
-    AtZeroBeforeLastOrLonger(usize),
+    ZeroBeforeLastOrLonger(usize),
 }
 
 /// True if `format_rational(q)` has more than `max` characters (decided from the bit
@@ -119,9 +119,9 @@ pub(super) fn ldlt_core(
         let n_kk = n_k.remove(&k).unwrap_or_else(BigInt::zero);
         let d = BigRational::new(n_kk.clone(), c_k.clone()); // c_k > 0
         let bad = match stop {
-            Stop::AtZeroBeforeLast => d.is_zero() && k + 1 < n,
-            Stop::AtNonPositive => !d.is_positive(),
-            Stop::AtZeroBeforeLastOrLonger(max) => {
+            Stop::ZeroBeforeLast => d.is_zero() && k + 1 < n,
+            Stop::NonPositive => !d.is_positive(),
+            Stop::ZeroBeforeLastOrLonger(max) => {
                 (d.is_zero() && k + 1 < n) || longer_than(&d, max)
             }
         };
@@ -185,7 +185,7 @@ pub(super) fn show_rational(q: &BigRational) -> String {
 /// [`min_degree_order`]) are cheap; on dense matrices [`bareiss_pivots`] is faster.
 pub fn ldlt_pivots(a: &[Vec<BigRational>], order: &[usize]) -> Result<Vec<BigRational>, LdlError> {
     let rows = permuted_upper(a, order, show_rational, Clone::clone)?;
-    ldlt_core(rows, Stop::AtZeroBeforeLast)
+    ldlt_core(rows, Stop::ZeroBeforeLast)
         .map(|e| e.pivots)
         .map_err(|(position, _)| LdlError::ZeroPivot {
             position,
@@ -203,7 +203,7 @@ pub fn ldlt_pivots_short(
     max_len: usize,
 ) -> Result<Option<Vec<BigRational>>, LdlError> {
     let rows = a.permuted_upper(order)?;
-    match ldlt_core(rows, Stop::AtZeroBeforeLastOrLonger(max_len)) {
+    match ldlt_core(rows, Stop::ZeroBeforeLastOrLonger(max_len)) {
         Ok(e) => Ok(Some(e.pivots)),
         Err((_, d)) if !d.is_zero() => Ok(None),
         Err((position, _)) => Err(LdlError::ZeroPivot {
@@ -223,7 +223,7 @@ pub fn check_positive_definite(
     order: &[usize],
 ) -> Result<Vec<BigRational>, PdError> {
     let rows = permuted_upper(a, order, show_rational, Clone::clone)?;
-    ldlt_core(rows, Stop::AtNonPositive)
+    ldlt_core(rows, Stop::NonPositive)
         .map(|e| e.pivots)
         .map_err(|(position, pivot)| PdError::NotPositiveDefinite {
             position,

@@ -233,6 +233,49 @@ fn finite_f64() -> impl Strategy<Value = f64> {
     ]
 }
 
+/// The rounded elimination of certificates/README.md ("Rounded elimination"), written
+/// densely from the spec's two rules, for every step (it does not stop at a pivot ≤ 0):
+/// n_ij = ⌊2^B A'_ij⌋, n_ii lowered by the row's non-zero off-diagonal count; at step k with
+/// p = n_kk and R = {i > k : n_ik ≠ 0}: n_ij −= ⌈n_ik n_jk / p⌉ (i, j ∈ R) and n_ii −= |R| − 1.
+fn rounded_oracle(a: &[Vec<BigRational>], order: &[usize], bits: u32) -> Vec<BigRational> {
+    use num_integer::Integer;
+    let n = a.len();
+    let p = permute(a, order);
+    let mut m: Vec<Vec<BigInt>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| (p[i][j].numer() << bits).div_floor(p[i][j].denom()))
+                .collect()
+        })
+        .collect();
+    for i in 0..n {
+        let c = (0..n).filter(|&j| j != i && !p[i][j].is_zero()).count();
+        m[i][i] -= BigInt::from(c);
+    }
+    let grid = BigInt::one() << bits;
+    let mut out = Vec::new();
+    for k in 0..n {
+        let pk = m[k][k].clone();
+        out.push(BigRational::new(pk.clone(), grid.clone()));
+        if !pk.is_positive() {
+            // Later steps would divide by p ≤ 0: the spec stops here; pad with the pivot.
+            while out.len() < n {
+                out.push(BigRational::new(pk.clone(), grid.clone()));
+            }
+            return out;
+        }
+        let r: Vec<usize> = (k + 1..n).filter(|&i| !m[i][k].is_zero()).collect();
+        for &i in &r {
+            for &j in &r {
+                let t = &m[i][k] * &m[j][k];
+                m[i][j] -= (t + &pk - 1u32).div_floor(&pk);
+            }
+            m[i][i] -= BigInt::from(r.len() - 1);
+        }
+    }
+    out
+}
+
 // --- LDLᵀ and Bareiss against the oracle.
 
 proptest! {
@@ -275,6 +318,45 @@ proptest! {
                 prop_assert!(pivots.iter().any(|d| format_rational(d).len() > max_len));
             }
             (got, e) => prop_assert_eq!(got.map(|p| p.unwrap_or_default()), e),
+        }
+    }
+
+    #[test]
+    fn sparse_matrix_and_min_degree_agree_with_dense((a, order) in sym_and_order(int_entry())) {
+        let s = SymSparse::from_dense(&a).unwrap();
+        prop_assert_eq!(s.to_dense(), a.clone());
+        prop_assert_eq!(min_degree_order_sparse(&s), min_degree_order(&a));
+        prop_assert_eq!(s.neg().to_dense(), a.iter().map(|r| r.iter().map(|v| -v).collect::<Vec<_>>()).collect::<Vec<_>>());
+        // Adding A entry by entry (upper triangle) rebuilds A; adding −A gives zero storage.
+        let n = a.len();
+        let mut b = SymSparse::zeros(n);
+        for i in 0..n {
+            for j in i..n {
+                b.add(i, j, &a[i][j]);
+            }
+        }
+        prop_assert_eq!(&b, &s);
+        for i in 0..n {
+            for j in i..n {
+                b.add(i, j, &-&a[i][j]);
+            }
+        }
+        prop_assert_eq!(b.nnz(), 0);
+        for bits in [1u32, 8, 64] {
+            let got = match rounded_pivots_sparse(&s, &order, bits) {
+                Ok(p) => p,
+                Err(PdError::NotPositiveDefinite { position, pivot, .. }) => {
+                    let mut o = rounded_oracle(&a, &order, bits);
+                    prop_assert!(!o[position].is_positive());
+                    prop_assert!(o[..position].iter().all(|d| d.is_positive()));
+                    o.truncate(position);
+                    prop_assert_eq!(pivot, rounded_oracle(&a, &order, bits)[position].clone());
+                    o
+                }
+                Err(e) => panic!("{e:?}"),
+            };
+            let o = rounded_oracle(&a, &order, bits);
+            prop_assert_eq!(&got[..], &o[..got.len()]);
         }
     }
 
@@ -573,7 +655,7 @@ fn tree_in_min_degree_order_has_no_fill() {
         let a = tree_matrix(40, seed);
         let order = min_degree_order(&a);
         let rows = permuted_upper(&a, &order, show_rational, Clone::clone).unwrap();
-        let e = ldlt_core(rows, Stop::AtZeroBeforeLast).ok().unwrap();
+        let e = ldlt_core(rows, Stop::ZeroBeforeLast).ok().unwrap();
         assert_eq!(e.fill, 0, "seed {seed}");
         assert_eq!(Ok(e.pivots.clone()), bareiss_pivots(&a, &order));
         assert!(e.pivots.iter().all(Signed::is_positive));
@@ -590,7 +672,7 @@ fn tree_in_min_degree_order_has_no_fill() {
     assert_eq!(order, vec![1, 2, 3, 4, 5, 6, 0, 7]);
     let fill = |order: &[usize]| {
         let rows = permuted_upper(&star, order, show_rational, Clone::clone).unwrap();
-        ldlt_core(rows, Stop::AtZeroBeforeLast).ok().unwrap().fill
+        ldlt_core(rows, Stop::ZeroBeforeLast).ok().unwrap().fill
     };
     assert_eq!(fill(&order), 0);
     assert_eq!(fill(&(0..n).collect::<Vec<_>>()), (n - 1) * (n - 2) / 2);
