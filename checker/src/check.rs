@@ -8,13 +8,13 @@ use crate::ad::Ad;
 use crate::cert::{Central, Cert, Mat, Mode, Proof, QBox, Storage};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
-use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt};
-use crate::num::{f64_to_q, q_up, qcmp, qeq, show, Work, MAX_WORK, Q};
+use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt, sparse, Sparse};
+use crate::num::{f64_to_q, q_up, qcmp, qeq, show, Work, MAX_CERT_WORK, Q};
 use crate::problem::{Arg, Problem};
 use crate::query::{Drift, Inputs, Outside, QuadForm, Query, StorageIv, TermEval};
 use crate::tree::{prove_leaf, replay, Rules};
 use num_traits::{One, Signed, Zero};
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 fn zeros(r: usize, c: usize) -> Mat {
     vec![vec![Q::zero(); c]; r]
@@ -23,8 +23,8 @@ fn zeros(r: usize, c: usize) -> Mat {
 fn unit(n: usize, j: usize) -> Vec<Q> {
     (0..n).map(|k| if k == j { Q::one() } else { Q::zero() }).collect()
 }
-fn neg(m: Mat) -> Mat {
-    m.into_iter().map(|r| r.into_iter().map(|v| -v).collect()).collect()
+fn neg(m: Sparse) -> Sparse {
+    m.into_iter().map(|r| r.into_iter().map(|(j, v)| (j, -v)).collect()).collect()
 }
 fn fmt_box(b: &[(Q, Q)]) -> String {
     b.iter().map(|(l, h)| format!("[{l}, {h}]")).collect::<Vec<_>>().join(" x ")
@@ -32,13 +32,15 @@ fn fmt_box(b: &[(Q, Q)]) -> String {
 fn fmt_row(r: &[Q]) -> String {
     format!("[{}]", r.iter().map(Q::to_string).collect::<Vec<_>>().join(", "))
 }
-/// Largest number of variables of a query box (every (C2)–(C6) query), and of the network
-/// the checker certifies: its states, its primary and secondary inputs, the dimension of the
-/// network LMI, and the widths of a neural storage. They bound the memory of a leaf's
-/// Hessian (64³ intervals) and of the LMI's dense matrices.
+/// Largest number of variables of a query box (every (C2)–(C6) query), of the network the
+/// checker certifies (its states, primary and secondary inputs, the network LMI's dimension:
+/// its matrices are sparse), and of the widths of a neural storage (a leaf costs h·m). They
+/// bound the memory of a leaf's Hessian (64³ intervals) and the sizes of the network's data.
 pub const MAX_QUERY_DIM: usize = 64;
 /// See [`MAX_QUERY_DIM`].
-pub const MAX_NET_DIM: usize = 256;
+pub const MAX_NET_DIM: usize = 4096;
+/// See [`MAX_QUERY_DIM`].
+pub const MAX_STORAGE_WIDTH: usize = 256;
 
 /// x += v, metered by `w` and within [`crate::num::MAX_BITS`].
 fn acc(w: &Work, x: &mut Q, v: Q) -> Result<(), String> {
@@ -92,7 +94,7 @@ impl<'a> Net<'a> {
         if let Some((n, what)) = sizes.into_iter().find(|x| x.0 > MAX_NET_DIM) {
             return Err(format!("nodes: the network has {n} {what}, beyond the limit of {MAX_NET_DIM}"));
         }
-        let work = Work::new(MAX_WORK);
+        let work = Work::new(MAX_CERT_WORK);
         let sc = |b: &Q| mul(&work, b, &c.scale).map_err(|e| format!("scale: s*D_i: {e}"));
         let xbox = p.nodes.iter().map(|n| n.domain.iter().map(|(l, h)| Ok((sc(l)?, sc(h)?))).collect()).collect::<Result<_, String>>()?;
         let mut feeds = vec![Vec::new(); p.nodes.len()];
@@ -211,7 +213,7 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
 }
 
 /// V's shapes over d variables (P symmetric; a neural V's W1 h × d, W2 m × h, 1 ≤ h, m ≤
-/// [`MAX_NET_DIM`]), then α > 0 and P − αI ≻ 0 by exact LDLᵀ ((C1), (Z1)). `at` names the
+/// [`MAX_STORAGE_WIDTH`]), then α > 0 and P − αI ≻ 0 by exact LDLᵀ ((C1), (Z1)). `at` names the
 /// storage, its P and α.
 fn check_v(st: &Storage, alpha: &Q, d: usize, at: [String; 3], tag: &str) -> Result<(), String> {
     let [w, wp, wa] = at;
@@ -220,8 +222,8 @@ fn check_v(st: &Storage, alpha: &Q, d: usize, at: [String; 3], tag: &str) -> Res
         if w1.is_empty() || w2.is_empty() {
             return Err(format!("{w}: W1 and W2 need at least one row"));
         }
-        if w1.len().max(w2.len()) > MAX_NET_DIM {
-            return Err(format!("{w}: W1 and W2 have {} and {} rows, beyond the limit of {MAX_NET_DIM}", w1.len(), w2.len()));
+        if w1.len().max(w2.len()) > MAX_STORAGE_WIDTH {
+            return Err(format!("{w}: W1 and W2 have {} and {} rows, beyond the limit of {MAX_STORAGE_WIDTH}", w1.len(), w2.len()));
         }
         check_shape(w1, w1.len(), d, &format!("{w}.W1"))?;
         check_shape(w2, w2.len(), w1.len(), &format!("{w}.W2"))?;
@@ -544,7 +546,8 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
     }
     let tol = Q::new(1.into(), 1_000_000_000.into());
     for (r, (mr, jr)) in m.iter().zip(&jac).enumerate() {
-        for (k, (mv, jv)) in mr.iter().zip(jr).enumerate() {
+        // An entry no coupling term reads ([0, 0]) whose M entry is 0 holds at once (most of M).
+        for (k, (mv, jv)) in mr.iter().zip(jr).enumerate().filter(|(_, (mv, jv))| !(mv.is_zero() && **jv == Iv::ZERO)) {
             let (Some(lo), Some(hi)) = (f64_to_q(jv.lo), f64_to_q(jv.hi)) else {
                 return Err(format!("linearized.M[{r}][{k}]: the Jacobian of the coupling at the origin has no finite enclosure"));
             };
@@ -587,107 +590,98 @@ fn check_sector(net: &Net) -> Result<(), String> {
     Ok(())
 }
 
-/// Φ += Sᵀ R S.
-fn add_congruence(w: &Work, phi: &mut Mat, s: &Mat, r: &Mat) -> Result<(), String> {
-    let cols = phi.len();
-    let mut t = zeros(s.len(), cols);
+/// Φ += Sᵀ R S, S by its sparse rows.
+fn add_congruence(w: &Work, phi: &mut Sparse, s: &Sparse, r: &Mat) -> Result<(), String> {
+    let mut t: Sparse = vec![BTreeMap::new(); s.len()];
     for (a, ra) in r.iter().enumerate() {
         for (b, rab) in ra.iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-            for (col, sv) in s[b].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-                acc(w, &mut t[a][col], mul(w, rab, sv)?)?;
+            for (col, sv) in s[b].iter().filter(|(_, x)| !x.is_zero()) {
+                acc(w, t[a].entry(*col).or_default(), mul(w, rab, sv)?)?;
             }
         }
     }
-    for (a, sa) in s.iter().enumerate() {
-        for (c1, sv) in sa.iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-            for (c2, tv) in t[a].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-                acc(w, &mut phi[c1][c2], mul(w, sv, tv)?)?;
+    for (sa, ta) in s.iter().zip(&t) {
+        for (c1, sv) in sa.iter().filter(|(_, x)| !x.is_zero()) {
+            for (c2, tv) in ta.iter().filter(|(_, x)| !x.is_zero()) {
+                acc(w, phi[*c1].entry(*c2).or_default(), mul(w, sv, tv)?)?;
             }
         }
     }
     Ok(())
 }
 
-/// The matrix A whose positive definiteness is the network LMI, built exactly in ℚ; every
-/// entry and partial sum within [`crate::num::MAX_BITS`].
-pub fn lmi_matrix(net: &Net) -> Result<Mat, String> {
+/// The matrix A whose positive definiteness is the network LMI, built exactly in ℚ as a sparse
+/// matrix; every entry and partial sum within [`crate::num::MAX_BITS`].
+pub fn lmi_matrix(net: &Net) -> Result<Sparse, String> {
     let (p, c) = (net.p, net.c);
-    let (ny, w) = (net.ny, &net.work);
-    let bounded_m = match &c.bounded {
-        Some(b) => {
-            let mut m = zeros(net.nu, ny);
-            for (tb, t) in b.iter().zip(&p.terms) {
-                for (jk, a) in tb.j.iter().zip(&t.args) {
-                    acc(w, &mut m[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output], jk.clone())?;
-                }
-            }
-            Some(m)
+    let (ny, w, empty) = (net.ny, &net.work, || vec![BTreeMap::new(); net.nu]);
+    let unit = |y: usize| BTreeMap::from([(y, Q::one())]);
+    // Bounded: M = Σ_k e_input(k) J_k C_k.
+    let mut bm: Sparse = empty();
+    for (tb, t) in c.bounded.iter().flatten().zip(&p.terms) {
+        for (jk, a) in tb.j.iter().zip(&t.args) {
+            acc(w, bm[net.uoff[t.node] + t.input].entry(net.yoff[a.node] + a.output).or_default(), jk.clone())?;
         }
-        None => None,
-    };
-    let mut phi = zeros(ny, ny);
+    }
+    let mut phi: Sparse = vec![BTreeMap::new(); ny];
     for (i, nd) in p.nodes.iter().enumerate() {
         // [M_i; E_i], one node at a time; u = M y (exact: the 0/1 selection of the neighbours' outputs).
-        let mut s: Mat = match (c.mode, &c.lin_m, &bounded_m) {
-            (Mode::Exact, _, _) => {
-                net.nbrs(i, &net.feeds[i]).iter().flat_map(|&k| (0..net.dim(k)).map(move |o| unit(ny, net.yoff[k] + o))).collect()
+        let rows = net.uoff[i]..net.uoff[i] + nd.inputs.len();
+        let mut s: Sparse = match (c.mode, &c.lin_m) {
+            (Mode::Exact, _) => {
+                net.nbrs(i, &net.feeds[i]).iter().flat_map(|&k| (0..net.dim(k)).map(move |o| unit(net.yoff[k] + o))).collect()
             }
-            (_, Some(m), _) | (_, None, Some(m)) => m[net.uoff[i]..net.uoff[i] + nd.inputs.len()].to_vec(),
-            _ => Vec::new(),
+            (_, Some(m)) => sparse(&m[rows]),
+            _ => bm[rows].to_vec(),
         };
-        s.extend((0..nd.states.len()).map(|o| unit(ny, net.yoff[i] + o)));
+        s.extend((0..nd.states.len()).map(|o| unit(net.yoff[i] + o)));
         add_congruence(w, &mut phi, &s, &c.nodes[i].supply)?;
     }
-    let (Some(b), Some(m)) = (&c.bounded, &bounded_m) else {
+    let Some(b) = &c.bounded else {
         // A = −(Φ + εI).
         for (j, row) in phi.iter_mut().enumerate() {
-            acc(w, &mut row[j], c.epsilon.clone())?;
+            acc(w, row.entry(j).or_default(), c.epsilon.clone())?;
         }
         return Ok(neg(phi));
     };
     // Bounded: L = [[Φ + εI + Σ τγ² CᵀC, Nᵀ B], [Bᵀ N, Bᵀ R¹¹ B − T]], N = R¹¹M + R¹², A = −L.
-    let kt = p.terms.len();
-    let mut r11 = zeros(net.nu, net.nu);
-    let mut nmat = zeros(net.nu, ny);
+    let (mut r11, mut nmat) = (empty(), empty());
     for (i, nd) in p.nodes.iter().enumerate() {
         let (u0, m_i, y0) = (net.uoff[i], nd.inputs.len(), net.yoff[i]);
-        let r = &c.nodes[i].supply;
-        for a in 0..m_i {
-            for bb in 0..m_i {
-                r11[u0 + a][u0 + bb] = r[a][bb].clone();
-            }
-            for o in 0..nd.states.len() {
-                nmat[u0 + a][y0 + o] = r[a][m_i + o].clone();
+        for (a, ra) in c.nodes[i].supply.iter().take(m_i).enumerate() {
+            r11[u0 + a] = ra[..m_i].iter().enumerate().map(|(bb, v)| (u0 + bb, v.clone())).collect();
+            nmat[u0 + a] = ra[m_i..].iter().enumerate().map(|(o, v)| (y0 + o, v.clone())).collect();
+        }
+    }
+    for (na, ra) in nmat.iter_mut().zip(&r11) {
+        for (bb, r) in ra.iter().filter(|(_, x)| !x.is_zero()) {
+            for (col, mv) in &bm[*bb] {
+                acc(w, na.entry(*col).or_default(), mul(w, r, mv)?)?;
             }
         }
     }
-    for (a, na) in nmat.iter_mut().enumerate() {
-        for (col, v) in na.iter_mut().enumerate() {
-            for (bb, r) in r11[a].iter().enumerate().filter(|(_, x)| !x.is_zero()) {
-                acc(w, v, mul(w, r, &m[bb][col])?)?;
-            }
-        }
-    }
-    let mut l = zeros(ny + kt, ny + kt);
-    for (j, row) in phi.iter().enumerate() {
-        l[j][..ny].clone_from_slice(row);
-        acc(w, &mut l[j][j], c.epsilon.clone())?;
+    let mut l = phi;
+    l.resize(ny + p.terms.len(), BTreeMap::new());
+    for (j, row) in l.iter_mut().enumerate().take(ny) {
+        acc(w, row.entry(j).or_default(), c.epsilon.clone())?;
     }
     let inp: Vec<usize> = p.terms.iter().map(|t| net.uoff[t.node] + t.input).collect();
+    let mut by_input = vec![Vec::new(); net.nu];
+    inp.iter().enumerate().for_each(|(k, &u)| by_input[u].push(k));
     for (k, (tb, t)) in b.iter().zip(&p.terms).enumerate() {
         let tg = mul(w, &mul(w, &tb.tau, &tb.gamma)?, &tb.gamma)?;
         for a in &t.args {
             let y = net.yoff[a.node] + a.output;
-            acc(w, &mut l[y][y], tg.clone())?;
+            acc(w, l[y].entry(y).or_default(), tg.clone())?;
         }
-        for y in 0..ny {
-            l[y][ny + k] = nmat[inp[k]][y].clone();
-            l[ny + k][y] = nmat[inp[k]][y].clone();
+        for (y, v) in &nmat[inp[k]] {
+            l[*y].insert(ny + k, v.clone());
+            l[ny + k].insert(*y, v.clone());
         }
-        for (kk, &ik) in inp.iter().enumerate() {
-            l[ny + k][ny + kk] = r11[inp[k]][ik].clone();
+        for (u, v) in &r11[inp[k]] {
+            l[ny + k].extend(by_input[*u].iter().map(|kk| (ny + kk, v.clone())));
         }
-        acc(w, &mut l[ny + k][ny + k], -&tb.tau)?;
+        acc(w, l[ny + k].entry(ny + k).or_default(), -&tb.tau)?;
     }
     Ok(neg(l))
 }
@@ -716,7 +710,7 @@ fn check_lmi(net: &Net) -> Result<(), String> {
         return Err(format!("lmi pivots: {} entries, expected {n}", c.pivots.len()));
     }
     let reduced = |d: &Q| show(&Q::new(d.numer().clone(), d.denom().clone()));
-    let elim = |a: &Mat, o: &[usize], f: &mut dyn FnMut(usize, &Q) -> Result<(), String>| match c.frac_bits {
+    let elim = |a: &Sparse, o: &[usize], f: &mut dyn FnMut(usize, &Q) -> Result<(), String>| match c.frac_bits {
         Some(b) => rounded_ldlt(a, o, b, f),
         None => ldlt(a, o, f),
     };
@@ -1272,5 +1266,145 @@ args = [ { name = "w", output = "b.yb", at = "0" } ]
             o => panic!("{o:?}"),
         };
         assert!(m.starts_with("c:1:") && m.contains("unknown field `"), "{m}");
+    }
+}
+
+#[cfg(test)]
+mod lmi_tests {
+    //! The sparse network-LMI assembly against dense oracles written from the spec's formulas
+    //! (certificates/README.md, "Network LMI").
+    use super::*;
+    use crate::problem::parse_problem;
+    use crate::wire::{Obj, WCert, WDoc};
+    use proptest::prelude::*;
+
+    fn mm(a: &Mat, b: &Mat) -> Mat {
+        let (n, k) = (b.len(), b.first().map_or(0, Vec::len));
+        a.iter().map(|r| (0..k).map(|j| (0..n).map(|l| &r[l] * &b[l][j]).fold(Q::zero(), |s, x| s + x)).collect()).collect()
+    }
+    fn tr(a: &Mat, rows: usize) -> Mat {
+        (0..a.first().map_or(rows, Vec::len)).map(|j| a.iter().map(|r| r[j].clone()).collect()).collect()
+    }
+    fn dense(s: &Sparse, n: usize) -> Mat {
+        s.iter().map(|r| (0..n).map(|j| r.get(&j).cloned().unwrap_or_default()).collect()).collect()
+    }
+
+    /// A straight from the spec: Φ = Σ_i [M_i; E_i]ᵀ R_i [M_i; E_i]; A = −Φ − εI, or in bounded
+    /// mode A = −L with L = [[Φ + εI + Σ_k τ_k γ_k² C_kᵀC_k, NᵀB], [BᵀN, BᵀR¹¹B − T]], N = R¹¹M + R¹².
+    fn dense_lmi(p: &Problem, c: &Cert) -> Mat {
+        let dims: Vec<usize> = p.nodes.iter().map(|n| n.states.len()).collect();
+        let yoff: Vec<usize> = dims.iter().scan(0, |s, d| Some(std::mem::replace(s, *s + d))).collect();
+        let ins: Vec<usize> = p.nodes.iter().map(|n| n.inputs.len()).collect();
+        let uoff: Vec<usize> = ins.iter().scan(0, |s, d| Some(std::mem::replace(s, *s + d))).collect();
+        let (ny, nu, kt) = (dims.iter().sum::<usize>(), ins.iter().sum::<usize>(), p.terms.len());
+        let e = |n: usize, j: usize| -> Vec<Q> { (0..n).map(|k| if k == j { Q::one() } else { Q::zero() }).collect() };
+        let mut m = c.lin_m.clone().unwrap_or_else(|| zeros(nu, ny));
+        for (tb, t) in c.bounded.iter().flatten().zip(&p.terms) {
+            for (j, a) in tb.j.iter().zip(&t.args) {
+                m[uoff[t.node] + t.input][yoff[a.node] + a.output] += j;
+            }
+        }
+        let mut phi = zeros(ny, ny);
+        for (i, nd) in p.nodes.iter().enumerate() {
+            let mut t: Mat = match c.mode {
+                Mode::Exact => {
+                    let nb: BTreeSet<usize> =
+                        p.terms.iter().filter(|t| t.node == i).flat_map(|t| t.args.iter().map(|a| a.node)).filter(|&k| k != i).collect();
+                    let (yoff, dims) = (&yoff, &dims);
+                    nb.iter().flat_map(|&k| (0..dims[k]).map(move |o| yoff[k] + o)).map(|y| e(ny, y)).collect()
+                }
+                _ => m[uoff[i]..uoff[i] + nd.inputs.len()].to_vec(),
+            };
+            t.extend((0..dims[i]).map(|o| e(ny, yoff[i] + o)));
+            let add = mm(&tr(&t, ny), &mm(&c.nodes[i].supply, &t));
+            phi.iter_mut().flatten().zip(add.into_iter().flatten()).for_each(|(x, y)| *x += y);
+        }
+        for (j, row) in phi.iter_mut().enumerate() {
+            row[j] += &c.epsilon;
+        }
+        let Some(b) = &c.bounded else {
+            return phi.into_iter().map(|r| r.into_iter().map(|v| -v).collect()).collect();
+        };
+        let (mut r11, mut r12, mut bm) = (zeros(nu, nu), zeros(nu, ny), zeros(nu, kt));
+        for (i, nd) in p.nodes.iter().enumerate() {
+            let (mi, r) = (nd.inputs.len(), &c.nodes[i].supply);
+            for a in 0..mi {
+                (0..mi).for_each(|bb| r11[uoff[i] + a][uoff[i] + bb] = r[a][bb].clone());
+                (0..dims[i]).for_each(|o| r12[uoff[i] + a][yoff[i] + o] = r[a][mi + o].clone());
+            }
+        }
+        for (k, (tb, t)) in b.iter().zip(&p.terms).enumerate() {
+            bm[uoff[t.node] + t.input][k] = Q::one();
+            let ck: Mat = t.args.iter().map(|a| e(ny, yoff[a.node] + a.output)).collect();
+            let add = mm(&tr(&ck, ny), &ck);
+            let tg = &tb.tau * &tb.gamma * &tb.gamma;
+            phi.iter_mut().flatten().zip(add.into_iter().flatten()).for_each(|(x, y)| *x += y * &tg);
+        }
+        let nmat: Mat = mm(&r11, &m).into_iter().zip(r12).map(|(x, y)| x.into_iter().zip(y).map(|(a, b)| a + b).collect()).collect();
+        let l12 = mm(&tr(&nmat, ny), &bm);
+        let mut l22 = mm(&tr(&bm, kt), &mm(&r11, &bm));
+        for (k, tb) in b.iter().enumerate() {
+            l22[k][k] -= &tb.tau;
+        }
+        let l21 = tr(&l12, kt);
+        let rows = phi
+            .into_iter()
+            .zip(l12)
+            .map(|(a, b)| a.into_iter().chain(b).collect())
+            .chain(l21.into_iter().zip(l22).map(|(a, b)| a.into_iter().chain(b).collect()));
+        rows.map(|r: Vec<Q>| r.into_iter().map(|v| -v).collect()).collect()
+    }
+
+    fn committed(case: &str, file: &str) -> (Problem, Cert) {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../certificates/");
+        let p = std::fs::read_to_string(format!("{dir}{case}/problem.toml")).unwrap();
+        let w: Obj<WCert> = serde_json::from_slice(&std::fs::read(format!("{dir}{case}/{file}")).unwrap()).unwrap();
+        (parse_problem(&p).unwrap(), crate::cert::interp(WDoc::Compositional(w.0)).unwrap())
+    }
+
+    #[test]
+    fn lmi_matrix_is_the_dense_formula() {
+        let cases = [
+            ("mg3", "quadratic.cert.json"),
+            ("mg3", "quadratic-linearized.cert.json"),
+            ("mg3", "quadratic-bounded.cert.json"),
+            ("mg4", "dncl.cert.json"),
+            ("ieee123", "quadratic.cert.json"),
+            ("feeder20", "quadratic-linearized.cert.json"),
+        ];
+        for (case, file) in cases {
+            let (p, c) = committed(case, file);
+            let net = Net::new(&p, &c).unwrap();
+            let a = lmi_matrix(&net).unwrap();
+            let want = dense_lmi(&p, &c);
+            assert_eq!(a.len(), want.len(), "{case} {file}");
+            assert!(a.iter().flatten().all(|(&j, _)| j < want.len()), "{case} {file}");
+            assert!(dense(&a, want.len()) == want, "{case} {file}");
+        }
+        // A bounded certificate whose τ and γ change the matrix (the committed one's may be 0).
+        let (p, mut c) = committed("mg3", "quadratic-bounded.cert.json");
+        for (k, tb) in c.bounded.iter_mut().flatten().enumerate() {
+            (tb.tau, tb.gamma) = (Q::new((k as i64 + 2).into(), 3.into()), Q::new(1.into(), (k as i64 + 5).into()));
+        }
+        let net = Net::new(&p, &c).unwrap();
+        assert!(dense(&lmi_matrix(&net).unwrap(), net.ny + p.terms.len()) == dense_lmi(&p, &c));
+    }
+
+    proptest! {
+        /// Φ += SᵀRS on sparse rows (with stored zeros) agrees with the dense product.
+        #[test]
+        fn congruence_is_the_dense_product(n in 1usize..7, m in 1usize..6, s in prop::collection::vec((0u8..3, -5i64..6), 42), r in prop::collection::vec(-4i64..5, 36), phi0 in prop::collection::vec(-3i64..4, 49)) {
+            let q = |v: i64| Q::new(v.into(), 4.into());
+            let sd: Mat = (0..m).map(|a| (0..n).map(|j| if s[a * 7 + j].0 == 2 { q(s[a * 7 + j].1) } else { Q::zero() }).collect()).collect();
+            // kind 0: absent, 1: a stored 0, 2: a stored value.
+            let ss: Sparse = (0..m).map(|a| (0..n).filter(|&j| s[a * 7 + j].0 > 0).map(|j| (j, sd[a][j].clone())).collect()).collect();
+            let rd: Mat = (0..m).map(|a| (0..m).map(|b| q(r[a.max(b) * 6 + a.min(b)])).collect()).collect();
+            let pd: Mat = (0..n).map(|i| (0..n).map(|j| q(phi0[i.max(j) * 7 + i.min(j)])).collect()).collect();
+            let mut ps = sparse(&pd);
+            add_congruence(&Work::new(MAX_CERT_WORK), &mut ps, &ss, &rd).unwrap();
+            let want = mm(&tr(&sd, n), &mm(&rd, &sd));
+            let want: Mat = want.into_iter().zip(pd).map(|(x, y)| x.into_iter().zip(y).map(|(a, b)| a + b).collect()).collect();
+            prop_assert!(dense(&ps, n) == want);
+        }
     }
 }

@@ -5,13 +5,24 @@
 //! entry is the leading principal minor Δ_{k+1}(L·A'), and the LDLᵀ pivot of A' is
 //! D_k = Δ_{k+1}/Δ_k = Δ_{k+1}(LA')/(Δ_k(LA')·L) — the same numbers rational LDLᵀ
 //! without pivoting produces, obtained with exact integer divisions only. Entries that
-//! stay zero (no fill) are skipped, so a tree-structured matrix costs O(n · nnz).
+//! stay zero (no fill) are skipped, so a tree-structured matrix costs O(n · nnz). The
+//! rounded elimination works on the sparse matrix itself (columns as maps, fill inserted
+//! where it arises), so a tree in a fill-free order costs O(nnz).
 
 use crate::cert::Mat;
 use crate::num::{qeq, Work, Q};
 use num_bigint::BigInt;
 use num_integer::Integer;
 use num_traits::{One, Signed, Zero};
+use std::collections::BTreeMap;
+
+/// A sparse symmetric matrix: row i maps j to A_ij (an absent entry is 0), both triangles.
+pub type Sparse = Vec<BTreeMap<usize, Q>>;
+
+/// The nonzero entries of the rows `m`.
+pub fn sparse(m: &[Vec<Q>]) -> Sparse {
+    m.iter().map(|r| r.iter().enumerate().filter(|(_, v)| !v.is_zero()).map(|(j, v)| (j, v.clone())).collect()).collect()
+}
 
 /// Checks that `m` is `rows × cols`.
 pub fn check_shape(m: &Mat, rows: usize, cols: usize, what: &str) -> Result<(), String> {
@@ -46,8 +57,19 @@ pub const MAX_LDLT_BITS: u64 = 32_768;
 
 /// Largest work of one exact LDLᵀ, in units of one limb-by-limb product: a product or exact
 /// division of integers of a and b 64-bit limbs costs (a + 2)(b + 2) units, a gcd (for L) 16
-/// times that. A unit takes ~1–2 ns (release build), so one LDLᵀ takes at most a few seconds.
+/// times that; an update of an entry in the rounded elimination 128 more (finding it in the
+/// sparse matrix, often a cache miss). A unit takes ~1–3 ns (release build), so one LDLᵀ takes
+/// at most a few seconds.
 pub const MAX_LDLT_WORK: u64 = 1 << 30;
+const UPDATE: u64 = 128;
+
+/// Largest dimension of an exact LDLᵀ, whose integer matrix is dense (n²/2 numbers of up to
+/// 2·[`MAX_LDLT_BITS`] + 1 bits); the rounded elimination is sparse and has no such limit.
+pub const MAX_EXACT_DIM: usize = 256;
+
+/// Largest memory of the rounded elimination's entries, in bits, each entry counted as 1024
+/// bits (its share of the maps) plus its own size: 2³⁰ bits, 128 MB, whatever the fill.
+pub const MAX_HELD_BITS: u64 = 1 << 30;
 
 fn too_big(what: &str, b: u64) -> String {
     format!("cannot be decided: its exact LDLT needs {what} of {b} bits, beyond the limit of {MAX_LDLT_BITS} bits")
@@ -56,9 +78,12 @@ fn too_big(what: &str, b: u64) -> String {
 /// LDLᵀ of A[order, order] (A symmetric, `order` a permutation of valid indices), without
 /// pivoting: calls `each(k, D_k)` as soon as pivot k is known and stops at its first error
 /// or after the first pivot ≤ 0. D_k is passed unreduced (a positive denominator).
-pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
-    let n = order.len();
-    let at = |i: usize, j: usize| &a[order[i]][order[j]];
+pub fn ldlt(a: &Sparse, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
+    let (n, zero) = (order.len(), Q::zero());
+    if n > MAX_EXACT_DIM {
+        return Err(format!("cannot be decided: its exact LDLT has dimension {n}, beyond the limit of {MAX_EXACT_DIM}"));
+    }
+    let at = |i: usize, j: usize| a[order[i]].get(&order[j]).unwrap_or(&zero);
     let w = Work::new(MAX_LDLT_WORK);
     let charge = |units| w.charge(units).map_err(|e| format!("cannot be decided: {e}"));
     let cost = |a: &BigInt, b: &BigInt| (a.bits() / 64 + 2) * (b.bits() / 64 + 2);
@@ -127,49 +152,62 @@ pub fn ldlt(a: &Mat, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<
 /// Largest `lmi.frac_bits`.
 pub const MAX_FRAC_BITS: u64 = 1024;
 
-/// Rounded LDLᵀ of A[order, order] on the grid 2^-B, B = `frac_bits` (certificates/README.md,
-/// "Rounded elimination"): N = ⌊2^B A'⌋ with each diagonal entry lowered by its row's number of
-/// nonzero off-diagonal entries; at step k, with p = N_kk > 0 and R the rows i > k with
-/// N_ik ≠ 0, N_ij −= ⌈N_ik N_jk / p⌉ for i, j ∈ R, and N_ii −= |R| − 1. Each rounding lowers the
-/// matrix by a diagonally dominant (so positive semidefinite) one, so pivots p/2^B all > 0
-/// prove A ≻ 0. Calls `each(k, p/2^B)` like [`ldlt`]; integer arithmetic only.
-pub fn rounded_ldlt(a: &Mat, order: &[usize], frac_bits: u64, each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
+/// Rounded LDLᵀ of A[order, order] on the grid 2^-B, B = `bits` (`lmi.frac_bits`;
+/// certificates/README.md, "Rounded elimination"): N = ⌊2^B A'⌋ with each diagonal entry
+/// lowered by its row's number of nonzero off-diagonal entries of A'; at step k, with
+/// p = N_kk > 0 and R the rows i > k with N_ik ≠ 0, N_ij −= ⌈N_ik N_jk / p⌉ for i, j ∈ R, and
+/// N_ii −= |R| − 1. Each rounding lowers the matrix by a diagonally dominant (so positive
+/// semidefinite) one, so pivots p/2^B all > 0 prove A ≻ 0. Calls `each(k, p/2^B)` like
+/// [`ldlt`]; integer arithmetic only, on the sparse lower triangle (a map per column, fill
+/// inserted where it arises), so step k touches only the rows R.
+pub fn rounded_ldlt(a: &Sparse, order: &[usize], bits: u64, each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
     let n = order.len();
     let w = Work::new(MAX_LDLT_WORK);
+    let charge = |units| w.charge(units).map_err(|e| format!("cannot be decided: {e}"));
     let cost = |a: &BigInt, b: &BigInt| (a.bits() / 64 + 2) * (b.bits() / 64 + 2);
-    let grid = BigInt::one() << frac_bits;
-    let (mut b, mut c): (Vec<Vec<BigInt>>, Vec<u64>) = (vec![Vec::new(); n], vec![0; n]);
-    for i in 0..n {
-        for j in 0..=i {
-            let q = &a[order[i]][order[j]];
-            w.charge(cost(q.numer(), &grid) + cost(q.numer(), q.denom())).map_err(|e| format!("cannot be decided: {e}"))?;
-            b[i].push((q.numer() << frac_bits).div_floor(q.denom()));
-            if j < i && !q.is_zero() {
-                (c[i], c[j]) = (c[i] + 1, c[j] + 1);
-            }
+    let grid = BigInt::one() << bits;
+    let mut pos = vec![0; n];
+    for (k, &o) in order.iter().enumerate() {
+        pos[o] = k;
+    }
+    // col[j]: the entries n_ij, i ≥ j, of column j (the diagonal too); c[i] and held as above.
+    let (mut col, mut c, mut held): (Vec<BTreeMap<usize, BigInt>>, _, _) = (vec![BTreeMap::new(); n], vec![0u64; n], 0);
+    for (i, row) in order.iter().map(|&o| &a[o]).enumerate() {
+        for (j, q) in row.iter().map(|(o, q)| (pos[*o], q)).filter(|&(j, _)| j <= i) {
+            charge(cost(q.numer(), &grid) + cost(q.numer(), q.denom()))?;
+            let v = (q.numer() << bits).div_floor(q.denom());
+            held += 1024 + v.bits();
+            let nz = u64::from(j < i && !q.is_zero());
+            (c[i], c[j]) = (c[i] + nz, c[j] + nz);
+            col[j].insert(i, v);
         }
     }
-    for (i, row) in b.iter_mut().enumerate() {
-        row[i] -= c[i];
+    for (j, cj) in c.into_iter().enumerate() {
+        *col[j].entry(j).or_default() -= cj;
     }
     for k in 0..n {
-        let p = b[k][k].clone();
+        let p = col[k].remove(&k).unwrap_or_default();
         each(k, &Q::new_raw(p.clone(), grid.clone()))?;
         if !p.is_positive() {
             return Ok(());
         }
-        let rows: Vec<(usize, BigInt)> = (k + 1..n).filter(|&i| !b[i][k].is_zero()).map(|i| (i, b[i][k].clone())).collect();
+        let rows: Vec<(usize, BigInt)> = std::mem::take(&mut col[k]).into_iter().filter(|(_, v)| !v.is_zero()).collect();
         for (x, (i, bik)) in rows.iter().enumerate() {
             for (j, bjk) in &rows[..=x] {
                 let t = bik * bjk;
-                w.charge(cost(bik, bjk) + cost(&t, &p)).map_err(|e| format!("cannot be decided: {e}"))?;
-                let e = &mut b[*i][*j];
+                charge(cost(bik, bjk) + cost(&t, &p) + UPDATE)?;
+                let e = col[*j].entry(*i).or_default();
+                let old = e.bits();
                 *e += (-t).div_floor(&p);
                 if i == j {
                     *e -= rows.len() - 1;
                 }
+                held += e.bits().saturating_sub(old) + if old == 0 { 1024 } else { 0 };
                 if e.bits() > MAX_LDLT_BITS {
                     return Err(too_big("an entry", e.bits()));
+                }
+                if held > MAX_HELD_BITS {
+                    return Err(format!("cannot be decided: its rounded elimination holds more than {MAX_HELD_BITS} bits of entries (fill), beyond the limit"));
                 }
             }
         }
@@ -181,7 +219,7 @@ pub fn rounded_ldlt(a: &Mat, order: &[usize], frac_bits: u64, each: &mut dyn FnM
 /// pivot k = D_k <= 0` or the size-limit error of [`ldlt`].
 pub fn positive_definite(a: &Mat, tag: &str) -> Result<(), String> {
     let order: Vec<usize> = (0..a.len()).collect();
-    ldlt(a, &order, &mut |k, d| match d.is_positive() {
+    ldlt(&sparse(a), &order, &mut |k, d| match d.is_positive() {
         true => Ok(()),
         false => Err(format!("is not positive definite {tag}: LDLT pivot {k} = {} <= 0", Q::new(d.numer().clone(), d.denom().clone()))),
     })
@@ -194,7 +232,7 @@ mod tests {
 
     fn ldlt_pivots(a: &Mat, order: &[usize]) -> Vec<Q> {
         let mut v = Vec::new();
-        ldlt(a, order, &mut |_, d| {
+        ldlt(&sparse(a), order, &mut |_, d| {
             v.push(Q::new(d.numer().clone(), d.denom().clone()));
             Ok(())
         })
@@ -258,7 +296,7 @@ mod tests {
 
     fn rounded_pivots(a: &Mat, order: &[usize], bits: u64) -> Vec<Q> {
         let mut v = Vec::new();
-        rounded_ldlt(a, order, bits, &mut |_, d| {
+        rounded_ldlt(&sparse(a), order, bits, &mut |_, d| {
             v.push(Q::new(d.numer().clone(), d.denom().clone()));
             Ok(())
         })
@@ -347,10 +385,181 @@ mod tests {
         );
         // Each pivot is passed on as soon as it is known; the first error stops the elimination.
         let mut calls = 0;
-        let e = ldlt(&vec![vec![q(1), q(0)], vec![q(0), q(1)]], &[0, 1], &mut |_, _| {
+        let e = ldlt(&sparse(&[vec![q(1), q(0)], vec![q(0), q(1)]]), &[0, 1], &mut |_, _| {
             calls += 1;
             Err("stop".into())
         });
         assert_eq!((e, calls), (Err("stop".to_string()), 1));
+    }
+
+    /// The spec's rounded elimination ("Rounded elimination"), written densely and literally:
+    /// the oracle of the sparse one. A' = A[order, order]; returns the pivots up to the first ≤ 0.
+    fn dense_rounded(a: &Mat, order: &[usize], bits: u64) -> Vec<Q> {
+        let n = order.len();
+        let ap = |i: usize, j: usize| &a[order[i]][order[j]];
+        let mut m: Vec<Vec<BigInt>> =
+            (0..n).map(|i| (0..n).map(|j| (ap(i, j).numer() << bits).div_floor(ap(i, j).denom())).collect()).collect();
+        for (i, row) in m.iter_mut().enumerate() {
+            row[i] -= (0..n).filter(|&j| j != i && !ap(i, j).is_zero()).count();
+        }
+        let mut piv = Vec::new();
+        for k in 0..n {
+            let p = m[k][k].clone();
+            piv.push(Q::new(p.clone(), BigInt::one() << bits));
+            if !p.is_positive() {
+                break;
+            }
+            let r: Vec<usize> = (k + 1..n).filter(|&i| !m[i][k].is_zero()).collect();
+            for &i in &r {
+                for &j in &r {
+                    let t = &m[i][k] * &m[j][k];
+                    // ⌈t/p⌉ = −⌊−t/p⌋; both triangles, as the oracle keeps the whole matrix.
+                    m[i][j] += (-t).div_floor(&p);
+                    if i == j {
+                        m[i][i] -= r.len() - 1;
+                    }
+                }
+            }
+        }
+        piv
+    }
+
+    fn sparse_rounded(a: &Sparse, order: &[usize], bits: u64) -> Result<Vec<Q>, String> {
+        let mut v = Vec::new();
+        rounded_ldlt(a, order, bits, &mut |_, d| {
+            v.push(Q::new(d.numer().clone(), d.denom().clone()));
+            Ok(())
+        })
+        .map(|_| v)
+    }
+
+    proptest! {
+        /// The sparse rounded elimination gives exactly the dense oracle's pivots, on random
+        /// sparse symmetric matrices in random orders, with structural entries whose value is
+        /// exactly 0 (they count as zero) and tiny entries that round to 0 (they count).
+        #[test]
+        fn sparse_rounded_elimination_is_the_dense_rule(n in 1usize..9, vals in prop::collection::vec(-40i64..41, 81), kind in prop::collection::vec(0u8..4, 81), boost in 0i64..40, den in 1i64..200, bits in 1u64..10, perm in Just((0..9).collect::<Vec<usize>>()).prop_shuffle()) {
+            let mut a: Mat = vec![vec![Q::zero(); n]; n];
+            let mut sp: Sparse = vec![BTreeMap::new(); n];
+            for i in 0..n {
+                for j in 0..=i {
+                    // kind 0: absent; 1: stored, value exactly 0; 2: tiny (|v| < 2^-bits); 3: vals/den.
+                    let v = match kind[i * 9 + j] {
+                        0 | 1 => Q::zero(),
+                        2 => Q::new(vals[i * 9 + j].signum().into(), BigInt::one() << (bits + 3)),
+                        _ => Q::new(vals[i * 9 + j].into(), den.into()),
+                    } + if i == j { Q::from_integer(boost.into()) } else { Q::zero() };
+                    (a[i][j], a[j][i]) = (v.clone(), v.clone());
+                    if kind[i * 9 + j] != 0 || i == j {
+                        sp[i].insert(j, v.clone());
+                        sp[j].insert(i, v);
+                    }
+                }
+            }
+            let order: Vec<usize> = perm.into_iter().filter(|&k| k < n).collect();
+            prop_assert_eq!(sparse_rounded(&sp, &order, bits).unwrap(), dense_rounded(&a, &order, bits));
+        }
+    }
+
+    /// The recurrence of the rounded rule on a tridiagonal matrix (diagonal `d`, off-diagonal
+    /// `b`) in natural order: an independent closed form of its pivots. n_ii = ⌊2^B d_i⌋ − c_i,
+    /// m = ⌊2^B b⌋, and at each step R = {k + 1}: p_{k+1} = n_{k+1,k+1} − ⌈m²/p_k⌉.
+    fn tridiagonal(d: &[Q], b: &Q, bits: u64) -> (Sparse, Vec<Q>) {
+        let n = d.len();
+        let mut a: Sparse = vec![BTreeMap::new(); n];
+        for i in 0..n {
+            a[i].insert(i, d[i].clone());
+            if i + 1 < n {
+                a[i].insert(i + 1, b.clone());
+                a[i + 1].insert(i, b.clone());
+            }
+        }
+        let fl = |q: &Q| (q.numer() << bits).div_floor(q.denom());
+        let m = fl(b);
+        let mut piv: Vec<BigInt> = Vec::new();
+        for (i, di) in d.iter().enumerate() {
+            let c = usize::from(i > 0) + usize::from(i + 1 < n);
+            let mut p = fl(di) - c;
+            if let Some(prev) = piv.last() {
+                p -= (&m * &m).div_ceil(prev);
+            }
+            let stop = !p.is_positive();
+            piv.push(p);
+            if stop {
+                break;
+            }
+        }
+        (a, piv.into_iter().map(|p| Q::new(p, BigInt::one() << bits)).collect())
+    }
+
+    #[test]
+    fn rounded_elimination_of_a_2000_tree() {
+        // Tridiagonal, diagonally dominant (a path: a tree, fill-free in natural order).
+        let q = |a: i64, b: i64| Q::new(a.into(), b.into());
+        let d: Vec<Q> = (0..2000).map(|i| q(3 + (i % 7), 2) + q(1, 3 + i)).collect();
+        let (a, want) = tridiagonal(&d, &q(-7, 10), 64);
+        let order: Vec<usize> = (0..2000).collect();
+        let got = sparse_rounded(&a, &order, 64).unwrap();
+        assert_eq!(got.len(), 2000);
+        assert!(got.iter().all(Q::is_positive));
+        assert_eq!(got, want);
+        // The same path with a negative definite block at 1000..1010: refused at pivot 1000, exactly.
+        let mut d2 = d.clone();
+        for v in &mut d2[1000..1010] {
+            *v = q(-1, 1);
+        }
+        let (a2, want2) = tridiagonal(&d2, &q(-7, 10), 64);
+        let got2 = sparse_rounded(&a2, &order, 64).unwrap();
+        assert_eq!((got2.len(), want2.len()), (1001, 1001));
+        assert!(got2[..1000].iter().all(Q::is_positive) && !got2[1000].is_positive());
+        assert_eq!(got2, want2);
+        // A random tree (parent among the 3 previous nodes) in leaves-first order: all pivots
+        // positive, and the same as the dense oracle on a 400-node part.
+        let mut t: Sparse = vec![BTreeMap::new(); 2000];
+        let mut seed = 12345u64;
+        for i in 0..2000usize {
+            t[i].insert(i, q(4, 1));
+            if i > 0 {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let par = i - 1 - (seed >> 33) as usize % i.min(3);
+                t[i].insert(par, q(-1, 3));
+                t[par].insert(i, q(-1, 3));
+            }
+        }
+        let rev: Vec<usize> = (0..2000).rev().collect();
+        let piv = sparse_rounded(&t, &rev, 64).unwrap();
+        assert!(piv.len() == 2000 && piv.iter().all(Q::is_positive));
+        let dense: Mat = (0..400).map(|i| (0..400).map(|j| t[i].get(&j).cloned().unwrap_or_default()).collect()).collect();
+        let rev400: Vec<usize> = (0..400).rev().collect();
+        let part: Sparse = t[..400].iter().map(|r| r.range(..400).map(|(j, v)| (*j, v.clone())).collect()).collect();
+        assert_eq!(sparse_rounded(&part, &rev400, 64).unwrap(), dense_rounded(&dense, &rev400, 64));
+    }
+
+    #[test]
+    fn sparse_limits() {
+        // The exact LDLT is dense: refused beyond MAX_EXACT_DIM, never allocated.
+        let eye: Sparse = (0..257).map(|i| BTreeMap::from([(i, Q::one())])).collect();
+        let order: Vec<usize> = (0..257).collect();
+        assert_eq!(
+            ldlt(&eye, &order, &mut |_, _| Ok(())).unwrap_err(),
+            "cannot be decided: its exact LDLT has dimension 257, beyond the limit of 256"
+        );
+        assert_eq!(sparse_rounded(&eye, &order, 8).unwrap().len(), 257);
+        // A star eliminated hub first fills the whole matrix: refused by the memory of the fill.
+        let n = 4096;
+        let mut star: Sparse = (0..n).map(|i| BTreeMap::from([(i, Q::from_integer(n.into()))])).collect();
+        for i in 1..n {
+            star[0].insert(i, Q::one());
+            star[i].insert(0, Q::one());
+        }
+        let order: Vec<usize> = (0..n).collect();
+        let e = sparse_rounded(&star, &order, 8).unwrap_err();
+        assert_eq!(
+            e,
+            format!("cannot be decided: its rounded elimination holds more than {MAX_HELD_BITS} bits of entries (fill), beyond the limit")
+        );
+        // Leaves first, the star has no fill at all.
+        let rev: Vec<usize> = (0..n).rev().collect();
+        assert!(sparse_rounded(&star, &rev, 8).unwrap().iter().all(Q::is_positive));
     }
 }

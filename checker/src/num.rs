@@ -38,6 +38,9 @@ pub fn sized(q: Q) -> Result<Q, String> {
 /// constant for the fixed cost, squared, as the gcd normalisation is quadratic. A unit takes
 /// ~7–21 ns (release build), so each of the two takes at most ~3 s.
 pub const MAX_WORK: u64 = 1 << 27;
+/// The limit of the certificate's sums and products, on the same scale: they grow with the
+/// network (~150 000 units per microgrid of a feeder), so 2²⁹ units, ~4–11 s at most.
+pub const MAX_CERT_WORK: u64 = 1 << 29;
 
 /// A meter of exact work against a limit (interior mutability: it is shared by reference).
 pub struct Work {

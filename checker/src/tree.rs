@@ -14,7 +14,7 @@
 
 use crate::cert::{Method, QBox, Token};
 use crate::ival::Iv;
-use crate::linalg::ldlt;
+use crate::linalg::{ldlt, sparse};
 use crate::num::{f64_to_q, q_down, q_up, qcmp, Q};
 use crate::problem::Problem;
 use crate::query::{Outside, Query};
@@ -212,7 +212,7 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], 
                 row[j] -= &delta;
             }
             let order: Vec<usize> = (0..n).collect();
-            ldlt(&hc, &order, &mut |k, d| match d.is_positive() {
+            ldlt(&sparse(&hc), &order, &mut |k, d| match d.is_positive() {
                 true => Ok(()),
                 false => Err(format!("is not positive definite (pivot {k} = {:.3e} <= 0, delta = {:.3e})", q_down(d), q_down(&delta))),
             })

@@ -12,6 +12,8 @@ mod it {
     pub mod invalid;
     /// Malformed problems and certificates: exit 2, one clear line, no panic.
     pub mod malformed;
+    /// Tree networks of 1000 two-state nodes: the sparse network LMI at full size.
+    pub mod network;
     /// Replay speed on a large synthetic tree.
     pub mod perf;
     /// Format version 2: `O`, `TB`, `HB` leaves and a piece's basis, true and false side by side.

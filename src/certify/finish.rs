@@ -434,15 +434,24 @@ pub(crate) fn finish(
 /// checker reads numbers of at most 2000) the rounded elimination is used.
 const MAX_EXACT_PIVOT_LEN: usize = 1000;
 
-/// The network LMI's pivots in `order`: exact LDLᵀ when every pivot is short (all committed
-/// certificates of the small cases), else the rounded elimination on the grid 2^−B for the
+/// Largest LMI dimension whose pivots a certificate may record exactly (the checker's exact
+/// LDLᵀ is dense and refuses larger ones, certificates/README.md "Network LMI"); above it
+/// the rounded elimination is used whatever the pivots' length.
+const MAX_EXACT_LMI_DIM: usize = 256;
+
+/// The network LMI's pivots in `order`: exact LDLᵀ when every pivot is short and the
+/// dimension at most [`MAX_EXACT_LMI_DIM`] (all committed certificates of the small cases),
+/// else the rounded elimination on the grid 2^−B for the
 /// first B of 64, 128, 256 whose pivots are all > 0 (`frac_bits` = Some(B)).
 fn lmi_pivots(
     a: &SymSparse,
     order: &[usize],
 ) -> Result<(Vec<BigRational>, Option<u32>), String> {
-    let short = ldlt_pivots_short(a, order, MAX_EXACT_PIVOT_LEN)
-        .map_err(|e| format!("not proved: network LMI: {e:?}"))?;
+    let short = match a.dim() <= MAX_EXACT_LMI_DIM {
+        true => ldlt_pivots_short(a, order, MAX_EXACT_PIVOT_LEN)
+            .map_err(|e| format!("not proved: network LMI: {e:?}"))?,
+        false => None,
+    };
     if let Some(pivots) = short {
         if let Some((k, p)) = pivots.iter().enumerate().find(|(_, p)| !p.is_positive()) {
             return Err(format!(
