@@ -443,10 +443,7 @@ const MAX_EXACT_LMI_DIM: usize = 256;
 /// dimension at most [`MAX_EXACT_LMI_DIM`] (all committed certificates of the small cases),
 /// else the rounded elimination on the grid 2^−B for the
 /// first B of 64, 128, 256 whose pivots are all > 0 (`frac_bits` = Some(B)).
-fn lmi_pivots(
-    a: &SymSparse,
-    order: &[usize],
-) -> Result<(Vec<BigRational>, Option<u32>), String> {
+fn lmi_pivots(a: &SymSparse, order: &[usize]) -> Result<(Vec<BigRational>, Option<u32>), String> {
     let short = match a.dim() <= MAX_EXACT_LMI_DIM {
         true => ldlt_pivots_short(a, order, MAX_EXACT_PIVOT_LEN)
             .map_err(|e| format!("not proved: network LMI: {e:?}"))?,

@@ -551,7 +551,9 @@ fn expressions_keep_structural_zeros() {
 fn sparse_maps(seed: u64, n: usize, nodes: usize) -> Vec<DMatrix<f64>> {
     let mut s = seed | 1;
     let mut next = move || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (s >> 33) as f64 / (1u64 << 31) as f64
     };
     (0..nodes)
@@ -639,7 +641,8 @@ fn sparse_lmi_solves_like_the_dense_one() {
         target[(0, 1)] = 0.4;
         target[(1, 0)] = 0.4;
         for z in &zs {
-            sdp.minimize_sq_frobenius_distance(z.as_mat(), &target).unwrap();
+            sdp.minimize_sq_frobenius_distance(z.as_mat(), &target)
+                .unwrap();
         }
         let eps = AffExpr::constant(0.1);
         if sparse {
@@ -662,7 +665,9 @@ fn sparse_lmi_solves_like_the_dense_one() {
         }
         let sol = sdp.solve(&opts());
         assert!(sol.status.is_solved(), "{:?}", sol.status);
-        zs.iter().map(|z| sol.matrix(z.as_mat())).collect::<Vec<_>>()
+        zs.iter()
+            .map(|z| sol.matrix(z.as_mat()))
+            .collect::<Vec<_>>()
     };
     let (a, b) = (solve(false), solve(true));
     assert_eq!(a, b);

@@ -121,9 +121,7 @@ pub(super) fn ldlt_core(
         let bad = match stop {
             Stop::ZeroBeforeLast => d.is_zero() && k + 1 < n,
             Stop::NonPositive => !d.is_positive(),
-            Stop::ZeroBeforeLastOrLonger(max) => {
-                (d.is_zero() && k + 1 < n) || longer_than(&d, max)
-            }
+            Stop::ZeroBeforeLastOrLonger(max) => (d.is_zero() && k + 1 < n) || longer_than(&d, max),
         };
         if bad {
             return Err((k, d));
