@@ -168,3 +168,59 @@ fn problem_files_state_the_coupling_structure() {
     assert_eq!(p.neighbours(2), vec![0, 1, 3]);
     assert_eq!(p.neighbours(4), vec![3]);
 }
+
+/// A feeder beyond the old network limit of 256 states (150 microgrids, 300 states) is
+/// certified end to end through the CLI with the box search only, and its certificate is
+/// VALID in the independent checker: the sparse SDP (clique merging above dimension 256),
+/// the sparse exact LMI with the rounded elimination forced above dimension 256, and the
+/// checker's sparse LMI.
+#[test]
+fn a_feeder_of_300_states_is_certified_and_checked() {
+    let dir = std::env::temp_dir().join(format!("netlyap-feeder150-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let gen = [
+        "generate",
+        "feeder",
+        "--nodes",
+        "150",
+        "--seed",
+        "1",
+        "--topology",
+        "radial",
+        "-o",
+        "f.toml",
+    ];
+    let (code, _, err) = netlyap(&gen, &dir);
+    assert_eq!(code, 0, "{err}");
+    let cert = [
+        "certify",
+        "f.toml",
+        "--mode",
+        "linearized",
+        "--level-steps",
+        "0",
+        "--quiet",
+        "-o",
+        "f.cert.json",
+    ];
+    let (code, out, err) = netlyap(&cert, &dir);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(
+        (out.clone() + &err).contains("checker: VALID"),
+        "{out}{err}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("f.cert.json")).unwrap()).unwrap();
+    assert_eq!(json["lmi"]["order"].as_array().unwrap().len(), 300);
+    assert!(
+        json["lmi"]["frac_bits"].as_u64().is_some(),
+        "rounded elimination above 256"
+    );
+    let v = netlyap_check::run(&dir.join("f.toml"), &dir.join("f.cert.json"));
+    assert!(
+        matches!(v, netlyap_check::Outcome::Valid { .. }),
+        "{}",
+        v.stderr()
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
