@@ -325,7 +325,8 @@ pub fn add_storage_bounds(sdp: &mut Sdp, p: &SymMat, beta: f64) -> Result<(), St
     sdp.psd(&upper).map_err(|e| e.to_string())
 }
 
-/// Default solver options for synthesis.
+/// Default solver options for synthesis (clarabel's own progress output on stderr when the
+/// environment has `NETLYAP_SDP_VERBOSE`, for looking into a slow or failing design).
 pub fn solve_options() -> SolveOptions {
     SolveOptions {
         verbose: std::env::var_os("NETLYAP_SDP_VERBOSE").is_some(),

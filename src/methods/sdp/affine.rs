@@ -796,11 +796,6 @@ impl SparseSym {
         self.n
     }
 
-    /// Number of stored entries of the upper triangle.
-    pub fn stored(&self) -> usize {
-        self.entries.len()
-    }
-
     /// Entry (i, j) = (j, i) (zero if not stored or out of range).
     pub fn get(&self, i: usize, j: usize) -> AffExpr {
         let key = if i <= j { (i, j) } else { (j, i) };
@@ -845,14 +840,17 @@ impl SparseSym {
             });
         }
         check_finite_matrix(t, "congruence map")?;
-        if !z.is_exactly_symmetric() {
-            return Err(SdpError::NotSymmetric {
-                row: 0,
-                col: 0,
-                defect: f64::NAN,
-            });
-        }
         let r = z.rows;
+        // The first entry whose mirror is not bitwise the same function (the dense
+        // congruence mirrors only exactly symmetric input; so does this one).
+        if let Some((row, col)) = (0..r)
+            .flat_map(|i| (i + 1..r).map(move |j| (i, j)))
+            .find(|&(i, j)| z.at(i, j) != z.at(j, i))
+        {
+            let defect =
+                AffExpr::lin_comb([(1.0, z.at(row, col)), (-1.0, z.at(col, row))]).max_abs();
+            return Err(SdpError::NotSymmetric { row, col, defect });
+        }
         let cols: Vec<usize> = (0..t.ncols())
             .filter(|&c| (0..r).any(|k| t[(k, c)] != 0.0))
             .collect();

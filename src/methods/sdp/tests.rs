@@ -678,3 +678,20 @@ fn sparse_lmi_solves_like_the_dense_one() {
     }
     assert!(max_eig(&phi) <= -0.1 + 1e-6);
 }
+
+#[test]
+fn sparse_congruence_names_the_first_asymmetric_entry() {
+    let mut sdp = Sdp::new();
+    let (x, y) = (sdp.var(), sdp.var());
+    let mut z = AffMat::from_fn(2, 2, |i, j| if i == j { x.into() } else { y.into() });
+    z.set(1, 0, y * 2.0);
+    let mut s = SparseSym::zeros(2);
+    match s.add_congruence(&z, &DMatrix::identity(2, 2)) {
+        Err(SdpError::NotSymmetric { row, col, defect }) => {
+            assert_eq!((row, col), (0, 1));
+            assert_eq!(defect, 1.0);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(s, SparseSym::zeros(2), "nothing added on error");
+}
