@@ -343,7 +343,7 @@ fn comb(n: u32) -> String {
 type CertCase = (&'static str, Vec<u8>, u8, String);
 
 fn cert_cases(c: &str) -> Vec<CertCase> {
-    let lvl = "\"level\": \"838.6077442169189453125\"";
+    let lvl = "\"level\": \"14069653759/16777216\"";
     let with_level = |v: &str| crep(c, lvl, &format!("\"level\": {v}"));
     let num = |v: &str| crep(c, lvl, &format!("\"level\": \"{v}\""));
     let not_exact = |v: &str, why: &str| {
@@ -378,7 +378,7 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("an empty array", b"[]".to_vec(), 2, s("cert.json:1:0: invalid type: sequence, expected an object")),
         ("null", b"null".to_vec(), 2, s("cert.json:1:4: invalid type: null, expected an object")),
         ("wrong type: scale a JSON number", crep(c, "\"scale\": \"1\"", "\"scale\": 1"), 2, s("cert.json:{pos}: invalid type: integer `1`, expected a string")),
-        ("wrong type: a supply entry a JSON float", crep(c, "\"1632874839/16777216\",\n          \"-1096673091", "0.5,\n          \"-1096673091"), 2, s("cert.json:{pos}: invalid type: floating point `0.5`, expected a string")),
+        ("wrong type: a supply entry a JSON float", crep(c, "\"437132231/4194304\",\n          \"-478954197", "0.5,\n          \"-478954197"), 2, s("cert.json:{pos}: invalid type: floating point `0.5`, expected a string")),
         ("wrong type: format_version a string", crep(c, "\"format_version\": 2", "\"format_version\": \"1\""), 2, s("cert.json:{pos}: invalid type: string \"1\", expected u64")),
         ("wrong type: format_version 1.0", crep(c, "\"format_version\": 2", "\"format_version\": 1.0"), 2, s("cert.json:{pos}: invalid type: floating point `1.0`, expected u64")),
         ("wrong type: a negative pivot index", crep(c, "\"order\": [\n      0,", "\"order\": [\n      -2,"), 2, s("cert.json:{pos}: invalid value: integer `-2`, expected u64")),
@@ -400,12 +400,12 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("duplicated key", crep(c, lvl, &format!("{lvl},\n  \"level\": \"1\"")), 2, s("cert.json:{pos}: duplicate field `level`")),
         ("duplicated key inside meta (free-form: accepted)", crep(c, "\"seed\": 1", "\"seed\": 1, \"seed\": 2"), 0, s("problem: mg3 (sha256 2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94)")),
         ("unknown top-level key", crep(c, lvl, &format!("{lvl},\n  \"levels\": \"1\"")), 2, s("cert.json:{pos}: unknown field `levels`, expected one of `format_version`, `problem`, `mode`, `scale`, `level`, `epsilon`, `nodes`, `bounded`, `linearized`, `lmi`, `meta`, `kind`")),
-        ("unknown key in a node", crep(c, "\"alpha\": \"47.540121555328369140625\",", "\"alpha\": \"47.540121555328369140625\", \"beta\": \"1\","), 2, s("cert.json:{pos}: unknown field `beta`, expected one of `name`, `storage`, `alpha`, `gain`, `supply`, `input_box`, `c2`, `c3`, `c4`")),
+        ("unknown key in a node", crep(c, "\"alpha\": \"797599419/16777216\",", "\"alpha\": \"797599419/16777216\", \"beta\": \"1\","), 2, s("cert.json:{pos}: unknown field `beta`, expected one of `name`, `storage`, `alpha`, `gain`, `supply`, `input_box`, `c2`, `c3`, `c4`")),
         ("missing key", crep(c, "\"epsilon\": \"0.0004999637603759765625\",", ""), 2, s("cert.json:{pos}: missing field `epsilon`")),
         ("meta an array", crep(c, META, "\"meta\": []"), 2, s("cert.json:{pos}: invalid type: sequence, expected a map")),
         ("unknown mode", crep(c, "\"mode\": \"linearized\"", "\"mode\": \"quadratic\""), 2, s("cert.json: mode: unknown mode \"quadratic\" (expected exact, linearized or bounded)")),
         ("sha256 not 64 hex digits", crep(c, "2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94", "XYZ"), 2, s("cert.json: problem.sha256: expected 64 lowercase hex digits")),
-        ("neural storage without W1, W2", crep(c, "\"type\": \"quadratic\",\n        \"P\": [\n          [\n            \"95.", "\"type\": \"neural\",\n        \"P\": [\n          [\n            \"95."), 2, s("cert.json: nodes[0].storage: a quadratic storage has only P; a neural one has W1, W2 and P")),
+        ("neural storage without W1, W2", crep(c, "\"type\": \"quadratic\",\n        \"P\": [\n          [\n            \"1595198839/", "\"type\": \"neural\",\n        \"P\": [\n          [\n            \"1595198839/"), 2, s("cert.json: nodes[0].storage: a quadratic storage has only P; a neural one has W1, W2 and P")),
         ("tree entry `S 0`", crep_first(c, tree0, "\"tree\": [\"S 0\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"S 0\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")")),
         ("tree entry `X`", crep_first(c, tree0, "\"tree\": [\"X\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"X\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")")),
         ("split variable 99999999999", crep_first(c, tree0, "\"tree\": [\"S 99999999999 0\", \"N\", \"N\"]"), 2, s("cert.json: nodes[0].c2[0].tree[0]: bad tree entry \"S 99999999999 0\" (expected \"S j p\", \"N\", \"C\", \"T\", \"H\", \"TB\", \"HB\" or \"O\")")),

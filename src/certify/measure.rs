@@ -60,6 +60,12 @@ fn volume_fraction(problem: &Problem, cert: &Certificate, samples: usize) -> Res
 /// vol(Ω_c)/vol(ΠD_i) of a certificate, from [`log_volume`] (so that tiny regions are
 /// measured too, unlike uniform samples of the domain).
 pub fn domain_share(problem: &Problem, cert: &Certificate) -> Result<f64, String> {
+    log_domain_share(problem, cert).map(f64::exp)
+}
+
+/// ln(vol(Ω_c)/vol(ΠD_i)) of a certificate: [`domain_share`] before it underflows (the share
+/// of a 2000-dimensional region is far below f64's range).
+pub fn log_domain_share(problem: &Problem, cert: &Certificate) -> Result<f64, String> {
     let storage = cert
         .nodes
         .iter()
@@ -75,7 +81,7 @@ pub fn domain_share(problem: &Problem, cert: &Certificate) -> Result<f64, String
         .flat_map(|i| box_f64(&node_box(problem, i, &one)))
         .map(|[l, h]| (h - l).ln())
         .sum();
-    Ok((log_volume(problem, &storage, &scale, level) - log_dom).exp())
+    Ok(log_volume(problem, &storage, &scale, level) - log_dom)
 }
 
 /// The natural logarithm of the volume of Ω_c = {x ∈ ΠX_i : Σ_i V_i(x_i) ≤ c}, X_i = s·D_i:
@@ -88,23 +94,31 @@ pub fn log_volume(problem: &Problem, storage: &[Storage], scale: &BigRational, c
     if c <= 0.0 || n == 0 {
         return f64::NEG_INFINITY;
     }
-    // P = blkdiag(P_i); E = {xᵀPx ≤ c} = {L⁻ᵀ u : |u| ≤ √c} with P = LLᵀ.
-    let mut p = nalgebra::DMatrix::zeros(n, n);
-    let mut off = 0;
-    for (i, st) in storage.iter().enumerate() {
+    // P = blkdiag(P_i); E = {xᵀPx ≤ c} = {L⁻ᵀ u : |u| ≤ √c} with P = LLᵀ. P is block
+    // diagonal, so is L: one Cholesky factor per node (the dense factor's blocks, exactly:
+    // the zeros off the blocks add nothing), and x_i = L_i⁻ᵀ u_i node by node. Dense, this
+    // was O(n²) per point and O(n³) once (n = 2000: minutes).
+    let mut lts = Vec::with_capacity(storage.len());
+    let mut log_det_l = 0.0;
+    for (st, node) in storage.iter().zip(&problem.nodes) {
         let pi = qmat_f64(st.p());
-        let d = problem.nodes[i].states.len();
-        p.view_mut((off, off), (d, d)).copy_from(&pi);
-        off += d;
+        if pi.nrows() != node.states.len() {
+            return f64::NEG_INFINITY;
+        }
+        let Some(chol) = pi.cholesky() else {
+            return f64::NEG_INFINITY;
+        };
+        for v in chol.l().diagonal().iter() {
+            log_det_l += v.ln();
+        }
+        lts.push(chol.l().transpose());
     }
-    let Some(chol) = p.clone().cholesky() else {
+    if storage.len() != problem.nodes.len() {
         return f64::NEG_INFINITY;
-    };
-    let lt = chol.l().transpose();
+    }
     // log vol of the unit n-ball: (n/2) log π − log Γ(n/2 + 1).
     let log_ball = 0.5 * n as f64 * std::f64::consts::PI.ln() - ln_gamma(0.5 * n as f64 + 1.0);
-    let log_e = log_ball + 0.5 * n as f64 * c.ln()
-        - chol.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+    let log_e = log_ball + 0.5 * n as f64 * c.ln() - log_det_l;
     let vf: Vec<StorageF64> = storage.iter().map(Storage::to_f64).collect();
     let boxes: Vec<[f64; 2]> = (0..problem.nodes.len())
         .flat_map(|i| box_f64(&node_box(problem, i, scale)))
@@ -112,20 +126,27 @@ pub fn log_volume(problem: &Problem, storage: &[Storage], scale: &BigRational, c
     let mut rng = ChaCha8Rng::seed_from_u64(0x6c6f_6776_6f6c);
     let total = 20_000;
     let mut inside = 0usize;
+    let mut g = vec![0.0; n];
+    let mut x = vec![0.0; n];
     for _ in 0..total {
         // Uniform in the unit ball: a Gaussian direction and radius U^(1/n).
-        let g: Vec<f64> = (0..n)
-            .map(|_| {
-                let (u1, u2): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen_range(0.0..1.0));
-                (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-            })
-            .collect();
+        for gj in g.iter_mut() {
+            let (u1, u2): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen_range(0.0..1.0));
+            *gj = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        }
         let norm = g.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
         let r: f64 = rng.gen_range(0.0f64..1.0).powf(1.0 / n as f64) * c.sqrt();
-        let u = nalgebra::DVector::from_iterator(n, g.iter().map(|v| v / norm * r));
-        let Some(x) = lt.clone().solve_upper_triangular(&u) else {
-            return f64::NEG_INFINITY;
-        };
+        let mut off = 0;
+        for lt in &lts {
+            let d = lt.nrows();
+            let u =
+                nalgebra::DVector::from_iterator(d, g[off..off + d].iter().map(|v| v / norm * r));
+            let Some(xi) = lt.solve_upper_triangular(&u) else {
+                return f64::NEG_INFINITY;
+            };
+            x[off..off + d].copy_from_slice(xi.as_slice());
+            off += d;
+        }
         if x.iter().zip(&boxes).any(|(v, [l, h])| v < l || v > h) {
             continue;
         }
@@ -133,7 +154,7 @@ pub fn log_volume(problem: &Problem, storage: &[Storage], scale: &BigRational, c
         let mut off = 0;
         for (i, node) in problem.nodes.iter().enumerate() {
             let d = node.states.len();
-            v += vf[i].eval(&x.as_slice()[off..off + d]);
+            v += vf[i].eval(&x[off..off + d]);
             off += d;
         }
         if v <= c {

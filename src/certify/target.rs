@@ -35,6 +35,8 @@ pub struct FieldData {
     /// The box the random samples were drawn from: the query box, or the bounding box of
     /// the target set inside it.
     pub bbox: Vec<[f64; 2]>,
+    /// Is the field linear (every component affine in z, zero at the origin)?
+    pub linear: bool,
 }
 
 /// A target set E = {x : Σ_i x_iᵀ S_i x_i ≤ 1} (S_i ≻ 0, one per node): where a method is
@@ -168,6 +170,7 @@ impl FieldData {
             x_pos,
             samples: Vec::new(),
             bbox,
+            linear: field.is_linear(),
         };
         fd.extend(field, &pts);
         fd

@@ -206,7 +206,8 @@ pub enum Margin<'a> {
 }
 
 /// The (C2) inequality of one field inside an SDP: Q − L(P) ⪰ μI and the sampled
-/// G(z_s) ≥ μ|z_s|² (or with μW and μ·z_sᵀWz_s for [`Margin::Rel`]).
+/// G(z_s) ≥ μ|z_s|² (or with μW and μ·z_sᵀWz_s for [`Margin::Rel`]); no samples for a
+/// linear field, where the matrix inequality is the whole condition.
 pub fn add_dissipation(
     sdp: &mut Sdp,
     fd: &FieldData,
@@ -252,6 +253,12 @@ pub fn add_dissipation(
         Margin::Rel(r, w) => m = m.try_sub(&w.scale(r)).map_err(|e| e.to_string())?,
     }
     sdp.psd(&m).map_err(|e| e.to_string())?;
+    // For a linear field F(z) = Az, G(z) = zᵀ(Q − L(P))z exactly, so every sampled row is
+    // implied by the matrix inequality above: rows that only cost (at N = 1000 feeders,
+    // 424 000 of them were 2/3 of the central SDP's time).
+    if fd.linear {
+        return Ok(());
+    }
     for (z, f) in &fd.samples {
         let mut e = AffExpr::zero();
         for a in 0..n {
@@ -809,6 +816,10 @@ impl Method for Quadratic {
     ) -> Result<Box<dyn Session>, String> {
         Ok(Box::new(QuadraticSession {
             exact: target.mode == Mode::Exact,
+            linear: target
+                .nodes
+                .iter()
+                .all(|n| n.pieces.iter().all(|p| p.data.linear)),
             state: State::Margin(0),
         }))
     }
@@ -826,6 +837,9 @@ enum State {
 
 struct QuadraticSession {
     exact: bool,
+    /// Every piece's field is linear: the design has no samples, so counterexamples cannot
+    /// change it and one margin design is all there is.
+    linear: bool,
     state: State,
 }
 
@@ -852,7 +866,7 @@ impl Session for QuadraticSession {
                 // A search limit: the pieces are too hard for the prover, and more samples
                 // hardly change that.
                 State::Margin(_) if self.exact && fb.limit_hit => State::Taylor,
-                State::Margin(k) if k + 1 < MARGIN_ROUNDS => State::Margin(k + 1),
+                State::Margin(k) if k + 1 < MARGIN_ROUNDS && !self.linear => State::Margin(k + 1),
                 State::Margin(_) => self.after_margin(),
                 State::Taylor | State::Done => State::Done,
             };

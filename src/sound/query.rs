@@ -214,6 +214,15 @@ impl Field {
         self.bx.len()
     }
 
+    /// Is F linear in z: every component affine (syntactically, `expr::is_affine_in`) and
+    /// exactly 0 at the origin? Then F(z) = (∂F/∂z(0))·z for every z.
+    pub fn is_linear(&self) -> bool {
+        self.f.iter().all(|&fj| {
+            crate::model::expr::is_affine_in(&self.pool, fj, &|_| true)
+                && self.pool.exact_at_origin(fj).is_ok_and(|v| v.is_zero())
+        })
+    }
+
     /// ∂F/∂z at z = 0 (rows: states, columns: coordinates), in f64.
     pub fn jacobian_at_origin(&self) -> Vec<Vec<f64>> {
         let mut pool = self.pool.clone();
@@ -867,5 +876,64 @@ pub fn central_face(
         names: names.to_vec(),
         outside: None,
         basis: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::expr::Tape;
+    use num_bigint::BigInt;
+
+    /// A field of two coordinates on [−1, 1]², F built by `f` from the pool and x0, x1.
+    fn field(f: impl Fn(&mut Pool, Id, Id) -> Vec<Id>) -> Field {
+        let mut pool = Pool::new();
+        let (x0, x1) = (pool.var(0), pool.var(1));
+        let f = f(&mut pool, x0, x1);
+        let one = BigRational::from_integer(BigInt::from(1));
+        Field {
+            pool,
+            f,
+            x_vars: vec![0, 1],
+            bx: vec![[-one.clone(), one.clone()], [-one.clone(), one]],
+            names: vec!["x0".into(), "x1".into()],
+            nodes: vec![(0, vec![0, 1])],
+        }
+    }
+
+    #[test]
+    fn is_linear_accepts_linear_fields_only() {
+        let linear = field(|p, x0, x1| {
+            let two = p.int(-2);
+            let a = p.mul(two, x0);
+            let half = p.constant(BigRational::new(BigInt::from(1), BigInt::from(2)));
+            let three = p.int(3);
+            let b = p.div(x1, three);
+            let f0 = p.add(a, b);
+            let f1 = p.mul(half, x1);
+            vec![f0, p.neg(f1)]
+        });
+        assert!(linear.is_linear());
+        // Its Jacobian is the whole field: F(z) = J z at a point.
+        let j = linear.jacobian_at_origin();
+        let f = Tape::new(&linear.pool, &linear.f).eval_f64(&[0.3, -0.7]);
+        for r in 0..2 {
+            let jz = j[r][0] * 0.3 + j[r][1] * -0.7;
+            assert!((jz - f[r]).abs() < 1e-15, "row {r}: {jz} against {}", f[r]);
+        }
+        let nonlinear = [
+            field(|p, x0, _| vec![p.sin(x0), x0]),
+            field(|p, x0, x1| vec![p.mul(x0, x1), x1]),
+            field(|p, x0, x1| vec![x0, p.div(x1, x0)]),
+            field(|p, x0, x1| vec![x0, p.powi(x1, 2)]),
+            // Affine but not zero at the origin.
+            field(|p, x0, x1| {
+                let one = p.one();
+                vec![p.add(x0, one), x1]
+            }),
+        ];
+        for (k, f) in nonlinear.iter().enumerate() {
+            assert!(!f.is_linear(), "field {k} is not linear");
+        }
     }
 }

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use crate::certify::central;
-use crate::certify::measure::domain_share;
+use crate::certify::measure::log_domain_share;
 use crate::certify::output::self_check;
 use crate::certify::{CertifyOptions, Mode};
 use crate::methods::MethodArgs;
@@ -24,6 +24,9 @@ pub(crate) struct BenchOk {
     pub(crate) inner_ball: f64,
     /// Share of the domain.
     pub(crate) vol: f64,
+    /// Its natural logarithm, computed as such (the share of a 2000-dimensional region
+    /// underflows f64).
+    pub(crate) ln_vol: f64,
     /// Share of the domain that converges in simulation (NaN without `--basin`).
     pub(crate) basin: f64,
     /// Leaves per condition.
@@ -122,6 +125,7 @@ pub(crate) fn run_one(
                 epsilon: r.epsilon,
                 inner_ball: r.inner_ball,
                 vol: r.share,
+                ln_vol: r.share.ln(),
                 basin: basin_of(basins, case, p, &region, basin_samples)?,
                 leaves: format!("{} (Z2)", r.leaves),
                 admm: "–".into(),
@@ -153,12 +157,14 @@ pub(crate) fn run_one(
                 self_check(case, text.as_bytes(), &json).map_err(|e| format!("checker: {e}"))?;
             let region = RegionF64::of(p, &c.cert)?;
             let rep = &c.report;
+            let ln_vol = log_domain_share(p, &c.cert)?;
             Ok(BenchOk {
                 scale: format!("{:.4}", rep.scale),
                 level: rep.level,
                 epsilon: rep.epsilon,
                 inner_ball: rep.inner_ball,
-                vol: domain_share(p, &c.cert)?,
+                vol: ln_vol.exp(),
+                ln_vol,
                 basin: basin_of(basins, case, p, &region, basin_samples)?,
                 leaves: format!(
                     "{}/{}/{}/{}",
@@ -268,7 +274,7 @@ pub fn bench(
                     o.epsilon,
                     sig(o.inner_ball),
                     sig(o.vol),
-                    o.vol.ln(),
+                    o.ln_vol,
                     bs,
                     of_basin,
                     o.leaves,

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use nalgebra::DMatrix;
 
-use crate::certify::measure::domain_share;
+use crate::certify::measure::log_domain_share;
 use crate::certify::method::Method;
 use crate::certify::{Certified, CertifyOptions, Mode};
 use crate::methods::MethodArgs;
@@ -592,13 +592,18 @@ fn summary(p: &Problem, c: &Certified) -> String {
         tried.join(", ")
     );
     let region = |c: &Certified| {
-        let vol = domain_share(p, &c.cert).unwrap_or(f64::NAN);
+        let ln_vol = log_domain_share(p, &c.cert).unwrap_or(f64::NAN);
+        // Below f64's range (a share of a 2000-dimensional region) as a power of ten.
+        let vol = if ln_vol < -700.0 && ln_vol.is_finite() {
+            format!("10^{:.1}", ln_vol / std::f64::consts::LN_10)
+        } else {
+            sig(ln_vol.exp())
+        };
         format!(
-            "scale {:.4}, c = {}, inner ball {}, volume {} of the domain",
+            "scale {:.4}, c = {}, inner ball {}, volume {vol} of the domain",
             c.report.scale,
             sig(c.report.level),
             sig(c.report.inner_ball),
-            sig(vol)
         )
     };
     // The paper's model with a zero row of M (a coupling without a Jacobian at 0, such as
