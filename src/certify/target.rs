@@ -511,22 +511,35 @@ impl<'a> Target<'a> {
             mq
         };
         let mf = qmat_f64(&mq);
+        // The output y_g's box and the node it belongs to, by stacked output index g (the
+        // boxes of the outputs are the first ones of the node's box, as below).
+        let out_node: Vec<(usize, usize)> = (0..n)
+            .flat_map(|k| (0..problem.nodes[k].outputs.len()).map(move |o| (k, o)))
+            .collect();
+        let boxes: Vec<QBox> = if mode == Mode::Linearized {
+            (0..n).map(|k| node_box(problem, k, scale)).collect()
+        } else {
+            Vec::new()
+        };
         for i in 0..n {
             let mut ub = QBox::new();
+            let in_off = problem.input_offset(i);
             for jn in 0..problem.nodes[i].inputs.len() {
-                let row = problem.input_offset(i) + jn;
+                let row = in_off + jn;
                 let (lo, hi) = if mode == Mode::Linearized {
-                    // Exact range of M_row · y over the box.
+                    // Exact range of M_row · y over the box (over the row's non-zeros: the
+                    // zeros add exactly nothing, and a feeder's row has a handful of them).
                     let (mut lo, mut hi) = (BigRational::zero(), BigRational::zero());
-                    for (k, nd) in problem.nodes.iter().enumerate() {
-                        let bxk = node_box(problem, k, scale);
-                        for o in 0..nd.outputs.len() {
-                            let mv = &mq[row][problem.output_offset(k) + o];
-                            let (a, b) = (mv * &bxk[o][0], mv * &bxk[o][1]);
-                            let (mn, mx) = if a < b { (a, b) } else { (b, a) };
-                            lo += mn;
-                            hi += mx;
+                    for (g, mv) in mq[row].iter().enumerate() {
+                        if mv.is_zero() {
+                            continue;
                         }
+                        let (k, o) = out_node[g];
+                        let bxk = &boxes[k];
+                        let (a, b) = (mv * &bxk[o][0], mv * &bxk[o][1]);
+                        let (mn, mx) = if a < b { (a, b) } else { (b, a) };
+                        lo += mn;
+                        hi += mx;
                     }
                     (lo.to_f64().unwrap_or(0.0), hi.to_f64().unwrap_or(0.0))
                 } else {

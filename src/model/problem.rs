@@ -1005,14 +1005,14 @@ fn build(ctx: &Ctx, w: WireProblem, sha256: String) -> Result<Problem, ProblemEr
                 (a.name.clone(), pool.add(a.at, h))
             })
             .collect();
-        let env_of = |m: &HashMap<String, Id>| {
-            let m = m.clone();
-            let p = param_ids.clone();
-            move |s: &str| m.get(s).copied().or_else(|| p.get(s).copied())
-        };
-        let f_shift = lower(&mut pool, &ast, &env_of(&shifted_args));
-        let f_base = lower(&mut pool, &ast, &env_of(&at_only));
-        let f_states = lower(&mut pool, &ast, &env_of(&shifted_states));
+        // Borrowed, not cloned: the parameters are the whole problem's (O(N) of them), and
+        // cloning them for every term made building a 1000-node problem quadratic.
+        let env_shift = |s: &str| shifted_args.get(s).or_else(|| param_ids.get(s)).copied();
+        let env_base = |s: &str| at_only.get(s).or_else(|| param_ids.get(s)).copied();
+        let env_states = |s: &str| shifted_states.get(s).or_else(|| param_ids.get(s)).copied();
+        let f_shift = lower(&mut pool, &ast, &env_shift);
+        let f_base = lower(&mut pool, &ast, &env_base);
+        let f_states = lower(&mut pool, &ast, &env_states);
         overflow_check(ctx, &pool, base, &format!("{what} F"))?;
         let phi_args = pool.dev(f_shift, f_base);
         let phi_states = pool.dev(f_states, f_base);
