@@ -13,6 +13,7 @@ use super::certificate::*;
 use super::lmi::lmi_matrix;
 use super::method::progress;
 use super::obligations::{c3_queries, c4_queries, c6_queries};
+use super::peak;
 use super::prove::{describe, leaves, prove_many, tree};
 use super::round::{dyadic_down, Exact};
 use super::target::{node_sel, Target};
@@ -246,6 +247,7 @@ pub(crate) fn finish(
     );
     let c4q = c4_queries(t)?;
     let c6q = c6_queries(t)?;
+    peak::boundary("other");
     let t1 = Instant::now();
     // (C3) with the largest candidate level that proves; then (C4), (C6).
     let mut chosen = None;
@@ -271,6 +273,7 @@ pub(crate) fn finish(
     let vr = prove_many(&rest, &opts.prover, &pb);
     pb.finish_and_clear();
     report.t_prove += t1.elapsed().as_secs_f64();
+    peak::boundary("proofs");
     for (qq, vv) in rest.iter().zip(&vr) {
         if !vv.is_certified() {
             return Err(format!("not proved: {} ({})", qq.label, describe(vv)));
@@ -294,11 +297,13 @@ pub(crate) fn finish(
         alphas.push(a);
     }
     // Supply rates R_i and the exact LMI.
+    peak::boundary("other");
     let supplies = supplies(t, ex);
     let a = lmi_matrix(t, &supplies, &ex.tau, &ex.eps)?;
     let order = min_degree_order_sparse(&a);
     // Rank 0 runs the exact LMI and broadcasts its pivots (one process: a call).
     let (pivots, frac_bits) = crate::dist::root(|| lmi_pivots(&a, &order))?;
+    peak::boundary("LMI");
     // Assemble: the queries and verdicts are in node order, so each node takes its share.
     let c2q = super::obligations::c2_queries(t, ex, Some(level_max))?;
     let (mut k2, mut k3, mut k4) = (0, 0, 0);

@@ -34,6 +34,7 @@ pub mod measure;
 pub mod method;
 pub mod obligations;
 pub mod output;
+pub mod peak;
 pub mod prove;
 pub mod repair;
 pub mod round;

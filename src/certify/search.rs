@@ -26,6 +26,7 @@ use super::method::{
     progress, AfterLimit, DesignLog, Feedback, LevelStart, Method, SearchPlan, Session,
 };
 use super::obligations::c2_queries;
+use super::peak;
 use super::prove::{counterexamples, debug_verdicts, prove_many, prove_until_limit, search_prover};
 use super::round::{round, Exact};
 use super::target::{Ellipsoid, Target, TargetSpec};
@@ -149,6 +150,7 @@ impl<'a> Ctx<'a, '_> {
         within: Option<Ellipsoid>,
     ) -> Result<Option<Proved<'a>>, String> {
         let (problem, opts) = (self.problem, self.opts);
+        peak::boundary("other");
         let t0 = Instant::now();
         let spec = TargetSpec {
             mode: opts.mode,
@@ -175,17 +177,21 @@ impl<'a> Ctx<'a, '_> {
             Ok(s) => s,
             Err(e) => {
                 self.report.t_synth += t0.elapsed().as_secs_f64();
+                peak::boundary("synthesis");
                 return no_candidate(e);
             }
         };
         self.report.t_synth += t0.elapsed().as_secs_f64();
+        peak::boundary("synthesis");
         let po = search_prover(&opts.prover);
         let sf = s.to_f64().unwrap_or(0.0);
         let mut feedback: Option<Feedback> = None;
         loop {
+            peak::boundary("other");
             let t0 = Instant::now();
             let cand = session.propose(&target, feedback.as_ref(), &mut self.log);
             self.report.t_synth += t0.elapsed().as_secs_f64();
+            peak::boundary("synthesis");
             let cand = match cand {
                 Ok(c) => c,
                 Err(e) => return no_candidate(e),
@@ -196,6 +202,7 @@ impl<'a> Ctx<'a, '_> {
             let exact = round(problem, &cand)?;
             let level = level_target(&target, &exact)?;
             let qs = c2_queries(&target, &exact, Some(&level))?;
+            peak::boundary("other");
             let t1 = Instant::now();
             let label = format!(
                 "{} c2 at scale {sf:.4}, c {:.3e}",
@@ -209,6 +216,7 @@ impl<'a> Ctx<'a, '_> {
             };
             pb.finish_and_clear();
             self.report.t_prove += t1.elapsed().as_secs_f64();
+            peak::boundary("proofs");
             debug_verdicts(&label, &qs, &verdicts);
             let open: Vec<&str> = qs
                 .iter()

@@ -7,6 +7,7 @@ use std::path::Path;
 use crate::certify::central;
 use crate::certify::measure::log_domain_share;
 use crate::certify::output::self_check;
+use crate::certify::peak;
 use crate::certify::{CertifyOptions, Mode};
 use crate::methods::MethodArgs;
 use crate::model::cases;
@@ -43,6 +44,9 @@ pub(crate) struct BenchOk {
     /// runs in the same process after it, where the allocator serves it from what certify
     /// freed, so its own peak is measured as a separate process (docs/benchmarks.md).
     pub(crate) mem: Option<f64>,
+    /// Peak resident memory (MB above the run's start) of each stage of certify:
+    /// synthesis, proofs, LMI, other ([`peak::boundary`]); empty for central certificates.
+    pub(crate) stage_mem: Vec<(&'static str, f64)>,
     pub(crate) bytes: usize,
     /// The certificate's JSON.
     pub(crate) json: String,
@@ -135,6 +139,7 @@ pub(crate) fn run_one(
                 total,
                 check: tc,
                 mem,
+                stage_mem: Vec::new(),
                 bytes: json.len(),
                 json,
             })
@@ -148,10 +153,14 @@ pub(crate) fn run_one(
             ..Default::default()
         };
         opts.prover.deadline = deadline;
-        let base = peak::reset();
-        crate::certify::run(p, &*method, &opts).and_then(|c| {
+        peak::begin_run();
+        let run = crate::certify::run(p, &*method, &opts);
+        let (mem, stage_mem) = match peak::end_run() {
+            Some((m, st)) => (Some(m), st),
+            None => (None, Vec::new()),
+        };
+        run.and_then(|c| {
             let total = t0.elapsed().as_secs_f64();
-            let mem = peak::above(base);
             let json = c.cert.to_json();
             let tc =
                 self_check(case, text.as_bytes(), &json).map_err(|e| format!("checker: {e}"))?;
@@ -188,12 +197,44 @@ pub(crate) fn run_one(
                 total,
                 check: tc,
                 mem,
+                stage_mem,
                 bytes: json.len(),
                 json,
             })
         })
     };
     Ok(outcome)
+}
+
+/// The second table: each certified run's peak resident memory by stage (MB above what was
+/// resident when certify began, [`peak::boundary`]). Empty when no run has stage figures.
+/// (Not the checker's: replayed in-process after certify, it is served from memory certify
+/// freed; docs/benchmarks.md measures it as a process of its own.)
+fn stage_memory_table(rows: &[BenchRow]) -> String {
+    const STAGES: [&str; 4] = ["synthesis", "proofs", "LMI", "other"];
+    let mut t = String::new();
+    for r in rows {
+        let Ok(o) = &r.outcome else { continue };
+        if o.stage_mem.is_empty() {
+            continue;
+        }
+        let get = |n: &str| o.stage_mem.iter().find(|(s, _)| *s == n).map(|(_, m)| *m);
+        let cells: Vec<String> = STAGES.iter().map(|n| peak::show(get(n))).collect();
+        t += &format!(
+            "| {} | {} | {} | {} | {} |\n",
+            r.case,
+            r.mode,
+            r.method,
+            cells.join(" | "),
+            peak::show(o.mem),
+        );
+    }
+    if t.is_empty() {
+        return t;
+    }
+    format!(
+        "\nPeak resident memory by stage (MB above what was resident when certify began; \"other\": target set-up, rounding, the certificate and its self-check):\n\n| case | mode | method | synthesis | proofs | LMI | other | certify |\n|---|---|---|---|---|---|---|---|\n{t}"
+    )
 }
 
 /// `netlyap bench --cases … --modes … --methods … [--basin N] [--time-limit S]` (each run
@@ -314,81 +355,6 @@ pub fn bench(
             }
         }
     }
+    s += &stage_memory_table(&rows);
     emit(output, &s)
-}
-
-/// Peak resident memory of this process over an interval (Linux): [`reset`] starts the
-/// interval (writing `5` to `/proc/self/clear_refs` resets the kernel's high-water mark
-/// `VmHWM` to the current resident size `VmRSS`, which it returns), and [`above`] is the
-/// mark minus that start: what the interval needed beyond what was already resident
-/// (memory the allocator kept from earlier work can serve it, so this is a lower bound of
-/// the interval's own peak when the process has run something large before). Elsewhere,
-/// or where the kernel refuses, both say nothing and the table shows "–": a figure that is
-/// not measured is not printed.
-pub(crate) mod peak {
-    /// Starts a measuring interval: the resident size in MB at its start, if the kernel
-    /// accepted the reset.
-    pub(crate) fn reset() -> Option<f64> {
-        std::fs::write("/proc/self/clear_refs", "5").ok()?;
-        field(
-            &std::fs::read_to_string("/proc/self/status").ok()?,
-            "VmRSS:",
-        )
-    }
-
-    /// The peak resident size in MB since the [`reset`] that returned `base`, above `base`.
-    pub(crate) fn above(base: Option<f64>) -> Option<f64> {
-        let hwm = field(
-            &std::fs::read_to_string("/proc/self/status").ok()?,
-            "VmHWM:",
-        )?;
-        Some((hwm - base?).max(0.0))
-    }
-
-    /// `VmHWM:   123456 kB` → MB.
-    pub(crate) fn field(status: &str, name: &str) -> Option<f64> {
-        let line = status.lines().find(|l| l.starts_with(name))?;
-        let mut f = line[name.len()..].split_whitespace();
-        let kb: f64 = f.next()?.parse().ok()?;
-        (f.next()? == "kB").then_some(kb / 1024.0)
-    }
-
-    /// For the table.
-    pub(crate) fn show(mb: Option<f64>) -> String {
-        mb.map_or("–".into(), |m| format!("{m:.0}"))
-    }
-
-    #[cfg(test)]
-    mod tests {
-        use super::*;
-
-        #[test]
-        fn reads_the_status_fields() {
-            let s = "Name:\tx\nVmPeak:\t  999 kB\nVmHWM:\t    2048 kB\nVmRSS:\t 1024 kB\n";
-            assert_eq!(field(s, "VmHWM:"), Some(2.0));
-            assert_eq!(field(s, "VmRSS:"), Some(1.0));
-            assert_eq!(field("VmHWM: 12 MB\n", "VmHWM:"), None);
-            assert_eq!(field("VmRSS: 12 kB\n", "VmHWM:"), None);
-            assert_eq!(above(None), None);
-            assert_eq!(show(None), "–");
-            assert_eq!(show(Some(2.4)), "2");
-        }
-
-        #[cfg(target_os = "linux")]
-        #[test]
-        fn the_mark_follows_an_allocation_and_resets() {
-            let base = reset().expect("the kernel refused the reset");
-            // 64 MB, touched so that it is resident.
-            let v = vec![1u8; 64 << 20];
-            let during = above(Some(base)).expect("VmHWM");
-            assert!(during >= 60.0, "64 MB allocated, {during} MB measured");
-            drop(std::hint::black_box(v));
-            let base = reset().expect("reset");
-            let after = above(Some(base)).expect("VmHWM");
-            assert!(
-                after < 30.0,
-                "the reset did not lower the mark: {after} MB above the start"
-            );
-        }
-    }
 }
