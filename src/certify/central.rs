@@ -164,9 +164,24 @@ pub(super) fn jacobian(field: &Field, cols: usize) -> DMatrix<f64> {
     DMatrix::from_row_slice(field.f.len(), cols, &v)
 }
 
-/// The solution P of AᵀP + PA + Q = 0 (Kronecker form, column-major vec), symmetrised;
-/// `None` if the system is singular (A has eigenvalues λ, μ with λ + μ = 0).
+/// Largest state dimension solved in Kronecker form (an n² × n² LU, O(n⁶): 3600 unknowns
+/// took 13 s at n = 60, n = 200 would need 13 GB); above it, [`lyapunov_smith`] (O(n³) per
+/// doubling). Every committed central certificate (n ≤ 10) keeps the Kronecker solve and its
+/// bytes.
+pub const KRONECKER_MAX_DIM: usize = 24;
+
+/// The solution P of AᵀP + PA + Q = 0, symmetrised: in Kronecker form (column-major vec) up
+/// to [`KRONECKER_MAX_DIM`] states, `None` if that system is singular (A has eigenvalues
+/// λ, μ with λ + μ = 0); above, by [`lyapunov_smith`], `None` unless A is Hurwitz.
 pub fn lyapunov(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    if a.nrows() > KRONECKER_MAX_DIM {
+        return lyapunov_smith(a, q);
+    }
+    lyapunov_kronecker(a, q)
+}
+
+/// AᵀP + PA + Q = 0 as the n² × n² linear system (column-major vec), symmetrised.
+fn lyapunov_kronecker(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     let n = a.nrows();
     let at = a.transpose();
     let mut k = DMatrix::<f64>::zeros(n * n, n * n);
@@ -183,6 +198,48 @@ pub fn lyapunov(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     let sol = k.lu().solve(&rhs)?;
     let p = DMatrix::from_column_slice(n, n, sol.as_slice());
     Some((&p + p.transpose()) * 0.5)
+}
+
+/// AᵀP + PA + Q = 0 by the Cayley transform and Smith's doubling: with U = (hI − A)⁻¹ and
+/// A_d = U(hI + A), the equation is the Stein equation P − A_dᵀPA_d = 2h·UᵀQU (multiply
+/// out (hI − A)ᵀ(P − A_dᵀPA_d)(hI − A) = −2h(AᵀP + PA)), whose solution is
+/// Σ_k (A_dᵀ)ᵏ Q_d A_dᵏ; doubling sums 2ᵏ terms in k steps (X ← X + BᵀXB, B ← B²). A
+/// Hurwitz ⟺ ρ(A_d) < 1 for h > 0; h is a shift in the middle of A's scales, the geometric
+/// mean of the largest and the smallest |A_jj| (the largest at least max |A_jk|, the
+/// smallest at least 10⁻³ of it). `None` if A is not Hurwitz (the doubling does not converge in 60 steps) or U is singular.
+/// O(n³) per step: an untrusted design (the prover checks what it gives).
+pub fn lyapunov_smith(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = a.nrows();
+    let d: Vec<f64> = (0..n).map(|j| a[(j, j)].abs()).collect();
+    let dmax = d
+        .iter()
+        .cloned()
+        .fold(0.0f64, f64::max)
+        .max(a.amax())
+        .max(1e-300);
+    let dmin = d
+        .iter()
+        .cloned()
+        .fold(f64::INFINITY, f64::min)
+        .max(1e-3 * dmax);
+    let h = (dmax * dmin).sqrt();
+    let id = DMatrix::<f64>::identity(n, n);
+    let u = (&id * h - a).lu().try_inverse()?;
+    let mut b = &u * (&id * h + a);
+    let mut x = u.transpose() * q * &u * (2.0 * h);
+    for _ in 0..60 {
+        let step = b.transpose() * &x * &b;
+        let (sn, xn) = (step.norm(), x.norm());
+        x += step;
+        if !xn.is_finite() || !sn.is_finite() {
+            return None;
+        }
+        if sn <= 1e-15 * xn {
+            return Some((&x + x.transpose()) * 0.5);
+        }
+        b = &b * &b;
+    }
+    None
 }
 
 /// The LQR gain K (v = Kx) of ẋ = Ax + Bv with cost ∫ xᵀx + vᵀv, by Newton–Kleinman from
@@ -421,7 +478,9 @@ pub fn run(
     let kf = DMatrix::from_fn(nv, n, |r, c| q_f64(&kq[r][c]));
     let acl = &a + &b * &kf;
     let qw = DMatrix::<f64>::identity(n, n) + kf.transpose() * &kf;
-    let p = lyapunov(&acl, &qw).ok_or("the Lyapunov equation is singular")?;
+    let p = lyapunov(&acl, &qw).ok_or(
+        "the Lyapunov equation has no solution (singular, or the linearised network is not Hurwitz)",
+    )?;
     let chol = p.clone().cholesky().ok_or(
         "the Lyapunov equation's P is not positive definite: the linearised network is not Hurwitz",
     )?;
@@ -528,4 +587,57 @@ pub fn run(
         vec![("face_level", format!("{face_level:.6e}").into())],
     );
     Ok(CentralCertified { cert, report })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A Hurwitz matrix with time scales from 10⁻² to 10² (as a stiff network's) and a
+    /// non-normal coupling.
+    fn stiff_hurwitz(n: usize, seed: u64) -> DMatrix<f64> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut a = DMatrix::from_fn(n, n, |_, _| rng.gen_range(-0.3..0.3));
+        for j in 0..n {
+            a[(j, j)] = -(10f64).powf(-2.0 + 4.0 * j as f64 / (n - 1) as f64) - 1.0;
+        }
+        a
+    }
+
+    fn residual(a: &DMatrix<f64>, q: &DMatrix<f64>, p: &DMatrix<f64>) -> f64 {
+        (a.transpose() * p + p * a + q).norm() / q.norm()
+    }
+
+    #[test]
+    fn smith_doubling_solves_what_the_kronecker_form_solves() {
+        for seed in 0..3 {
+            let a = stiff_hurwitz(30, seed);
+            let q = DMatrix::<f64>::identity(30, 30);
+            let ps = lyapunov_smith(&a, &q).expect("A is Hurwitz");
+            let pk = lyapunov_kronecker(&a, &q).expect("not singular");
+            assert!(
+                residual(&a, &q, &ps) < 1e-10,
+                "Smith residual {}",
+                residual(&a, &q, &ps)
+            );
+            let rel = (&ps - &pk).norm() / pk.norm();
+            assert!(
+                rel < 1e-9,
+                "seed {seed}: Smith and Kronecker differ by {rel}"
+            );
+            // Above the Kronecker limit, `lyapunov` is Smith's.
+            assert_eq!(lyapunov(&a, &q), Some(ps));
+        }
+    }
+
+    #[test]
+    fn smith_doubling_refuses_a_matrix_that_is_not_hurwitz() {
+        // Row 4 = 50·e₄ᵀ: e₄ is a left eigenvector with eigenvalue 50.
+        let mut a = stiff_hurwitz(30, 7);
+        for j in 0..30 {
+            a[(4, j)] = if j == 4 { 50.0 } else { 0.0 };
+        }
+        assert!(lyapunov_smith(&a, &DMatrix::identity(30, 30)).is_none());
+    }
 }

@@ -134,7 +134,9 @@ pub fn run(
     };
     let acl = &a + &b * &k0;
     let qw = DMatrix::<f64>::identity(n, n) + k0.transpose() * &k0;
-    let p0 = lyapunov(&acl, &qw).ok_or("the Lyapunov equation is singular")?;
+    let p0 = lyapunov(&acl, &qw).ok_or(
+        "the Lyapunov equation has no solution (singular, or the linearised network is not Hurwitz)",
+    )?;
     let pinv = p0.clone().cholesky().ok_or(
         "the Lyapunov equation's P is not positive definite: the linearised network is not Hurwitz",
     )?;
