@@ -205,18 +205,13 @@ fn lyapunov_kronecker(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>
 /// out (hI − A)ᵀ(P − A_dᵀPA_d)(hI − A) = −2h(AᵀP + PA)), whose solution is
 /// Σ_k (A_dᵀ)ᵏ Q_d A_dᵏ; doubling sums 2ᵏ terms in k steps (X ← X + BᵀXB, B ← B²). A
 /// Hurwitz ⟺ ρ(A_d) < 1 for h > 0; h is a shift in the middle of A's scales, the geometric
-/// mean of the largest and the smallest |A_jj| (the largest at least max |A_jk|, the
-/// smallest at least 10⁻³ of it). `None` if A is not Hurwitz (the doubling does not converge in 60 steps) or U is singular.
+/// mean of max |A_jk| and the smallest |A_jj| (at least 10⁻³ of the former). `None` if A is
+/// not Hurwitz (the doubling does not converge in 60 steps) or U is singular.
 /// O(n³) per step: an untrusted design (the prover checks what it gives).
 pub fn lyapunov_smith(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     let n = a.nrows();
     let d: Vec<f64> = (0..n).map(|j| a[(j, j)].abs()).collect();
-    let dmax = d
-        .iter()
-        .cloned()
-        .fold(0.0f64, f64::max)
-        .max(a.amax())
-        .max(1e-300);
+    let dmax = a.amax().max(1e-300);
     let dmin = d
         .iter()
         .cloned()

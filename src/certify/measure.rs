@@ -14,7 +14,7 @@ use crate::sound::storage::{Storage, StorageF64};
 /// The fraction of the problem's whole domain ΠD_i inside a certificate's set
 /// Ω_c = {x ∈ ΠX_i : Σ V_i(x_i) ≤ c}, by Monte Carlo in f64 with a fixed seed (for
 /// comparing regions; not part of any claim). Uniform samples of the domain cannot see a
-/// tiny region: the tools use [`domain_share`]; this is its independent check in the tests.
+/// tiny region: the tools use [`log_domain_share`]; this is its independent check in the tests.
 #[cfg(test)]
 fn volume_fraction(problem: &Problem, cert: &Certificate, samples: usize) -> Result<f64, String> {
     let scale = parse_rational(&cert.scale).map_err(|e| e.to_string())?;
@@ -57,14 +57,9 @@ fn volume_fraction(problem: &Problem, cert: &Certificate, samples: usize) -> Res
     Ok(inside as f64 / samples.max(1) as f64)
 }
 
-/// vol(Ω_c)/vol(ΠD_i) of a certificate, from [`log_volume`] (so that tiny regions are
-/// measured too, unlike uniform samples of the domain).
-pub fn domain_share(problem: &Problem, cert: &Certificate) -> Result<f64, String> {
-    log_domain_share(problem, cert).map(f64::exp)
-}
-
-/// ln(vol(Ω_c)/vol(ΠD_i)) of a certificate: [`domain_share`] before it underflows (the share
-/// of a 2000-dimensional region is far below f64's range).
+/// ln(vol(Ω_c)/vol(ΠD_i)) of a certificate, from [`log_volume`] (so that tiny regions are
+/// measured too, unlike uniform samples of the domain), as a logarithm: the share of a
+/// 2000-dimensional region is far below f64's range.
 pub fn log_domain_share(problem: &Problem, cert: &Certificate) -> Result<f64, String> {
     let storage = cert
         .nodes
@@ -98,6 +93,9 @@ pub fn log_volume(problem: &Problem, storage: &[Storage], scale: &BigRational, c
     // diagonal, so is L: one Cholesky factor per node (the dense factor's blocks, exactly:
     // the zeros off the blocks add nothing), and x_i = L_i⁻ᵀ u_i node by node. Dense, this
     // was O(n²) per point and O(n³) once (n = 2000: minutes).
+    if storage.len() != problem.nodes.len() {
+        return f64::NEG_INFINITY;
+    }
     let mut lts = Vec::with_capacity(storage.len());
     let mut log_det_l = 0.0;
     for (st, node) in storage.iter().zip(&problem.nodes) {
@@ -112,9 +110,6 @@ pub fn log_volume(problem: &Problem, storage: &[Storage], scale: &BigRational, c
             log_det_l += v.ln();
         }
         lts.push(chol.l().transpose());
-    }
-    if storage.len() != problem.nodes.len() {
-        return f64::NEG_INFINITY;
     }
     // log vol of the unit n-ball: (n/2) log π − log Γ(n/2 + 1).
     let log_ball = 0.5 * n as f64 * std::f64::consts::PI.ln() - ln_gamma(0.5 * n as f64 + 1.0);
@@ -234,7 +229,7 @@ mod tests {
     #[test]
     fn domain_share_agrees_with_uniform_sampling_of_the_domain() {
         // Two independent Monte Carlo estimates of one committed region's share of D: in
-        // an ellipsoid containing Ω_c (domain_share) and uniform in D (volume_fraction).
+        // an ellipsoid containing Ω_c (log_domain_share) and uniform in D (volume_fraction).
         let p = Problem::from_str(&crate::model::cases::builtin("mg3").unwrap(), "mg3").unwrap();
         for name in ["quadratic", "dnl", "quadratic-bounded"] {
             let text = std::fs::read_to_string(format!(
@@ -243,9 +238,9 @@ mod tests {
             ))
             .unwrap();
             let cert: Certificate = serde_json::from_str(&text).unwrap();
-            let a = domain_share(&p, &cert).unwrap();
+            let a = log_domain_share(&p, &cert).unwrap().exp();
             let b = volume_fraction(&p, &cert, 40_000).unwrap();
-            // 40 000 uniform samples: σ ≤ 0.0025; domain_share's own error is relative.
+            // 40 000 uniform samples: σ ≤ 0.0025; log_domain_share's own error is relative.
             assert!((a - b).abs() < 0.015 + 0.05 * b, "{name}: {a} against {b}");
             assert!(a > 0.0, "{name}");
         }

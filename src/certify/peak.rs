@@ -108,6 +108,10 @@ pub fn show(mb: Option<f64>) -> String {
 mod tests {
     use super::*;
 
+    /// The kernel's mark is one per process: the tests that reset it take turns (under
+    /// `cargo test`, tests share a process; nextest gives each its own).
+    static MARK: Mutex<()> = Mutex::new(());
+
     #[test]
     fn reads_the_status_fields() {
         let s = "Name:\tx\nVmPeak:\t  999 kB\nVmHWM:\t    2048 kB\nVmRSS:\t 1024 kB\n";
@@ -123,6 +127,7 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn stages_take_their_own_peaks_and_the_run_the_largest() {
+        let _turn = MARK.lock().unwrap_or_else(|e| e.into_inner());
         assert!(end_run().is_none(), "no run measured yet");
         boundary("synthesis"); // outside a run: nothing
         assert!(begin_run().is_some(), "the kernel refused the reset");
@@ -152,6 +157,7 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn the_mark_follows_an_allocation_and_resets() {
+        let _turn = MARK.lock().unwrap_or_else(|e| e.into_inner());
         let base = reset().expect("the kernel refused the reset");
         // 64 MB, touched so that it is resident.
         let v = vec![1u8; 64 << 20];
