@@ -8,14 +8,19 @@
 //!
 //! Layout: [`model`] (what a problem is), [`sound`] (the producer's own sound arithmetic and
 //! prover), [`methods`] (candidate design), [`certify`] (the pipeline), [`dist`] (the
-//! per-node stages over MPI ranks) and [`tools`].
+//! per-node stages over MPI ranks) and [`tools`]. The last four need the default feature
+//! `pipeline`; without it the crate is [`model`] and [`sound`] (what the fuzz targets link).
 
 // Index loops over matrices and boxes are the clearest form for this numeric code.
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(feature = "pipeline")]
 pub mod certify;
+#[cfg(feature = "pipeline")]
 pub mod dist;
+#[cfg(feature = "pipeline")]
 pub mod methods;
 pub mod model;
 pub mod sound;
+#[cfg(feature = "pipeline")]
 pub mod tools;
