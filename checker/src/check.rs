@@ -783,14 +783,13 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
         }
     }
     if let Some(m) = &c.lin_m {
-        let ys: Vec<&String> = p.nodes.iter().flat_map(|n| &n.outputs).collect();
+        // Row by row, the non-zero entries only (a radial network's M has about two per row).
+        let ys: Vec<String> = p.nodes.iter().flat_map(|n| n.outputs.iter().map(move |y| format!("{}.{y}", n.name))).collect();
         let us: Vec<String> = p.nodes.iter().flat_map(|n| n.inputs.iter().map(move |u| format!("{}.{u}", n.name))).collect();
-        s += &format!(
-            "  with the certificate's coupling u = M y, exactly, row by row (columns y = ({})):\n",
-            ys.iter().map(|y| y.as_str()).collect::<Vec<_>>().join(", ")
-        );
+        s += "  with the certificate's coupling u = M y, exactly, row by row (the non-zero entries of M; outputs named node.output):\n";
         for (u, r) in us.iter().zip(m) {
-            s += &format!("    {u} = {}\n", fmt_row(r));
+            let t: Vec<String> = r.iter().zip(&ys).filter(|(v, _)| !v.is_zero()).map(|(v, y)| format!("{v} * {y}")).collect();
+            s += &format!("    {u} = {}\n", if t.is_empty() { "0".to_string() } else { t.join(" + ") });
         }
         let zr: Vec<&str> = us.iter().zip(m).filter(|(_, r)| zero(std::slice::from_ref(r))).map(|(u, _)| u.as_str()).collect();
         if zero(m) {
@@ -1032,7 +1031,7 @@ args = [ { name = "w", output = "b.yb", at = "0" } ]
         assert!(claim.contains("with every secondary input v = K x = 0 (K in the certificate is all zero: no controller)"), "{claim}");
         let claim = valid(TWO, &two("linearized"));
         assert!(claim.contains("mode: linearized -- ONLY about the network with linearised coupling u = M y"), "{claim}");
-        assert!(claim.contains("columns y = (ya, yb)):\n    a.ua = [0, 1/2]\n"), "{claim}");
+        assert!(claim.contains("outputs named node.output):\n    a.ua = 1/2 * b.yb\n"), "{claim}");
         let m = invalid(TWO, &with(two("linearized"), "/linearized/M/0/1", json!("1/3")));
         assert!(m.starts_with("linearized.M[0][1]: 1/3 is not within 1e-9 of dc/dy(0)"), "{m}");
         assert_eq!(

@@ -320,7 +320,7 @@ fn claim_names_gains_and_coupling() {
     let c = fix_pivots(&two, c);
     let s = claim(&c);
     assert!(s.contains("  with every secondary input v_i = K_i y_i = 0 (all gains in the certificate are zero),\n"), "{s}");
-    assert!(s.contains("    n1.u = [-1/2, 0]\n    n2.u2 = [0, 0]\n  rows of M for inputs n2.u2 are 0: those inputs are uncoupled in the certified model\n"), "{s}");
+    assert!(s.contains("    n1.u = -1/2 * n1.y\n    n2.u2 = 0\n  rows of M for inputs n2.u2 are 0: those inputs are uncoupled in the certified model\n"), "{s}");
     // A non-zero gain K_n1 = [-1/4]: x' = -5/4 x + u, the same G still proves with T.
     let mut k = c.clone();
     k["nodes"][0]["gain"] = json!([["-1/4"]]);
