@@ -357,7 +357,7 @@ pub(crate) fn finish(
         });
     }
     let linearized = (t.mode == Mode::Linearized).then(|| LinearizedCert {
-        m: mat_to_wire(t.m.as_ref().expect("M in linearized mode")),
+        m: t.m.as_ref().expect("M in linearized mode").to_wire(),
     });
     let bounded = if t.mode == Mode::Bounded {
         let mut terms = Vec::new();

@@ -47,16 +47,8 @@ pub fn lmi_matrix(
                 let nu = problem.nodes[i].inputs.len();
                 let d = problem.nodes[i].states.len();
                 let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
-                let mut ti: Vec<Vec<(usize, BigRational)>> = (0..nu)
-                    .map(|r| {
-                        m[ro + r]
-                            .iter()
-                            .enumerate()
-                            .filter(|(_, v)| !v.is_zero())
-                            .map(|(c, v)| (c, v.clone()))
-                            .collect()
-                    })
-                    .collect();
+                let mut ti: Vec<Vec<(usize, BigRational)>> =
+                    (0..nu).map(|r| m.rows[ro + r].clone()).collect();
                 ti.extend((0..d).map(|r| vec![(yo + r, q(1))]));
                 ti
             }
@@ -114,10 +106,8 @@ pub fn lmi_matrix(
             if r11[a][b].is_zero() {
                 continue;
             }
-            for c in 0..ny {
-                if !m[b][c].is_zero() {
-                    x[a][c] += &r11[a][b] * &m[b][c];
-                }
+            for (c, mv) in &m.rows[b] {
+                x[a][*c] += &r11[a][b] * mv;
             }
         }
     }

@@ -18,9 +18,10 @@ use super::Mode;
 use crate::model::expr::Tape;
 use crate::model::network;
 use crate::model::problem::Problem;
+use crate::sound::exact::format_rational;
 use crate::sound::interval::Interval;
 use crate::sound::query::{self, box_f64, node_box, Field, QBox};
-use crate::sound::storage::{qmat_f64, QMat};
+use crate::sound::storage::QMat;
 
 /// A (C2) field with its linearisation and samples.
 #[derive(Clone, Debug)]
@@ -240,8 +241,9 @@ pub struct Target<'a> {
     pub scale: BigRational,
     /// Per node.
     pub nodes: Vec<NodeTarget>,
-    /// Linearized and bounded modes: the rational M of u = My (+ e(y) in bounded mode).
-    pub m: Option<QMat>,
+    /// Linearized and bounded modes: the rational M of u = My (+ e(y) in bounded mode), by
+    /// its non-zero entries.
+    pub m: Option<RowSparse>,
     /// Bounded mode: per coupling term.
     pub bounds: Vec<TermBound>,
     /// Per node: T_i = [M_i; E_i] (rows [u_i; x_i], columns y) in f64, so that
@@ -258,6 +260,76 @@ pub struct Target<'a> {
 
 fn zeros(r: usize, c: usize) -> QMat {
     vec![vec![BigRational::zero(); c]; r]
+}
+
+/// A rational matrix by rows, each row's non-zero entries as (column, value) in increasing
+/// column order. M of u = M y has as many entries in a row as there are coupling arguments
+/// feeding the input (two or three on a feeder); dense, it would be O(N²) big rationals
+/// (4·10⁶ at N = 1000, most of the producer's memory).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RowSparse {
+    /// The number of columns.
+    pub ncols: usize,
+    /// Per row, its non-zero entries.
+    pub rows: Vec<Vec<(usize, BigRational)>>,
+}
+
+impl RowSparse {
+    /// The non-zero entries of the dense `m` (`ncols` columns).
+    pub fn from_dense(m: &QMat, ncols: usize) -> RowSparse {
+        let rows = m
+            .iter()
+            .map(|r| {
+                r.iter()
+                    .enumerate()
+                    .filter(|(_, v)| !v.is_zero())
+                    .map(|(c, v)| (c, v.clone()))
+                    .collect()
+            })
+            .collect();
+        RowSparse { ncols, rows }
+    }
+
+    /// Dense rows (zeros included).
+    pub fn to_dense(&self) -> QMat {
+        self.rows
+            .iter()
+            .map(|r| {
+                let mut out = vec![BigRational::zero(); self.ncols];
+                for (c, v) in r {
+                    out[*c] = v.clone();
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// The certificate's wire form: dense rows of exact strings, "0" for the zeros (the
+    /// bytes of [`crate::certify::certificate::mat_to_wire`] of [`Self::to_dense`], without
+    /// the dense big rationals).
+    pub fn to_wire(&self) -> Vec<Vec<String>> {
+        self.rows
+            .iter()
+            .map(|r| {
+                let mut out = vec![format_rational(&BigRational::zero()); self.ncols];
+                for (c, v) in r {
+                    out[*c] = format_rational(v);
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// An f64 copy, dense.
+    pub fn to_f64(&self) -> DMatrix<f64> {
+        let mut m = DMatrix::zeros(self.rows.len(), self.ncols);
+        for (r, row) in self.rows.iter().enumerate() {
+            for (c, v) in row {
+                m[(r, *c)] = v.to_f64().unwrap_or(f64::NAN);
+            }
+        }
+        m
+    }
 }
 
 fn q(x: i64) -> BigRational {
@@ -358,20 +430,21 @@ fn grid_sup(tape: &Tape, out: usize, bx: &[[f64; 2]], cells: usize) -> f64 {
 }
 
 /// T_i = [M_i; E_i] for the free-input modes (rows u_i then x_i; columns y).
-fn free_input_map(problem: &Problem, i: usize, m: &DMatrix<f64>) -> DMatrix<f64> {
+fn free_input_map(problem: &Problem, i: usize, m: &RowSparse) -> DMatrix<f64> {
     let nu = problem.nodes[i].inputs.len();
     let d = problem.nodes[i].states.len();
     let ny = problem.n_outputs();
     let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
-    DMatrix::from_fn(nu + d, ny, |r, c| {
-        if r < nu {
-            m[(ro + r, c)]
-        } else if c == yo + (r - nu) {
-            1.0
-        } else {
-            0.0
+    let mut t = DMatrix::zeros(nu + d, ny);
+    for r in 0..nu {
+        for (c, v) in &m.rows[ro + r] {
+            t[(r, *c)] = v.to_f64().unwrap_or(f64::NAN);
         }
-    })
+    }
+    for r in 0..d {
+        t[(nu + r, yo + r)] = 1.0;
+    }
+    t
 }
 
 /// The 0/1 map y ↦ (y_s)_{s ∈ sel}.
@@ -470,11 +543,19 @@ impl<'a> Target<'a> {
         }
         let mq = if mode == Mode::Linearized {
             let m = network::coupling_jacobian(problem);
-            (0..m.nrows())
-                .map(|r| (0..m.ncols()).map(|c| dyadic(m[(r, c)], 40)).collect())
-                .collect()
+            let rows = (0..m.nrows())
+                .map(|r| {
+                    (0..m.ncols())
+                        .filter(|&c| m[(r, c)] != 0.0)
+                        .map(|c| (c, dyadic(m[(r, c)], 40)))
+                        .filter(|(_, v)| !v.is_zero())
+                        .collect()
+                })
+                .collect();
+            RowSparse { ncols: ny, rows }
         } else {
-            let mut mq = zeros(problem.n_inputs(), problem.n_outputs());
+            let mut acc: Vec<std::collections::BTreeMap<usize, BigRational>> =
+                vec![Default::default(); problem.n_inputs()];
             for (t, c) in problem.couplings.iter().enumerate() {
                 // J_k: midpoint of the interval Jacobian over W_k; γ_k from a grid bound.
                 let mut pool = problem.pool.clone();
@@ -495,7 +576,7 @@ impl<'a> Target<'a> {
                 let row = problem.input_offset(c.feeds.0) + c.feeds.1;
                 for (a, jv) in c.args.iter().zip(&j) {
                     let col = problem.output_offset(a.output.0) + a.output.1;
-                    mq[row][col] += jv;
+                    *acc[row].entry(col).or_insert_with(BigRational::zero) += jv;
                 }
                 let probe = query::c6_term(problem, t, &j, &q(0), scale)?;
                 // sup of Σ(∂φ − J)² = −G with γ = 0.
@@ -508,9 +589,12 @@ impl<'a> Target<'a> {
                 let gamma = dyadic_up(sup.sqrt() * 1.02 + 1e-9, 20);
                 out.bounds.push(TermBound { j, gamma });
             }
-            mq
+            let rows = acc
+                .into_iter()
+                .map(|r| r.into_iter().filter(|(_, v)| !v.is_zero()).collect())
+                .collect();
+            RowSparse { ncols: ny, rows }
         };
-        let mf = qmat_f64(&mq);
         // The output y_g's box and the node it belongs to, by stacked output index g (the
         // boxes of the outputs are the first ones of the node's box, as below).
         let out_node: Vec<(usize, usize)> = (0..n)
@@ -530,11 +614,8 @@ impl<'a> Target<'a> {
                     // Exact range of M_row · y over the box (over the row's non-zeros: the
                     // zeros add exactly nothing, and a feeder's row has a handful of them).
                     let (mut lo, mut hi) = (BigRational::zero(), BigRational::zero());
-                    for (g, mv) in mq[row].iter().enumerate() {
-                        if mv.is_zero() {
-                            continue;
-                        }
-                        let (k, o) = out_node[g];
+                    for (g, mv) in &mq.rows[row] {
+                        let (k, o) = out_node[*g];
                         let bxk = &boxes[k];
                         let (a, b) = (mv * &bxk[o][0], mv * &bxk[o][1]);
                         let (mn, mx) = if a < b { (a, b) } else { (b, a) };
@@ -565,7 +646,7 @@ impl<'a> Target<'a> {
             let nu = problem.nodes[i].inputs.len();
             let d = problem.nodes[i].states.len();
             let off = problem.output_offset(i);
-            out.maps.push(free_input_map(problem, i, &mf));
+            out.maps.push(free_input_map(problem, i, &mq));
             out.nodes.push(NodeTarget {
                 pieces: vec![PieceTarget {
                     terms: problem.terms_feeding(i),
@@ -606,5 +687,41 @@ impl<'a> Target<'a> {
     /// The number of (C2) pieces over all nodes.
     pub fn n_pieces(&self) -> usize {
         self.nodes.iter().map(|n| n.pieces.len()).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::certify::certificate::mat_to_wire;
+    use crate::sound::storage::qmat_f64;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The sparse M keeps exactly the non-zero entries, and its dense, wire and f64 forms
+        /// are those of the dense matrix it came from (the oracle: the dense functions).
+        #[test]
+        fn row_sparse_is_the_dense_matrix(
+            r in 0usize..6, c in 1usize..7,
+            ks in proptest::collection::vec(prop_oneof![3 => Just(0i64), 1 => -50i64..50], 42),
+        ) {
+            let dense: QMat = (0..r)
+                .map(|i| (0..c).map(|j| BigRational::new(ks[i * 7 + j].into(), 8.into())).collect())
+                .collect();
+            let s = RowSparse::from_dense(&dense, c);
+            prop_assert_eq!(s.rows.len(), r);
+            for (row, drow) in s.rows.iter().zip(&dense) {
+                prop_assert!(row.windows(2).all(|w| w[0].0 < w[1].0));
+                prop_assert!(row.iter().all(|(_, v)| !v.is_zero()));
+                prop_assert_eq!(row.len(), drow.iter().filter(|v| !v.is_zero()).count());
+            }
+            prop_assert_eq!(&s.to_dense(), &dense);
+            prop_assert_eq!(s.to_wire(), mat_to_wire(&dense));
+            if r > 0 {
+                prop_assert_eq!(s.to_f64(), qmat_f64(&dense));
+            }
+        }
     }
 }

@@ -24,7 +24,6 @@ use crate::methods::sdp::{AffExpr, AffMat, Sdp, SolveOptions, SparseSym, SymMat}
 use crate::model::expr::Tape;
 use crate::sound::interval::Interval;
 use crate::sound::query::{box_f64, Field};
-use crate::sound::storage::qmat_f64;
 
 /// The Hessian of the Lie-derivative part of a (C2) query over one box, split by the
 /// entries of P: with g_ab(z) = 2(x_a F_b + x_b F_a) (a < b) and g_aa = 2x_a F_a, the query
@@ -675,7 +674,7 @@ fn bounded_lmi(
         problem.n_outputs(),
         problem.couplings.len(),
     );
-    let m = qmat_f64(t.m.as_ref().ok_or("bounded target without M")?);
+    let m = t.m.as_ref().ok_or("bounded target without M")?.to_f64();
     let mut r11 = AffMat::zeros(nu, nu);
     let mut r12 = AffMat::zeros(nu, ny);
     for (i, node) in problem.nodes.iter().enumerate() {
