@@ -103,6 +103,9 @@ pub fn parse_q(s: &str) -> Result<Q, String> {
     if s.len() > MAX_NUMBER_LEN {
         return Err(format!("number longer than {MAX_NUMBER_LEN} characters"));
     }
+    if s == "0" {
+        return Ok(Q::zero()); // most entries of a dense linearized M (4 million at N = 1000)
+    }
     let bad = || format!("not an exact number: {s:?} (expected an integer, a decimal or p/q)");
     let (neg, body) = match s.strip_prefix('-') {
         Some(rest) => (true, rest),
