@@ -275,37 +275,8 @@ pub struct RowSparse {
 }
 
 impl RowSparse {
-    /// The non-zero entries of the dense `m` (`ncols` columns).
-    pub fn from_dense(m: &QMat, ncols: usize) -> RowSparse {
-        let rows = m
-            .iter()
-            .map(|r| {
-                r.iter()
-                    .enumerate()
-                    .filter(|(_, v)| !v.is_zero())
-                    .map(|(c, v)| (c, v.clone()))
-                    .collect()
-            })
-            .collect();
-        RowSparse { ncols, rows }
-    }
-
-    /// Dense rows (zeros included).
-    pub fn to_dense(&self) -> QMat {
-        self.rows
-            .iter()
-            .map(|r| {
-                let mut out = vec![BigRational::zero(); self.ncols];
-                for (c, v) in r {
-                    out[*c] = v.clone();
-                }
-                out
-            })
-            .collect()
-    }
-
     /// The certificate's wire form: dense rows of exact strings, "0" for the zeros (the
-    /// bytes of [`crate::certify::certificate::mat_to_wire`] of [`Self::to_dense`], without
+    /// bytes of [`crate::certify::certificate::mat_to_wire`] of the dense matrix, without
     /// the dense big rationals).
     pub fn to_wire(&self) -> Vec<Vec<String>> {
         self.rows
@@ -697,6 +668,35 @@ mod tests {
     use crate::sound::storage::qmat_f64;
     use proptest::prelude::*;
 
+    /// The non-zero entries of the dense `m` (`ncols` columns).
+    fn from_dense(m: &QMat, ncols: usize) -> RowSparse {
+        let rows = m
+            .iter()
+            .map(|r| {
+                r.iter()
+                    .enumerate()
+                    .filter(|(_, v)| !v.is_zero())
+                    .map(|(c, v)| (c, v.clone()))
+                    .collect()
+            })
+            .collect();
+        RowSparse { ncols, rows }
+    }
+
+    /// Dense rows, zeros included (written independently of `to_wire`'s placement).
+    fn to_dense(s: &RowSparse) -> QMat {
+        (0..s.rows.len())
+            .map(|r| {
+                (0..s.ncols)
+                    .map(|c| {
+                        let e = s.rows[r].iter().find(|(k, _)| *k == c);
+                        e.map_or_else(BigRational::zero, |(_, v)| v.clone())
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
 
@@ -710,14 +710,14 @@ mod tests {
             let dense: QMat = (0..r)
                 .map(|i| (0..c).map(|j| BigRational::new(ks[i * 7 + j].into(), 8.into())).collect())
                 .collect();
-            let s = RowSparse::from_dense(&dense, c);
+            let s = from_dense(&dense, c);
             prop_assert_eq!(s.rows.len(), r);
             for (row, drow) in s.rows.iter().zip(&dense) {
                 prop_assert!(row.windows(2).all(|w| w[0].0 < w[1].0));
                 prop_assert!(row.iter().all(|(_, v)| !v.is_zero()));
                 prop_assert_eq!(row.len(), drow.iter().filter(|v| !v.is_zero()).count());
             }
-            prop_assert_eq!(&s.to_dense(), &dense);
+            prop_assert_eq!(&to_dense(&s), &dense);
             prop_assert_eq!(s.to_wire(), mat_to_wire(&dense));
             if r > 0 {
                 prop_assert_eq!(s.to_f64(), qmat_f64(&dense));
