@@ -783,7 +783,7 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
         }
     }
     if let Some(m) = &c.lin_m {
-        // Row by row, the non-zero entries only (a radial network's M has about two per row).
+        // Row by row, the non-zero entries only (a 1000-node feeder's M has 4 to 10 per row).
         let ys: Vec<String> = p.nodes.iter().flat_map(|n| n.outputs.iter().map(move |y| format!("{}.{y}", n.name))).collect();
         let us: Vec<String> = p.nodes.iter().flat_map(|n| n.inputs.iter().map(move |u| format!("{}.{u}", n.name))).collect();
         s += "  with the certificate's coupling u = M y, exactly, row by row (the non-zero entries of M; outputs named node.output):\n";

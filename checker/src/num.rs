@@ -103,9 +103,6 @@ pub fn parse_q(s: &str) -> Result<Q, String> {
     if s.len() > MAX_NUMBER_LEN {
         return Err(format!("number longer than {MAX_NUMBER_LEN} characters"));
     }
-    if s == "0" {
-        return Ok(Q::zero()); // most entries of a dense linearized M (4 million at N = 1000)
-    }
     let bad = || format!("not an exact number: {s:?} (expected an integer, a decimal or p/q)");
     let (neg, body) = match s.strip_prefix('-') {
         Some(rest) => (true, rest),
@@ -127,6 +124,11 @@ fn digits(s: &str) -> Option<BigInt> {
     if s.is_empty() || !s.bytes().all(|b| b.is_ascii_digit()) {
         return None;
     }
+    // Up to 19 digits fit a u64: no big-integer parse (most numbers of a certificate, e.g. the
+    // zeros of a dense linearized M: 3.99 million of 4 million entries at N = 1000).
+    if s.len() <= 19 {
+        return s.parse::<u64>().ok().map(BigInt::from);
+    }
     BigInt::parse_bytes(s.as_bytes(), 10)
 }
 
@@ -143,7 +145,7 @@ pub fn parse_decimal(s: &str) -> Result<Q, String> {
     if int.is_empty() || (mant.contains('.') && frac.is_empty()) {
         return Err("malformed digits".into());
     }
-    let m = digits(&format!("{int}{frac}")).ok_or("malformed digits")?;
+    let m = if frac.is_empty() { digits(int) } else { digits(&format!("{int}{frac}")) }.ok_or("malformed digits")?;
     let mut e: i64 = 0;
     if let Some(es) = exp {
         let (eneg, ed) = match es.as_bytes().first() {
@@ -164,7 +166,13 @@ pub fn parse_decimal(s: &str) -> Result<Q, String> {
     }
     let e = e - frac.len() as i64;
     let ten = BigInt::from(10u32);
-    Ok(if e >= 0 { Q::from_integer(m * num_traits::pow(ten, e as usize)) } else { Q::new(m, num_traits::pow(ten, (-e) as usize)) })
+    Ok(if e == 0 {
+        Q::from_integer(m)
+    } else if e > 0 {
+        Q::from_integer(m * num_traits::pow(ten, e as usize))
+    } else {
+        Q::new(m, num_traits::pow(ten, (-e) as usize))
+    })
 }
 
 /// The exact rational value of a finite f64 (`None` for NaN and ±∞).
@@ -275,6 +283,24 @@ mod tests {
             assert!(parse_q(bad).is_err(), "{bad}");
         }
         assert!(parse_q(&"1".repeat(3000)).is_err());
+    }
+
+    proptest::proptest! {
+        /// Decimals read exactly, against the big-integer reading of all their digits.
+        #[test]
+        fn decimals_are_exact(int in "[0-9]{1,30}", frac in "[0-9]{0,30}", e in -40i64..40) {
+            let s = match (frac.is_empty(), e) {
+                (true, 0) => int.clone(),
+                (true, _) => format!("{int}e{e}"),
+                (false, _) => format!("{int}.{frac}e{e}"),
+            };
+            let m = BigInt::parse_bytes(format!("{int}{frac}").as_bytes(), 10).unwrap();
+            let k = e - frac.len() as i64;
+            let ten = num_traits::pow(BigInt::from(10), k.unsigned_abs() as usize);
+            let want = if k >= 0 { Q::from_integer(m * ten) } else { Q::new(m, ten) };
+            proptest::prop_assert_eq!(parse_q(&s).unwrap(), want.clone());
+            proptest::prop_assert_eq!(parse_q(&format!("-{s}")).unwrap(), -want);
+        }
     }
 
     #[test]

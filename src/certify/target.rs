@@ -264,8 +264,8 @@ fn zeros(r: usize, c: usize) -> QMat {
 
 /// A rational matrix by rows, each row's non-zero entries as (column, value) in increasing
 /// column order. M of u = M y has as many entries in a row as there are coupling arguments
-/// feeding the input (two or three on a feeder); dense, it would be O(N²) big rationals
-/// (4·10⁶ at N = 1000, most of the producer's memory).
+/// feeding the input (11 992 in the 2000 rows of the 1000-node feeder); dense, it is O(N²)
+/// big rationals (4·10⁶ at N = 1000, about 240 MB of the producer's peak).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RowSparse {
     /// The number of columns.
