@@ -9,7 +9,7 @@ use crate::cert::{Central, Cert, Mat, Mode, Proof, QBox, Storage};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
 use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt, sparse, Sparse};
-use crate::num::{f64_to_q, q_up, qcmp, qeq, show, Work, MAX_CERT_WORK, Q};
+use crate::num::{f64_to_q, q_up, qcmp, qeq, qop, show, Work, MAX_CERT_WORK, Q};
 use crate::problem::{Arg, Problem};
 use crate::query::{Drift, Inputs, Outside, QuadForm, Query, StorageIv, TermEval};
 use crate::tree::{prove_leaf, replay, Rules};
@@ -44,12 +44,12 @@ pub const MAX_STORAGE_WIDTH: usize = 256;
 
 /// x += v, metered by `w` and within [`crate::num::MAX_BITS`].
 fn acc(w: &Work, x: &mut Q, v: Q) -> Result<(), String> {
-    *x = w.op(x, &v, |a, b| a + b)?;
+    *x = w.op(x, &v, |a, b| qop(a, b, false))?;
     Ok(())
 }
 /// a·b, metered by `w` and within [`crate::num::MAX_BITS`].
 fn mul(w: &Work, a: &Q, b: &Q) -> Result<Q, String> {
-    w.op(a, b, |a, b| a * b)
+    w.op(a, b, |a, b| qop(a, b, true))
 }
 fn mat_eq(a: &Mat, b: &Mat) -> bool {
     a.len() == b.len() && a.iter().zip(b).all(|(r, s)| r.len() == s.len() && r.iter().zip(s).all(|(x, y)| qeq(x, y)))

@@ -32,6 +32,23 @@ pub fn sized(q: Q) -> Result<Q, String> {
     }
 }
 
+/// a·b (`mul`) or a + b, reduced. When both denominators are powers of two (every number the
+/// producer writes: f64 values, and points of a 2^-k grid), without a gcd: the exact result
+/// n/2^e has its common factors of 2 shifted out, which leaves it in lowest terms (n odd, or
+/// the denominator 1). Otherwise `num-rational`'s operation. A property test compares both.
+pub fn qop(a: &Q, b: &Q, mul: bool) -> Q {
+    let pow2 = |d: &BigInt| d.trailing_zeros().filter(|&t| d.bits() == t + 1);
+    let (Some(ka), Some(kb)) = (pow2(a.denom()), pow2(b.denom())) else {
+        return if mul { a * b } else { a + b };
+    };
+    let (n, e) = match mul {
+        true => (a.numer() * b.numer(), ka + kb),
+        false => ((a.numer() << (ka.max(kb) - ka)) + (b.numer() << (ka.max(kb) - kb)), ka.max(kb)),
+    };
+    let s = n.trailing_zeros().unwrap_or(e).min(e);
+    Q::new_raw(n >> s, BigInt::one() << (e - s))
+}
+
 /// Largest amount of exact rational arithmetic of the problem's evaluation, and again of a
 /// certificate's sums and products ([`crate::check`]), in units: an operation on a and b
 /// costs (⌊(bits(a) + bits(b))/64⌋ + 16)² units — the operands' size in 64-bit limbs, plus a
@@ -104,10 +121,7 @@ pub fn parse_q(s: &str) -> Result<Q, String> {
         return Err(format!("number longer than {MAX_NUMBER_LEN} characters"));
     }
     let bad = || format!("not an exact number: {s:?} (expected an integer, a decimal or p/q)");
-    let (neg, body) = match s.strip_prefix('-') {
-        Some(rest) => (true, rest),
-        None => (false, s),
-    };
+    let (neg, body) = (s.starts_with('-'), s.strip_prefix('-').unwrap_or(s));
     let v = if let Some((p, q)) = body.split_once('/') {
         let (p, q) = (digits(p).ok_or_else(bad)?, digits(q).ok_or_else(bad)?);
         if q.is_zero() {
@@ -134,25 +148,15 @@ fn digits(s: &str) -> Option<BigInt> {
 
 /// Parses an unsigned decimal `DIGITS ['.' DIGITS] [('e'|'E') ['+'|'-'] DIGITS]` exactly.
 pub fn parse_decimal(s: &str) -> Result<Q, String> {
-    let (mant, exp) = match s.find(['e', 'E']) {
-        Some(i) => (&s[..i], Some(&s[i + 1..])),
-        None => (s, None),
-    };
-    let (int, frac) = match mant.split_once('.') {
-        Some((a, b)) => (a, b),
-        None => (mant, ""),
-    };
+    let (mant, exp) = s.split_once(['e', 'E']).map_or((s, None), |(m, e)| (m, Some(e)));
+    let (int, frac) = mant.split_once('.').unwrap_or((mant, ""));
     if int.is_empty() || (mant.contains('.') && frac.is_empty()) {
         return Err("malformed digits".into());
     }
     let m = if frac.is_empty() { digits(int) } else { digits(&format!("{int}{frac}")) }.ok_or("malformed digits")?;
     let mut e: i64 = 0;
     if let Some(es) = exp {
-        let (eneg, ed) = match es.as_bytes().first() {
-            Some(b'-') => (true, &es[1..]),
-            Some(b'+') => (false, &es[1..]),
-            _ => (false, es),
-        };
+        let (eneg, ed) = (es.starts_with('-'), es.strip_prefix(['-', '+']).unwrap_or(es));
         if ed.is_empty() || ed.len() > 6 || !ed.bytes().all(|b| b.is_ascii_digit()) {
             return Err("malformed or too large exponent".into());
         }
@@ -160,9 +164,7 @@ pub fn parse_decimal(s: &str) -> Result<Q, String> {
         if e > MAX_EXPONENT {
             return Err(format!("exponent beyond ±{MAX_EXPONENT}"));
         }
-        if eneg {
-            e = -e;
-        }
+        e = if eneg { -e } else { e };
     }
     let e = e - frac.len() as i64;
     let ten = BigInt::from(10u32);
@@ -300,6 +302,20 @@ mod tests {
             let want = if k >= 0 { Q::from_integer(m * ten) } else { Q::new(m, ten) };
             proptest::prop_assert_eq!(parse_q(&s).unwrap(), want.clone());
             proptest::prop_assert_eq!(parse_q(&format!("-{s}")).unwrap(), -want);
+        }
+
+        /// The shift-reduced dyadic sum and product are num-rational's, reduced the same way
+        /// (so `==` on the raw parts, not only on the values); other denominators fall through.
+        #[test]
+        fn dyadic_ops_are_exact(m in proptest::collection::vec((-(1i64 << 40)..(1i64 << 40), 0u32..70), 2), k in proptest::collection::vec(0u32..90, 2), odd in 0u32..2) {
+            // Numerators with trailing zeros (and 0 itself), denominators 2^k, or 3·2^k.
+            let n = |j: usize| BigInt::from(m[j].0 >> (m[j].1 % 41)) << m[j].1;
+            let d = |j: usize| BigInt::from(if odd == 1 && j == 1 { 3 } else { 1 }) << k[j];
+            let (a, b) = (Q::new(n(0), d(0)), Q::new(n(1), d(1)));
+            for (mul, want) in [(true, &a * &b), (false, &a + &b)] {
+                let got = qop(&a, &b, mul);
+                proptest::prop_assert_eq!((got.numer(), got.denom()), (want.numer(), want.denom()));
+            }
         }
     }
 
