@@ -3,6 +3,7 @@
 
 use crate::num::{parse_q, Q};
 use crate::wire::*;
+use std::collections::BTreeMap;
 
 /// Interconnection mode (docs/design.md §3).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -19,6 +20,9 @@ pub enum Mode {
 pub type Mat = Vec<Vec<Q>>;
 /// An exact box.
 pub type QBox = Vec<(Q, Q)>;
+/// linearized.M by rows: each row's length as written (checked against the problem later) and
+/// its non-zero entries by column.
+pub type RowsM = Vec<(usize, BTreeMap<usize, Q>)>;
 
 /// A leaf method.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -160,7 +164,7 @@ pub struct Cert {
     /// Nodes.
     pub nodes: Vec<NodeCert>,
     /// linearized.M.
-    pub lin_m: Option<Mat>,
+    pub lin_m: Option<RowsM>,
     /// bounded.terms.
     pub bounded: Option<Vec<TermBound>>,
     /// lmi.order.
@@ -196,6 +200,9 @@ fn num(s: WNum, at: &str) -> Result<Q, String> {
 fn mat(m: WMat, at: &str) -> Result<Mat, String> {
     let row = |(i, r): (usize, Vec<WNum>)| r.into_iter().enumerate().map(|(j, x)| num(x, &format!("{at}[{i}][{j}]"))).collect();
     m.into_iter().enumerate().map(row).collect()
+}
+fn rows_m(m: Vec<WSparseRow>) -> Result<RowsM, String> {
+    m.into_iter().enumerate().map(|(i, r)| r.0.map_err(|(j, e)| format!("linearized.M[{i}][{j}]: {e}"))).collect()
 }
 fn qbox(b: WBox, at: &str) -> Result<QBox, String> {
     b.into_iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
@@ -299,7 +306,7 @@ pub fn interp_central(w: WCentral) -> Result<Cert, String> {
         level: num(w.level, "level")?,
         epsilon: num(w.epsilon, "epsilon")?,
         nodes: Vec::new(),
-        lin_m: w.linearized.map(|l| mat(l.0.m, "linearized.M")).transpose()?,
+        lin_m: w.linearized.map(|l| rows_m(l.0.m)).transpose()?,
         bounded: None,
         order: Vec::new(),
         pivots: Vec::new(),
@@ -363,7 +370,7 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
         level: num(w.level, "level")?,
         epsilon: num(w.epsilon, "epsilon")?,
         nodes,
-        lin_m: w.linearized.map(|l| mat(l.0.m, "linearized.M")).transpose()?,
+        lin_m: w.linearized.map(|l| rows_m(l.0.m)).transpose()?,
         bounded,
         order: w.lmi.0.order,
         pivots: w.lmi.0.pivots.into_iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,

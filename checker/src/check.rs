@@ -8,7 +8,7 @@ use crate::ad::Ad;
 use crate::cert::{Central, Cert, Mat, Mode, Proof, QBox, Storage};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
 use crate::ival::Iv;
-use crate::linalg::{check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt, sparse, Sparse};
+use crate::linalg::{check_dims, check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt, Sparse};
 use crate::num::{f64_to_q, q_up, qcmp, qeq, qop, show, Work, MAX_CERT_WORK, Q};
 use crate::problem::{Arg, Problem};
 use crate::query::{Drift, Inputs, Outside, QuadForm, Query, StorageIv, TermEval};
@@ -186,7 +186,7 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
     }
     let net = Net::new(p, c)?;
     if let Some(m) = &c.lin_m {
-        check_shape(m, net.nu, net.ny, "linearized.M")?;
+        check_dims(&m.iter().map(|r| r.0).collect::<Vec<_>>(), net.nu, net.ny, "linearized.M")?;
     }
     if let Some(z) = &c.central {
         return check_central(&net, z);
@@ -294,9 +294,10 @@ fn check_central(net: &Net, z: &Central) -> Result<(), String> {
     let rows = z.basis.as_ref().map(|b| basis_rows(net, b, n, "decrease")).transpose()?;
     let gain = ivm(&z.gain);
     let (mut v0, mut nodes) = (0, Vec::new());
+    let dense = |(n, r): &(usize, BTreeMap<usize, Q>)| (0..*n).map(|k| r.get(&k).map_or(Iv::ZERO, Iv::from_q)).collect();
     for (i, nd) in p.nodes.iter().enumerate() {
         let inputs = match &c.lin_m {
-            Some(m) => Inputs::Linear(ivm(&m[net.uoff[i]..net.uoff[i] + nd.inputs.len()])),
+            Some(m) => Inputs::Linear(m[net.uoff[i]..][..nd.inputs.len()].iter().map(dense).collect()),
             None => Inputs::Terms(per_input(p, &net.feeds[i], nd.inputs.len(), |a| net.yoff[a.node] + a.output)),
         };
         nodes.push((net.yoff[i], gain[v0..v0 + nd.secondary.len()].to_vec(), inputs));
@@ -483,10 +484,9 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
     };
     let ys: Vec<&(Q, Q)> = net.xbox.iter().flatten().collect();
     for (j, u) in ubox.iter().enumerate() {
-        let row = &m[net.uoff[i] + j];
         let (mut lo, mut hi) = (Q::zero(), Q::zero());
         let input = &net.p.nodes[i].inputs[j];
-        for (mk, (a, b)) in row.iter().zip(&ys).filter(|(mk, _)| !mk.is_zero()) {
+        for (mk, (a, b)) in m[net.uoff[i] + j].1.iter().map(|(k, mk)| (mk, ys[*k])) {
             let (a, b) = if mk.is_positive() { (a, b) } else { (b, a) };
             let wk = &net.work;
             (mul(wk, mk, a).and_then(|x| acc(wk, &mut lo, x)).and_then(|_| mul(wk, mk, b)).and_then(|y| acc(wk, &mut hi, y)))
@@ -531,7 +531,7 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
     let (p, Some(m)) = (net.p, &net.c.lin_m) else {
         return Ok(());
     };
-    let mut jac = vec![vec![Iv::ZERO; net.ny]; net.nu];
+    let mut jac = vec![BTreeMap::new(); net.nu];
     for t in &p.terms {
         let n = t.args.len();
         let args: Vec<Ad> = t.args.iter().enumerate().map(|(j, a)| Ad::var(a.at, j, n, 1)).collect();
@@ -540,14 +540,15 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
             return Err(format!("linearized.M: the coupling term {} is undefined at its set point", t.name));
         }
         for (j, a) in t.args.iter().enumerate() {
-            let e = &mut jac[net.uoff[t.node] + t.input][net.yoff[a.node] + a.output];
+            let e = jac[net.uoff[t.node] + t.input].entry(net.yoff[a.node] + a.output).or_insert(Iv::ZERO);
             *e = *e + f.grad(j);
         }
     }
     let tol = Q::new(1.into(), 1_000_000_000.into());
-    for (r, (mr, jr)) in m.iter().zip(&jac).enumerate() {
-        // An entry no coupling term reads ([0, 0]) whose M entry is 0 holds at once (most of M).
-        for (k, (mv, jv)) in mr.iter().zip(jr).enumerate().filter(|(_, (mv, jv))| !(mv.is_zero() && **jv == Iv::ZERO)) {
+    for (r, ((_, mr), jr)) in m.iter().zip(&jac).enumerate() {
+        // An entry that M leaves 0 and no coupling term reads holds at once (most of M).
+        for k in mr.keys().chain(jr.keys()).copied().collect::<BTreeSet<usize>>() {
+            let (mv, jv) = (&mr.get(&k).cloned().unwrap_or_else(Q::zero), jr.get(&k).copied().unwrap_or(Iv::ZERO));
             let (Some(lo), Some(hi)) = (f64_to_q(jv.lo), f64_to_q(jv.hi)) else {
                 return Err(format!("linearized.M[{r}][{k}]: the Jacobian of the coupling at the origin has no finite enclosure"));
             };
@@ -631,7 +632,7 @@ pub fn lmi_matrix(net: &Net) -> Result<Sparse, String> {
             (Mode::Exact, _) => {
                 net.nbrs(i, &net.feeds[i]).iter().flat_map(|&k| (0..net.dim(k)).map(move |o| unit(net.yoff[k] + o))).collect()
             }
-            (_, Some(m)) => sparse(&m[rows]),
+            (_, Some(m)) => m[rows].iter().map(|r| r.1.clone()).collect(),
             _ => bm[rows].to_vec(),
         };
         s.extend((0..nd.states.len()).map(|o| unit(net.yoff[i] + o)));
@@ -788,11 +789,11 @@ pub fn claim(p: &Problem, c: &Cert, sha: &str) -> String {
         let us: Vec<String> = p.nodes.iter().flat_map(|n| n.inputs.iter().map(move |u| format!("{}.{u}", n.name))).collect();
         s += "  with the certificate's coupling u = M y, exactly, row by row (the non-zero entries of M; outputs named node.output):\n";
         for (u, r) in us.iter().zip(m) {
-            let t: Vec<String> = r.iter().zip(&ys).filter(|(v, _)| !v.is_zero()).map(|(v, y)| format!("{v} * {y}")).collect();
+            let t: Vec<String> = r.1.iter().map(|(k, v)| format!("{v} * {}", ys[*k])).collect();
             s += &format!("    {u} = {}\n", if t.is_empty() { "0".to_string() } else { t.join(" + ") });
         }
-        let zr: Vec<&str> = us.iter().zip(m).filter(|(_, r)| zero(std::slice::from_ref(r))).map(|(u, _)| u.as_str()).collect();
-        if zero(m) {
+        let zr: Vec<&str> = us.iter().zip(m).filter(|(_, r)| r.1.is_empty()).map(|(u, _)| u.as_str()).collect();
+        if zr.len() == m.len() {
             s += "  M is 0: the certified model has no coupling at all\n";
         } else if !zr.is_empty() {
             s += &format!("  rows of M for inputs {} are 0: those inputs are uncoupled in the certified model\n", zr.join(", "));
@@ -1273,6 +1274,7 @@ mod lmi_tests {
     //! The sparse network-LMI assembly against dense oracles written from the spec's formulas
     //! (certificates/README.md, "Network LMI").
     use super::*;
+    use crate::linalg::sparse;
     use crate::problem::parse_problem;
     use crate::wire::{Obj, WCert, WDoc};
     use proptest::prelude::*;
@@ -1297,7 +1299,10 @@ mod lmi_tests {
         let uoff: Vec<usize> = ins.iter().scan(0, |s, d| Some(std::mem::replace(s, *s + d))).collect();
         let (ny, nu, kt) = (dims.iter().sum::<usize>(), ins.iter().sum::<usize>(), p.terms.len());
         let e = |n: usize, j: usize| -> Vec<Q> { (0..n).map(|k| if k == j { Q::one() } else { Q::zero() }).collect() };
-        let mut m = c.lin_m.clone().unwrap_or_else(|| zeros(nu, ny));
+        let mut m = zeros(nu, ny);
+        for (r, (_, row)) in c.lin_m.iter().flatten().enumerate() {
+            row.iter().for_each(|(k, v)| m[r][*k] = v.clone());
+        }
         for (tb, t) in c.bounded.iter().flatten().zip(&p.terms) {
             for (j, a) in tb.j.iter().zip(&t.args) {
                 m[uoff[t.node] + t.input][yoff[a.node] + a.output] += j;

@@ -26,11 +26,16 @@ pub fn sparse(m: &[Vec<Q>]) -> Sparse {
 
 /// Checks that `m` is `rows × cols`.
 pub fn check_shape(m: &Mat, rows: usize, cols: usize, what: &str) -> Result<(), String> {
-    if m.len() != rows {
-        return Err(format!("{what}: expected {rows} rows, got {}", m.len()));
+    check_dims(&m.iter().map(Vec::len).collect::<Vec<_>>(), rows, cols, what)
+}
+
+/// Checks that rows of these lengths make a `rows × cols` matrix.
+pub fn check_dims(lens: &[usize], rows: usize, cols: usize, what: &str) -> Result<(), String> {
+    if lens.len() != rows {
+        return Err(format!("{what}: expected {rows} rows, got {}", lens.len()));
     }
-    match m.iter().position(|r| r.len() != cols) {
-        Some(i) => Err(format!("{what}: expected {cols} columns, row {i} has {}", m[i].len())),
+    match lens.iter().position(|&l| l != cols) {
+        Some(i) => Err(format!("{what}: expected {cols} columns, row {i} has {}", lens[i])),
         None => Ok(()),
     }
 }

@@ -216,7 +216,7 @@ fn approx(q: &Q) -> f64 {
     let d = q.denom();
     let shift = 64 - (n.bits() as i64 - d.bits() as i64);
     let quo = if shift >= 0 { (n << (shift as usize)) / d } else { n / (d << ((-shift) as usize)) };
-    let mut x = quo.to_f64().unwrap_or(f64::MAX);
+    let mut x = quo.to_f64().unwrap_or(f64::MAX) * if q.is_negative() { -1.0 } else { 1.0 };
     let mut k = -shift;
     while k > 1000 && x.is_finite() {
         x *= pow2(1000);
@@ -229,11 +229,7 @@ fn approx(q: &Q) -> f64 {
     if k.abs() <= 1000 {
         x *= pow2(k);
     }
-    if q.is_negative() {
-        -x
-    } else {
-        x
-    }
+    x
 }
 
 /// The largest f64 ≤ q (−∞ if q is below −f64::MAX).

@@ -9,10 +9,11 @@
 
 use crate::cert::{interp_token, Token};
 use crate::num::{parse_q, Q};
+use num_traits::Zero;
 use serde::de::{value::MapAccessDeserializer, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde::Deserialize;
 use serde_json::Value;
-use std::{fmt, marker::PhantomData};
+use std::{collections::BTreeMap, fmt, marker::PhantomData};
 
 /// A JSON string parsed by `f` as it is read (expecting "a string", like `String`).
 fn parse_str<'de, D: Deserializer<'de>, T>(d: D, f: fn(&str) -> T) -> Result<T, D::Error> {
@@ -72,6 +73,20 @@ impl<'de> Deserialize<'de> for WTree {
             }
         }
         d.deserialize_seq(V)
+    }
+}
+
+/// A row of a matrix, kept as its length and its non-zero entries by column (a linearized M
+/// is mostly zeros: 11 992 of its 4 million entries are not at N = 1000), or its first entry
+/// that is not a number (index, why). Read one row at a time, so a dense M is never held.
+pub struct WSparseRow(pub Result<(usize, BTreeMap<usize, Q>), (usize, String)>);
+
+impl<'de> Deserialize<'de> for WSparseRow {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let row = Vec::<WNum>::deserialize(d)?;
+        let n = row.len();
+        let nz = row.into_iter().enumerate().filter(|(_, x)| !x.0.as_ref().is_ok_and(Q::is_zero));
+        Ok(WSparseRow(nz.map(|(j, x)| x.0.map(|q| (j, q)).map_err(|e| (j, e))).collect::<Result<_, _>>().map(|m| (n, m))))
     }
 }
 
@@ -343,9 +358,9 @@ pub struct WTermBound {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WLinearized {
-    /// M.
+    /// M, read row by row as its non-zero entries.
     #[serde(rename = "M")]
-    pub m: WMat,
+    pub m: Vec<WSparseRow>,
 }
 
 /// `lmi`.
