@@ -144,6 +144,43 @@ fn limits_give_inconclusive_with_the_unproved_leaves() {
 }
 
 #[test]
+fn a_passed_deadline_stops_before_the_symbolic_work() {
+    // With taylor2 the compilation builds the symbolic Hessian, which for a network-wide
+    // query takes minutes (QL at N = 100): a passed deadline must end it, not the search.
+    for taylor2 in [false, true] {
+        let qy = query(
+            2,
+            2,
+            -1,
+            (0, 1),
+            bx(&[(-1, 1, 1), (-1, 1, 1)]),
+            false,
+            taylor2,
+        );
+        let opts = ProverOptions {
+            deadline: Some(std::time::Instant::now()),
+            ..ProverOptions::default()
+        };
+        match prove(&qy, &opts) {
+            Verdict::Inconclusive { unproved, reason } => {
+                assert_eq!(reason, "time limit reached");
+                assert_eq!(unproved.len(), 1, "taylor2 {taylor2}");
+                assert_eq!(unproved[0].0, vec![[-1.0, 1.0], [-1.0, 1.0]]);
+            }
+            v => panic!("expected inconclusive, got {v:?}"),
+        }
+        // With taylor2 the same query proves without the deadline (without it, it cannot:
+        // the test above).
+        if taylor2 {
+            assert!(matches!(
+                prove(&qy, &ProverOptions::default()),
+                Verdict::Certified(_)
+            ));
+        }
+    }
+}
+
+#[test]
 fn parallel_proofs_are_deterministic_and_in_input_order() {
     let qs: Vec<Query> = (1..6)
         .map(|k| {

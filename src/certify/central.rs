@@ -519,7 +519,7 @@ pub fn run(
     let attempt = &mut |c: &BigRational| -> Result<Option<(Tree, Option<QMat>)>, String> {
         let storage = crate::sound::storage::Storage::Quadratic { p: pq.clone() };
         let mut q = query::central_decrease(&field, &storage, &epsilon, c)?;
-        q.basis = query::choose_basis(&q);
+        q.basis = query::choose_basis_until(&q, opts.prover.deadline);
         let basis = q.basis.clone();
         Ok(match prover::prove(&q, &search) {
             Verdict::Certified(t) => Some((t, basis)),

@@ -273,7 +273,7 @@ pub fn run(
             }
         }
         let mut q = query::central_decrease(&field, &storage, &epsilon, c)?;
-        q.basis = query::choose_basis(&q);
+        q.basis = query::choose_basis_until(&q, opts.prover.deadline);
         let basis = q.basis.clone();
         Ok(match prover::prove(&q, &search) {
             Verdict::Certified(t) => Some(Proved {

@@ -623,21 +623,51 @@ impl Pool {
         (0..n).map(|k| self.deriv(id, k)).collect()
     }
 
+    /// [`Pool::gradient`], or `None` once `deadline` has passed (looked at before each
+    /// derivative). Without a deadline it is always `Some`.
+    pub fn gradient_until(
+        &mut self,
+        id: Id,
+        n: u32,
+        deadline: Option<std::time::Instant>,
+    ) -> Option<Vec<Id>> {
+        let late = || deadline.is_some_and(|d| std::time::Instant::now() >= d);
+        (0..n)
+            .map(|k| (!late()).then(|| self.deriv(id, k)))
+            .collect()
+    }
+
     /// The Hessian of `id` with respect to variables `0..n` (symmetric; entry (j,k) for
     /// j > k is the same node as (k,j)).
-    #[allow(clippy::needless_range_loop)]
     pub fn hessian(&mut self, id: Id, n: u32) -> Vec<Vec<Id>> {
-        let g = self.gradient(id, n);
+        self.hessian_until(id, n, None).unwrap_or_default()
+    }
+
+    /// [`Pool::hessian`], or `None` once `deadline` has passed (looked at before each
+    /// derivative of the gradient and each row of the Hessian: a network-wide query's
+    /// symbolic Hessian can take minutes). Without a deadline it is always `Some`.
+    #[allow(clippy::needless_range_loop)]
+    pub fn hessian_until(
+        &mut self,
+        id: Id,
+        n: u32,
+        deadline: Option<std::time::Instant>,
+    ) -> Option<Vec<Vec<Id>>> {
+        let late = || deadline.is_some_and(|d| std::time::Instant::now() >= d);
+        let g = self.gradient_until(id, n, deadline)?;
         let nu = n as usize;
         let mut h = vec![vec![0; nu]; nu];
         for j in 0..nu {
+            if late() {
+                return None;
+            }
             for k in j..nu {
                 let d = self.deriv(g[j], k as u32);
                 h[j][k] = d;
                 h[k][j] = d;
             }
         }
-        h
+        Some(h)
     }
 
     /// Exact rational value of `id` with every variable set to 0, when this can be
@@ -1339,6 +1369,12 @@ mod tests {
             let id = build(&mut p, &t);
             let g = p.gradient(id, 3);
             let h = p.hessian(id, 3);
+            // The deadline forms: without one, the same nodes; with a passed one, nothing.
+            prop_assert_eq!(p.gradient_until(id, 3, None), Some(g.clone()));
+            prop_assert_eq!(p.hessian_until(id, 3, None), Some(h.clone()));
+            let past = Some(std::time::Instant::now());
+            prop_assert_eq!(p.gradient_until(id, 3, past), None);
+            prop_assert_eq!(p.hessian_until(id, 3, past), None);
             let mut outs = g.clone();
             for row in &h {
                 outs.extend(row);

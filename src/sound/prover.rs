@@ -184,23 +184,32 @@ pub struct Compiled<'q> {
 impl<'q> Compiled<'q> {
     /// Compile `q` (symbolic gradient, and the Hessian if taylor2 is allowed).
     pub fn new(q: &'q Query) -> Self {
+        Self::new_until(q, None).expect("without a deadline, compiling always ends")
+    }
+
+    /// [`Compiled::new`], or `None` once `deadline` has passed during the symbolic Hessian
+    /// (a network-wide query's can take minutes).
+    pub fn new_until(q: &'q Query, deadline: Option<std::time::Instant>) -> Option<Self> {
         let mut pool = q.pool.clone();
         let n = q.dim();
-        let grad = pool.gradient(q.g, n as u32);
+        let grad = pool.gradient_until(q.g, n as u32, deadline)?;
         let mut outs = vec![q.g];
         outs.extend(&grad);
         let g = Tape::new(&pool, &[q.g]);
         let g_grad = Tape::new(&pool, &outs);
-        let hess = q.taylor2.then(|| {
-            let h = pool.hessian(q.g, n as u32);
-            let mut ids: Vec<Id> = Vec::new();
-            for j in 0..n {
-                for k in j..n {
-                    ids.push(h[j][k]);
+        let hess = match q.taylor2 {
+            false => None,
+            true => {
+                let h = pool.hessian_until(q.g, n as u32, deadline)?;
+                let mut ids: Vec<Id> = Vec::new();
+                for j in 0..n {
+                    for k in j..n {
+                        ids.push(h[j][k]);
+                    }
                 }
+                Some(Tape::new(&pool, &ids))
             }
-            Tape::new(&pool, &ids)
-        });
+        };
         let hess_basis = q
             .basis
             .as_ref()
@@ -216,7 +225,7 @@ impl<'q> Compiled<'q> {
             q.bx.iter()
                 .map(|[lo, hi]| (hi - lo).to_f64().unwrap_or(1.0).max(0.0))
                 .collect();
-        Compiled {
+        Some(Compiled {
             q,
             n,
             g,
@@ -225,7 +234,7 @@ impl<'q> Compiled<'q> {
             hess_basis,
             outside,
             root_width,
-        }
+        })
     }
 }
 
@@ -596,8 +605,18 @@ fn cholesky_ok(a: &mut [Vec<f64>]) -> bool {
 
 /// Prove one query.
 pub fn prove(q: &Query, opts: &ProverOptions) -> Verdict {
-    let c = Compiled::new(q);
-    prove_compiled(&c, opts)
+    match Compiled::new_until(q, opts.deadline) {
+        Some(c) => prove_compiled(&c, opts),
+        // The deadline passed while compiling: the root box is not proved, and G was not
+        // evaluated on it.
+        None => Verdict::Inconclusive {
+            unproved: vec![(
+                q.bx.iter().map(to_iv).map(|i| [i.lo(), i.hi()]).collect(),
+                Interval::ENTIRE,
+            )],
+            reason: "time limit reached".to_string(),
+        },
+    }
 }
 
 /// Prove one compiled query.

@@ -296,12 +296,18 @@ impl Field {
 /// λ^{−1/2} (so BᵀH0B ≈ I), normalised to largest entry 1 and rounded to multiples of
 /// 2⁻³⁰. `None` otherwise. (The prover checks nothing about B; the checker checks BᵀB ≻ 0.)
 pub fn choose_basis(q: &Query) -> Option<QMat> {
+    choose_basis_until(q, None)
+}
+
+/// [`choose_basis`], or `None` (no basis) once `deadline` has passed during the symbolic
+/// Hessian.
+pub fn choose_basis_until(q: &Query, deadline: Option<std::time::Instant>) -> Option<QMat> {
     let n = q.dim();
     if n < 2 || !q.taylor2 {
         return None;
     }
     let mut pool = q.pool.clone();
-    let h = pool.hessian(q.g, n as u32);
+    let h = pool.hessian_until(q.g, n as u32, deadline)?;
     let ids: Vec<Id> = h.iter().flatten().copied().collect();
     let hv = crate::model::expr::Tape::new(&pool, &ids).eval_f64(&vec![0.0; n]);
     if hv.iter().any(|v| !v.is_finite()) {
