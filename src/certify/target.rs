@@ -400,6 +400,45 @@ fn grid_sup(tape: &Tape, out: usize, bx: &[[f64; 2]], cells: usize) -> f64 {
     best
 }
 
+/// Largest joint grid (cells in all) of the bounded mode's input-box estimate; above it, the
+/// estimate adds the ranges of the input's terms instead (up to 7 outputs read: 5^7 = 78 125
+/// cells; a feeder node with four neighbours reads 10). The committed bounded certificate
+/// (mg3: at most 3 outputs per input) keeps the joint grid, its input boxes and its bytes.
+const GRID_MAX_CELLS: usize = 100_000;
+
+/// The range of coupling term `t`'s value over its arguments' boxes (`scale`·D), estimated on
+/// a grid of interval evaluations (an estimate for the input boxes; (C4) proves them).
+fn term_range(problem: &Problem, t: usize, scale: &BigRational) -> (f64, f64) {
+    let c = &problem.couplings[t];
+    let outs: std::collections::BTreeSet<(usize, usize)> =
+        c.args.iter().map(|a| a.output).collect();
+    let mut pool = crate::model::expr::Pool::new();
+    let mut states = std::collections::HashMap::new();
+    let mut bx = Vec::new();
+    for (k, &(nd, o)) in outs.iter().enumerate() {
+        states.insert(problem.nodes[nd].states[o], pool.var(k as u32));
+        bx.push(node_box(problem, nd, scale)[o].clone());
+    }
+    let mut sub = |p: &mut crate::model::expr::Pool, v: u32| match states.get(&v) {
+        Some(&id) => id,
+        None => p.zero(),
+    };
+    let e = pool.import(
+        &problem.pool,
+        c.phi_states,
+        &mut sub,
+        &mut Default::default(),
+    );
+    let neg = pool.neg(e);
+    let tape = Tape::new(&pool, &[e, neg]);
+    let bxf = box_f64(&bx);
+    let cells = if bxf.len() <= 2 { 24 } else { 6 };
+    (
+        -grid_sup(&tape, 1, &bxf, cells),
+        grid_sup(&tape, 0, &bxf, cells),
+    )
+}
+
 /// T_i = [M_i; E_i] for the free-input modes (rows u_i then x_i; columns y).
 fn free_input_map(problem: &Problem, i: usize, m: &RowSparse) -> DMatrix<f64> {
     let nu = problem.nodes[i].inputs.len();
@@ -596,15 +635,29 @@ impl<'a> Target<'a> {
                     (lo.to_f64().unwrap_or(0.0), hi.to_f64().unwrap_or(0.0))
                 } else {
                     let up = query::c4_bound(problem, i, jn, true, &q(0), scale)?;
-                    let mut pp = up.pool.clone();
-                    let neg = pp.neg(up.g);
-                    let t = Tape::new(&pp, &[up.g, neg]);
                     let bxf = box_f64(&up.bx);
-                    let cells = if bxf.len() <= 2 { 24 } else { 5 };
-                    // G = −c for bound 0 (upper query): sup(−G) = sup c; sup(G) = −inf c.
-                    let sup_c = grid_sup(&t, 1, &bxf, cells);
-                    let inf_c = -grid_sup(&t, 0, &bxf, cells);
-                    (inf_c, sup_c)
+                    let cells: usize = if bxf.len() <= 2 { 24 } else { 5 };
+                    if cells
+                        .checked_pow(bxf.len() as u32)
+                        .is_some_and(|n| n <= GRID_MAX_CELLS)
+                    {
+                        let mut pp = up.pool.clone();
+                        let neg = pp.neg(up.g);
+                        let t = Tape::new(&pp, &[up.g, neg]);
+                        // G = −c for bound 0 (upper query): sup(−G) = sup c; sup(G) = −inf c.
+                        let sup_c = grid_sup(&t, 1, &bxf, cells);
+                        let inf_c = -grid_sup(&t, 0, &bxf, cells);
+                        (inf_c, sup_c)
+                    } else {
+                        // A node with many neighbours: the joint grid would have cells^dim
+                        // cells. The input is a sum of terms; the sum of their ranges (each
+                        // over its own arguments) contains its range. (C4)'s trees prove U.
+                        let feeding = (0..problem.couplings.len())
+                            .filter(|&t| problem.couplings[t].feeds == (i, jn));
+                        feeding
+                            .map(|t| term_range(problem, t, scale))
+                            .fold((0.0, 0.0), |(a, b), (l, h)| (a + l, b + h))
+                    }
                 };
                 let w = (hi - lo).abs().max(1e-6);
                 ub.push([
@@ -667,6 +720,7 @@ mod tests {
     use crate::certify::certificate::mat_to_wire;
     use crate::sound::storage::qmat_f64;
     use proptest::prelude::*;
+    use rand::Rng;
 
     /// The non-zero entries of the dense `m` (`ncols` columns).
     fn from_dense(m: &QMat, ncols: usize) -> RowSparse {
@@ -695,6 +749,45 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    /// Each coupling term's grid range (the bounded mode's input-box estimate for nodes with
+    /// many neighbours) contains the term's values at random points of its arguments' boxes,
+    /// and at half scale it is no wider than at full scale.
+    #[test]
+    fn term_ranges_contain_the_terms_values() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/certificates/feeder20/problem.toml"
+        ))
+        .unwrap();
+        let p = Problem::from_str(&text, "feeder20").unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (one, half) = (q(1), BigRational::new(1.into(), 2.into()));
+        for (t, c) in p.couplings.iter().enumerate() {
+            let (lo, hi) = term_range(&p, t, &one);
+            let (lo2, hi2) = term_range(&p, t, &half);
+            assert!(
+                lo <= lo2 && hi2 <= hi && lo < hi,
+                "{}: {lo} {hi} {lo2} {hi2}",
+                c.name
+            );
+            for _ in 0..200 {
+                let mut x = vec![0.0; p.vars.len()];
+                for a in &c.args {
+                    let b = &node_box(&p, a.output.0, &one)[a.output.1];
+                    let (l, h) = (b[0].to_f64().unwrap(), b[1].to_f64().unwrap());
+                    x[p.nodes[a.output.0].states[a.output.1] as usize] = rng.gen_range(l..=h);
+                }
+                let v = p.pool.eval_f64(c.phi_states, &x);
+                let tol = 1e-12 * (1.0 + v.abs());
+                assert!(
+                    lo - tol <= v && v <= hi + tol,
+                    "{}: {v} outside [{lo}, {hi}]",
+                    c.name
+                );
+            }
+        }
     }
 
     proptest! {
