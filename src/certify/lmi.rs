@@ -17,14 +17,10 @@ fn q(x: i64) -> BigRational {
     BigRational::from_integer(BigInt::from(x))
 }
 
-fn zeros(r: usize, c: usize) -> QMat {
-    vec![vec![BigRational::zero(); c]; r]
-}
-
 /// The exact matrix A whose positive definiteness is the network LMI (certificates/README.md),
 /// by its non-zero entries: Φ = Σ_i T_iᵀR_iT_i is accumulated from the sparse rows of each
 /// T_i, so a network of N nodes costs O(N) entries and work (the bounded mode's
-/// S-procedure matrix is assembled densely, for the small networks that mode is for).
+/// S-procedure matrix too: its blocks are by node and by coupling term).
 pub fn lmi_matrix(
     t: &Target,
     supplies: &[QMat],
@@ -62,70 +58,62 @@ pub fn lmi_matrix(
         }
         return Ok(a);
     }
-    let phi = phi.to_dense();
-    let (nu, kt) = (problem.n_inputs(), problem.couplings.len());
+    // L = [[Φ + εI + Σ_k τ_k γ_k² C_kᵀC_k, XᵀB], [BᵀX, BᵀR¹¹B − T]] with X = R¹¹M + R¹²,
+    // by its non-zero entries (R¹¹ and R¹² are block diagonal by node, M is sparse).
+    let kt = problem.couplings.len();
     let m = t.m.as_ref().ok_or("bounded target without M")?;
-    let mut r11 = zeros(nu, nu);
-    let mut r12 = zeros(nu, ny);
+    let mut l = SymSparse::zeros(ny + kt);
+    for r in 0..ny {
+        for (c, v) in phi.row(r).filter(|(c, _)| *c >= r) {
+            l.add(r, c, v);
+        }
+        l.add(r, r, eps);
+    }
+    for (k, c) in problem.couplings.iter().enumerate() {
+        let tg2 = &tau[k] * &t.bounds[k].gamma * &t.bounds[k].gamma;
+        for a in &c.args {
+            let col = problem.output_offset(a.output.0) + a.output.1;
+            l.add(col, col, &tg2);
+        }
+    }
+    // The terms feeding each input of each node.
+    let mut feeding: Vec<Vec<usize>> = vec![Vec::new(); problem.n_inputs()];
+    for (k, c) in problem.couplings.iter().enumerate() {
+        feeding[problem.input_offset(c.feeds.0) + c.feeds.1].push(k);
+    }
     for (i, node) in problem.nodes.iter().enumerate() {
         let (ni, d) = (node.inputs.len(), node.states.len());
         let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
+        let r = &supplies[i];
         for a in 0..ni {
+            // Row ro + a of X: Σ_b R¹¹_ab M_(ro+b) + R¹²_a (node i's outputs).
+            let mut x: BTreeMap<usize, BigRational> = BTreeMap::new();
             for b in 0..ni {
-                r11[ro + a][ro + b] = supplies[i][a][b].clone();
+                if r[a][b].is_zero() {
+                    continue;
+                }
+                for (c, mv) in &m.rows[ro + b] {
+                    *x.entry(*c).or_insert_with(BigRational::zero) += &r[a][b] * mv;
+                }
             }
-            for b in 0..d {
-                r12[ro + a][yo + b] = supplies[i][a][ni + b].clone();
+            for o in 0..d {
+                *x.entry(yo + o).or_insert_with(BigRational::zero) += &r[a][ni + o];
             }
-        }
-    }
-    let dim = ny + kt;
-    let mut l = zeros(dim, dim);
-    for r in 0..ny {
-        for c in 0..ny {
-            l[r][c] = phi[r][c].clone();
-        }
-        l[r][r] += eps;
-    }
-    let inp: Vec<usize> = problem
-        .couplings
-        .iter()
-        .map(|c| problem.input_offset(c.feeds.0) + c.feeds.1)
-        .collect();
-    for (k, c) in problem.couplings.iter().enumerate() {
-        let g2 = &t.bounds[k].gamma * &t.bounds[k].gamma;
-        for a in &c.args {
-            let col = problem.output_offset(a.output.0) + a.output.1;
-            l[col][col] += &tau[k] * &g2;
-        }
-    }
-    // X = R¹¹M + R¹² (nu × ny); top-right = Xᵀ B: entry (r, k) = X[inp_k][r].
-    let mut x = r12.clone();
-    for a in 0..nu {
-        for b in 0..nu {
-            if r11[a][b].is_zero() {
-                continue;
-            }
-            for (c, mv) in &m.rows[b] {
-                x[a][*c] += &r11[a][b] * mv;
+            for &k in &feeding[ro + a] {
+                for (c, v) in &x {
+                    l.add(*c, ny + k, v);
+                }
+                // BᵀR¹¹B: terms k, k2 feeding inputs a, b of the same node (k ≤ k2).
+                for b in 0..ni {
+                    for &k2 in feeding[ro + b].iter().filter(|&&k2| k2 >= k) {
+                        l.add(ny + k, ny + k2, &r[a][b]);
+                    }
+                }
+                l.add(ny + k, ny + k, &-&tau[k]);
             }
         }
     }
-    for k in 0..kt {
-        for r in 0..ny {
-            l[r][ny + k] = x[inp[k]][r].clone();
-            l[ny + k][r] = x[inp[k]][r].clone();
-        }
-        for k2 in 0..kt {
-            l[ny + k][ny + k2] = r11[inp[k]][inp[k2]].clone();
-        }
-        l[ny + k][ny + k] -= &tau[k];
-    }
-    let l: QMat = l
-        .iter()
-        .map(|row| row.iter().map(|v| -v.clone()).collect())
-        .collect();
-    SymSparse::from_dense(&l).map_err(|e| format!("the bounded-mode LMI matrix: {e:?}"))
+    Ok(l.neg())
 }
 
 /// acc += TᵀRT, T by its sparse rows (R square, of T's row count).
