@@ -113,19 +113,23 @@ fn strict_queries_never_use_taylor2_and_need_a_positive_bound() {
     assert!(!prove(&qy, &ProverOptions::default()).is_certified());
 }
 
-#[test]
-fn limits_give_inconclusive_with_the_unproved_leaves() {
-    // True but hard without taylor2 at the origin: natural/centered cannot prove a leaf
-    // containing the origin where G(0) = 0.
-    let qy = query(
+/// True on [−1, 1]², but hard without taylor2 at the origin: natural/centered cannot prove a
+/// leaf containing the origin, where G(0) = 0.
+fn hard_at_the_origin(taylor2: bool) -> Query {
+    query(
         2,
         2,
         -1,
         (0, 1),
         bx(&[(-1, 1, 1), (-1, 1, 1)]),
         false,
-        false,
-    );
+        taylor2,
+    )
+}
+
+#[test]
+fn limits_give_inconclusive_with_the_unproved_leaves() {
+    let qy = hard_at_the_origin(false);
     let opts = ProverOptions {
         max_leaves: 200,
         max_depth: 12,
@@ -148,15 +152,7 @@ fn a_passed_deadline_stops_before_the_symbolic_work() {
     // With taylor2 the compilation builds the symbolic Hessian, which for a network-wide
     // query takes minutes (QL at N = 100): a passed deadline must end it, not the search.
     for taylor2 in [false, true] {
-        let qy = query(
-            2,
-            2,
-            -1,
-            (0, 1),
-            bx(&[(-1, 1, 1), (-1, 1, 1)]),
-            false,
-            taylor2,
-        );
+        let qy = hard_at_the_origin(taylor2);
         let opts = ProverOptions {
             deadline: Some(std::time::Instant::now()),
             ..ProverOptions::default()

@@ -406,37 +406,25 @@ fn grid_sup(tape: &Tape, out: usize, bx: &[[f64; 2]], cells: usize) -> f64 {
 /// (mg3: at most 3 outputs per input) keeps the joint grid, its input boxes and its bytes.
 const GRID_MAX_CELLS: usize = 100_000;
 
-/// The range of coupling term `t`'s value over its arguments' boxes (`scale`·D), estimated on
-/// a grid of interval evaluations (an estimate for the input boxes; (C4) proves them).
-fn term_range(problem: &Problem, t: usize, scale: &BigRational) -> (f64, f64) {
-    let c = &problem.couplings[t];
-    let outs: std::collections::BTreeSet<(usize, usize)> =
-        c.args.iter().map(|a| a.output).collect();
-    let mut pool = crate::model::expr::Pool::new();
-    let mut states = std::collections::HashMap::new();
-    let mut bx = Vec::new();
-    for (k, &(nd, o)) in outs.iter().enumerate() {
-        states.insert(problem.nodes[nd].states[o], pool.var(k as u32));
-        bx.push(node_box(problem, nd, scale)[o].clone());
-    }
-    let mut sub = |p: &mut crate::model::expr::Pool, v: u32| match states.get(&v) {
-        Some(&id) => id,
-        None => p.zero(),
-    };
-    let e = pool.import(
-        &problem.pool,
-        c.phi_states,
-        &mut sub,
-        &mut Default::default(),
-    );
-    let neg = pool.neg(e);
-    let tape = Tape::new(&pool, &[e, neg]);
-    let bxf = box_f64(&bx);
-    let cells = if bxf.len() <= 2 { 24 } else { 6 };
-    (
-        -grid_sup(&tape, 1, &bxf, cells),
-        grid_sup(&tape, 0, &bxf, cells),
-    )
+/// The range of the sum of `terms` (some of those feeding input `jn` of node `i`) over the
+/// boxes (`scale`·D) of the outputs they read: an estimate on a grid of interval evaluations,
+/// for the input box (C4) then proves. With every term of the input, the (C4) query's own
+/// grid; with one term, a grid over that term's arguments only.
+fn input_range(
+    problem: &Problem,
+    i: usize,
+    jn: usize,
+    terms: &[usize],
+    scale: &BigRational,
+) -> Result<(f64, f64), String> {
+    let up = query::c4_bound_of(problem, i, jn, terms, true, &q(0), scale)?;
+    let mut pp = up.pool.clone();
+    let neg = pp.neg(up.g);
+    let t = Tape::new(&pp, &[up.g, neg]);
+    let bxf = box_f64(&up.bx);
+    let cells = if bxf.len() <= 2 { 24 } else { 5 };
+    // G = −c for bound 0 (upper query): sup(−G) = sup c; sup(G) = −inf c.
+    Ok((-grid_sup(&t, 0, &bxf, cells), grid_sup(&t, 1, &bxf, cells)))
 }
 
 /// T_i = [M_i; E_i] for the free-input modes (rows u_i then x_i; columns y).
@@ -634,29 +622,24 @@ impl<'a> Target<'a> {
                     }
                     (lo.to_f64().unwrap_or(0.0), hi.to_f64().unwrap_or(0.0))
                 } else {
-                    let up = query::c4_bound(problem, i, jn, true, &q(0), scale)?;
-                    let bxf = box_f64(&up.bx);
-                    let cells: usize = if bxf.len() <= 2 { 24 } else { 5 };
-                    if cells
-                        .checked_pow(bxf.len() as u32)
-                        .is_some_and(|n| n <= GRID_MAX_CELLS)
+                    let terms = query::terms_of_input(problem, i, jn);
+                    let dims = query::outputs_read_by(problem, &terms).len() as u32;
+                    if dims <= 2
+                        || 5usize
+                            .checked_pow(dims)
+                            .is_some_and(|n| n <= GRID_MAX_CELLS)
                     {
-                        let mut pp = up.pool.clone();
-                        let neg = pp.neg(up.g);
-                        let t = Tape::new(&pp, &[up.g, neg]);
-                        // G = −c for bound 0 (upper query): sup(−G) = sup c; sup(G) = −inf c.
-                        let sup_c = grid_sup(&t, 1, &bxf, cells);
-                        let inf_c = -grid_sup(&t, 0, &bxf, cells);
-                        (inf_c, sup_c)
+                        input_range(problem, i, jn, &terms, scale)?
                     } else {
-                        // A node with many neighbours: the joint grid would have cells^dim
-                        // cells. The input is a sum of terms; the sum of their ranges (each
-                        // over its own arguments) contains its range. (C4)'s trees prove U.
-                        let feeding = (0..problem.couplings.len())
-                            .filter(|&t| problem.couplings[t].feeds == (i, jn));
-                        feeding
-                            .map(|t| term_range(problem, t, scale))
-                            .fold((0.0, 0.0), |(a, b), (l, h)| (a + l, b + h))
+                        // A node with many neighbours: the joint grid would have 5^dims cells.
+                        // The input is the sum of its terms, so the sum of their ranges (each
+                        // over its own arguments) contains its range.
+                        let mut sum = (0.0, 0.0);
+                        for &t in &terms {
+                            let (l, h) = input_range(problem, i, jn, &[t], scale)?;
+                            sum = (sum.0 + l, sum.1 + h);
+                        }
+                        sum
                     }
                 };
                 let w = (hi - lo).abs().max(1e-6);
@@ -751,8 +734,8 @@ mod tests {
             .collect()
     }
 
-    /// Each coupling term's grid range (the bounded mode's input-box estimate for nodes with
-    /// many neighbours) contains the term's values at random points of its arguments' boxes,
+    /// Each coupling term's grid range (the bounded mode's input-box estimate, term by term,
+    /// for nodes with many neighbours) contains the term's values at random points of its arguments' boxes,
     /// and at half scale it is no wider than at full scale.
     #[test]
     fn term_ranges_contain_the_terms_values() {
@@ -765,8 +748,9 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let (one, half) = (q(1), BigRational::new(1.into(), 2.into()));
         for (t, c) in p.couplings.iter().enumerate() {
-            let (lo, hi) = term_range(&p, t, &one);
-            let (lo2, hi2) = term_range(&p, t, &half);
+            let (i, jn) = c.feeds;
+            let (lo, hi) = input_range(&p, i, jn, &[t], &one).unwrap();
+            let (lo2, hi2) = input_range(&p, i, jn, &[t], &half).unwrap();
             assert!(
                 lo <= lo2 && hi2 <= hi && lo < hi,
                 "{}: {lo} {hi} {lo2} {hi2}",

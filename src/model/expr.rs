@@ -640,7 +640,8 @@ impl Pool {
     /// The Hessian of `id` with respect to variables `0..n` (symmetric; entry (j,k) for
     /// j > k is the same node as (k,j)).
     pub fn hessian(&mut self, id: Id, n: u32) -> Vec<Vec<Id>> {
-        self.hessian_until(id, n, None).unwrap_or_default()
+        self.hessian_until(id, n, None)
+            .expect("without a deadline, the Hessian always ends")
     }
 
     /// [`Pool::hessian`], or `None` once `deadline` has passed (looked at before each

@@ -620,14 +620,18 @@ pub fn c3_face(
     }
 }
 
-/// The distinct outputs read by the terms feeding input `j` of node `i`, ordered by
-/// (node, output index).
-pub fn outputs_read_by_input(problem: &Problem, i: usize, j: usize) -> Vec<(usize, usize)> {
-    let mut v: Vec<(usize, usize)> = problem
-        .couplings
+/// The terms feeding input `j` of node `i`, in problem order.
+pub fn terms_of_input(problem: &Problem, i: usize, j: usize) -> Vec<usize> {
+    (0..problem.couplings.len())
+        .filter(|&t| problem.couplings[t].feeds == (i, j))
+        .collect()
+}
+
+/// The distinct outputs read by `terms`, ordered by (node, output index).
+pub fn outputs_read_by(problem: &Problem, terms: &[usize]) -> Vec<(usize, usize)> {
+    let mut v: Vec<(usize, usize)> = terms
         .iter()
-        .filter(|c| c.feeds == (i, j))
-        .flat_map(|c| c.args.iter().map(|a| a.output))
+        .flat_map(|&t| problem.couplings[t].args.iter().map(|a| a.output))
         .collect();
     v.sort_unstable();
     v.dedup();
@@ -644,7 +648,31 @@ pub fn c4_bound(
     bound: &BigRational,
     scale: &BigRational,
 ) -> Result<Query, String> {
-    let outs = outputs_read_by_input(problem, i, j);
+    let terms = terms_of_input(problem, i, j);
+    c4_bound_of(problem, i, j, &terms, upper, bound, scale)
+}
+
+/// [`c4_bound`] for the sum of some of the input's `terms` only, over the outputs they read
+/// (the bounded target estimates a crowded input's range term by term with it).
+pub fn c4_bound_of(
+    problem: &Problem,
+    i: usize,
+    j: usize,
+    terms: &[usize],
+    upper: bool,
+    bound: &BigRational,
+    scale: &BigRational,
+) -> Result<Query, String> {
+    if let Some(&t) = terms
+        .iter()
+        .find(|&&t| problem.couplings[t].feeds != (i, j))
+    {
+        return Err(format!(
+            "term {} does not feed input {j} of node {}",
+            problem.couplings[t].name, problem.nodes[i].name
+        ));
+    }
+    let outs = outputs_read_by(problem, terms);
     let mut pool = Pool::new();
     let mut states = HashMap::new();
     let mut bx = QBox::new();
@@ -655,10 +683,7 @@ pub fn c4_bound(
         bx.push(node_box(problem, nd, scale)[o].clone());
         names.push(problem.vars[s as usize].name.clone());
     }
-    let terms: Vec<usize> = (0..problem.couplings.len())
-        .filter(|&t| problem.couplings[t].feeds == (i, j))
-        .collect();
-    let sums = input_sums(problem, i, &terms, &mut pool, &states)?;
+    let sums = input_sums(problem, i, terms, &mut pool, &states)?;
     let b = pool.constant(bound.clone());
     let g = if upper {
         pool.sub(b, sums[j])
