@@ -304,12 +304,16 @@ fn add_face_bounds(sdp: &mut Sdp, p: &SymMat, bx: &[[f64; 2]], kappa: f64) -> Re
     let d = p.n();
     for (j, [lo, hi]) in bx.iter().enumerate() {
         let b = (-lo).min(*hi);
-        let col = DMatrix::from_fn(d, 1, |r, _| if r == j { 1.0 } else { 0.0 });
+        // Scaled by the congruence diag(I, 1/√s): [[P, e_j/√s], [e_jᵀ/√s, 1]] ⪰ 0, the same
+        // set, with entries of order 1 at small levels (at κ ~ 10⁻⁶ the corner s is ~10⁶,
+        // and clarabel stopped with a numerical error on IEEE 123's level targets).
+        let a = (1.02 * kappa).sqrt() / b;
+        let col = DMatrix::from_fn(d, 1, |r, _| if r == j { a } else { 0.0 });
         let m = AffMat::blocks(&[
             vec![p.as_mat().clone(), AffMat::from_constant(&col)],
             vec![
                 AffMat::from_constant(&col.transpose()),
-                AffMat::from_constant(&DMatrix::from_element(1, 1, b * b / (1.02 * kappa))),
+                AffMat::from_constant(&DMatrix::from_element(1, 1, 1.0)),
             ],
         ])
         .map_err(|e| e.to_string())?;
