@@ -278,6 +278,12 @@ enum ImportCmd {
         /// Model loads as constant-impedance shunts at 1 p.u.
         #[arg(long)]
         load_shunts: bool,
+        /// How the injections are written as coupling terms: lines (line flows, each
+        /// vanishing when both ends move together; the shunt part in the first line's term)
+        /// or bus (an own term E_i²G_ii per node and one term per neighbour). The same
+        /// dynamics; exact mode proves lines on far larger regions of strongly coupled cases.
+        #[arg(long, default_value = "lines", value_parser = ["lines", "bus"])]
+        form: String,
         /// Droop parameters ([[mg]] tables with J_delta, J_E, D_delta, D_E, delta_deg, E).
         #[arg(long)]
         droop: Option<PathBuf>,
@@ -344,6 +350,7 @@ fn main() -> ExitCode {
                     case,
                     pcc,
                     load_shunts,
+                    form,
                     droop,
                     name,
                     angle_box,
@@ -353,10 +360,17 @@ fn main() -> ExitCode {
         } => cli::import_matpower(
             &case,
             &pcc,
-            load_shunts,
+            &netlyap::model::cases::ImportOptions {
+                load_shunts,
+                form: if form == "bus" {
+                    netlyap::model::cases::Form::Bus
+                } else {
+                    netlyap::model::cases::Form::Lines
+                },
+                boxes: (angle_box, voltage_box),
+            },
             droop.as_deref(),
             &name,
-            (&angle_box, &voltage_box),
             output.as_deref(),
         ),
         Cmd::Info { problem } => cli::info(&problem),

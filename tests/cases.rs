@@ -34,6 +34,68 @@ fn case_iii_is_produced_by_the_matpower_importer() {
     assert_eq!(out, committed);
 }
 
+/// Case III is written in line-flow form (the importer's default); its bus form (one own term
+/// E_i²G_ii per node) is the same network: both give the same vector field at random states
+/// of the domain, with and without the shunt residuals, and the set points agree.
+#[test]
+fn the_line_and_bus_forms_of_case_iii_are_the_same_network() {
+    use netlyap::model::network::{Coupling, Network};
+    let mut args: Vec<&str> = cases::IEEE123_COMMAND.split_whitespace().skip(1).collect();
+    args.extend(["--form", "bus"]);
+    let (code, bus_text, err) = netlyap(&args, &root());
+    assert_eq!(code, 0, "{err}");
+    assert!(bus_text.contains("`netlyap import matpower") && bus_text.contains("--form bus"));
+    let bus = Problem::from_str(&bus_text, "<bus>").unwrap();
+    let lines = load("ieee123");
+    // Not the same file twice: the bus form has an own term per node, the line form none.
+    let own = |p: &Problem| {
+        p.couplings
+            .iter()
+            .filter(|c| c.nodes_read().len() == 1)
+            .count()
+    };
+    assert_eq!((own(&bus), own(&lines)), (10, 0));
+    assert_eq!(bus.couplings.len(), lines.couplings.len() + 10);
+    let (fb, fl) = (
+        Network::new(&bus, &None, &Coupling::True).unwrap(),
+        Network::new(&lines, &None, &Coupling::True).unwrap(),
+    );
+    let n = lines.n_states();
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut worst: f64 = 0.0;
+    for s in 0..500 {
+        let x: Vec<f64> = (0..n)
+            .map(|j| {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                let u = (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+                // Angles in [-1, 1], voltages in [-0.5, 0.5]; the first point is the origin.
+                if s == 0 {
+                    0.0
+                } else if j % 2 == 0 {
+                    u
+                } else {
+                    0.5 * u
+                }
+            })
+            .collect();
+        let (mut db, mut dl) = (vec![0.0; n], vec![0.0; n]);
+        fb.eval(&x, &mut db);
+        fl.eval(&x, &mut dl);
+        for j in 0..n {
+            // The terms are of size |Y| ≈ 300 and cancel to the field's size; compare at that
+            // scale (a difference in a single term would be ≥ 10⁻³ here).
+            worst = worst.max((db[j] - dl[j]).abs());
+        }
+    }
+    assert!(worst < 1e-9, "the two forms' fields differ by {worst:e}");
+    assert_eq!(set_point_inputs(&bus).len(), set_point_inputs(&lines).len());
+    for (a, b) in set_point_inputs(&bus).iter().zip(set_point_inputs(&lines)) {
+        assert!((a - b).abs() < 1e-9, "set point {a} vs {b}");
+    }
+}
+
 /// The synthetic feeder (issue 10) is what its recorded command writes, through the CLI.
 #[test]
 fn the_feeder_case_is_produced_by_the_generator_command() {

@@ -305,11 +305,29 @@ pub struct DroopFile {
     pub mg: Vec<DroopParams>,
 }
 
+/// How [`droop_network`] writes the injections P_i, Q_i as coupling terms. Both forms are
+/// the same functions of the states (the same network, the same dynamics); they differ in
+/// how the injection is split into terms, and so in the (C2) pieces of exact mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Form {
+    /// One own term E_i²G_ii (−E_i²B_ii) and one term E_iE_k(G_ik cos δ_ik + B_ik sin δ_ik)
+    /// per neighbour, as in the bus injection equations.
+    Bus,
+    /// Line flows: P_ik = E_iE_k(G_ik cos δ_ik + B_ik sin δ_ik) − E_i²G_ik per neighbour
+    /// (Q_ik = E_iE_k(G_ik sin δ_ik − B_ik cos δ_ik) + E_i²B_ik), with the shunt part
+    /// E_i²(G_ii + Σ_k G_ik) (−E_i²(B_ii + Σ_k B_ik)) added to the first line's term and no
+    /// own term. Each term vanishes when both ends move together (equal angle and voltage
+    /// deviations at equal set points), so exact mode's per-line pieces do not carry the
+    /// self-admittance's |Y|·ΔE² against the node's damping (docs/design.md §7.1).
+    Lines,
+}
+
 /// A reduced network with conventional angle and voltage droop at every bus
 /// (microgrid-data.md, case III): states (Δδ_i, ΔE_i), inputs (ΔP_i, ΔQ_i), secondary
 /// inputs (v_δi, v_Ei) = K_i y_i,
 /// J_δi Δδ̇_i = −D_δi Δδ_i − ΔP_i + v_δi, J_Ei ΔĖ_i = −D_Ei ΔE_i − ΔQ_i + v_Ei.
-/// `description` replaces the default one (which lists the PCC buses).
+/// `description` replaces the default one (which lists the PCC buses); `form` is how the
+/// injections are split into coupling terms.
 pub fn droop_network(
     name: &str,
     header: &[String],
@@ -317,6 +335,7 @@ pub fn droop_network(
     droop: &[DroopParams],
     domain: (&str, &str),
     description: Option<&str>,
+    form: Form,
 ) -> String {
     let n = net.g.nrows();
     let mut w = W(String::new());
@@ -398,53 +417,72 @@ pub fn droop_network(
         let nbrs: Vec<usize> = (1..=n)
             .filter(|&k| k != i && (net.g[(i - 1, k - 1)] != 0.0 || net.b[(i - 1, k - 1)] != 0.0))
             .collect();
-        write_term(
-            &mut w,
-            &Term {
-                name: format!("P_{i}_{i}"),
-                feeds: format!("mg{i}.p{i}"),
-                f: format!("ae^2*{gii}"),
-                args: own_args(i),
-            },
-        );
-        for &k in &nbrs {
-            let (g, b) = gb(i, k);
+        let line_args = |k: usize| {
             let mut args = own_args(i);
             args.push(("bd".into(), format!("mg{k}.yd{k}"), format!("ds{k}")));
             args.push(("be".into(), format!("mg{k}.ye{k}"), format!("Es{k}")));
-            write_term(
-                &mut w,
-                &Term {
-                    name: format!("P_{i}_{k}"),
-                    feeds: format!("mg{i}.p{i}"),
-                    f: format!("ae*be*({g}*cos(ad - bd) + {b}*sin(ad - bd))"),
-                    args,
-                },
-            );
-        }
-        write_term(
-            &mut w,
-            &Term {
-                name: format!("Q_{i}_{i}"),
-                feeds: format!("mg{i}.q{i}"),
-                f: format!("-ae^2*{bii}"),
-                args: own_args(i),
-            },
-        );
-        for &k in &nbrs {
-            let (g, b) = gb(i, k);
-            let mut args = own_args(i);
-            args.push(("bd".into(), format!("mg{k}.yd{k}"), format!("ds{k}")));
-            args.push(("be".into(), format!("mg{k}.ye{k}"), format!("Es{k}")));
-            write_term(
-                &mut w,
-                &Term {
-                    name: format!("Q_{i}_{k}"),
-                    feeds: format!("mg{i}.q{i}"),
-                    f: format!("ae*be*({g}*sin(ad - bd) - {b}*cos(ad - bd))"),
-                    args,
-                },
-            );
+            args
+        };
+        for (kind, own, line) in [
+            (
+                'P',
+                format!("ae^2*{gii}"),
+                "ae*be*({g}*cos(ad - bd) + {b}*sin(ad - bd))",
+            ),
+            (
+                'Q',
+                format!("-ae^2*{bii}"),
+                "ae*be*({g}*sin(ad - bd) - {b}*cos(ad - bd))",
+            ),
+        ] {
+            let input = if kind == 'P' { "p" } else { "q" };
+            let line_f = |k: usize| {
+                let (g, b) = gb(i, k);
+                line.replace("{g}", &g).replace("{b}", &b)
+            };
+            let term = |k: usize, f: String, args| Term {
+                name: format!("{kind}_{i}_{k}"),
+                feeds: format!("mg{i}.{input}{i}"),
+                f,
+                args,
+            };
+            if form == Form::Bus || nbrs.is_empty() {
+                write_term(&mut w, &term(i, own, own_args(i)));
+                for &k in &nbrs {
+                    write_term(&mut w, &term(k, line_f(k), line_args(k)));
+                }
+                continue;
+            }
+            // Line-flow form: P_i = Σ_k P_ik with P_ik = E_iE_k(G cos + B sin) − E_i²G_ik,
+            // Q_ik = E_iE_k(G sin − B cos) + E_i²B_ik; the shunt part E_i²(G_ii + Σ_k G_ik)
+            // (−E_i²(B_ii + Σ_k B_ik)) goes into the first line's term.
+            let k0 = nbrs[0];
+            let rest: Vec<String> = std::iter::once(if kind == 'P' {
+                gii.clone()
+            } else {
+                bii.clone()
+            })
+            .chain(nbrs[1..].iter().map(|&k| {
+                let (g, b) = gb(i, k);
+                if kind == 'P' {
+                    g
+                } else {
+                    b
+                }
+            }))
+            .collect();
+            let sign = if kind == 'P' { '+' } else { '-' };
+            let first = format!("{} {sign} ae^2*({})", line_f(k0), rest.join(" + "));
+            write_term(&mut w, &term(k0, first, line_args(k0)));
+            for &k in &nbrs[1..] {
+                let (g, b) = gb(i, k);
+                let f = if kind == 'P' {
+                    format!("{} - ae^2*{g}", line_f(k))
+                } else {
+                    format!("{} + ae^2*{b}", line_f(k))
+                };
+                write_term(&mut w, &term(k, f, line_args(k)));
+            }
         }
     }
     w.0
@@ -461,13 +499,12 @@ pub const IEEE123_DROOP: &str = include_str!("../../data/ieee123/droop.toml");
 pub fn import_text(
     case: &matpower::Case,
     pcc: &[u32],
-    load_shunts: bool,
+    opts: &ImportOptions,
     droop: &[DroopParams],
     name: &str,
-    boxes: (&str, &str),
     cmd: &str,
 ) -> Result<String, String> {
-    let net = matpower::reduce_case(case, pcc, load_shunts).map_err(|e| e.to_string())?;
+    let net = matpower::reduce_case(case, pcc, opts.load_shunts).map_err(|e| e.to_string())?;
     if droop.len() != pcc.len() {
         return Err(format!(
             "{} droop parameter sets for {} PCC buses",
@@ -475,14 +512,40 @@ pub fn import_text(
             pcc.len()
         ));
     }
-    let header = vec![
+    let mut header = vec![
         format!("Generated by `{cmd}`."),
         "Set-point powers are derived from the network: P* := P(delta*, E*), Q* := Q(delta*, E*)."
             .to_string(),
+    ];
+    if opts.form == Form::Lines {
+        header.push(
+            "Coupling terms are line flows P_ik = E_i E_k (G_ik cos + B_ik sin) - E_i^2 G_ik (and Q_ik);"
+                .to_string(),
+        );
+        header.push(
+            "the shunt part E_i^2 (G_ii + sum_k G_ik) is in the first line's term (docs/problem-format.md)."
+                .to_string(),
+        );
+    }
+    header.push(
         "Provenance of the IEEE 123 data and of the droop parameters: docs/case-studies.md."
             .to_string(),
-    ];
-    Ok(droop_network(name, &header, &net, droop, boxes, None))
+    );
+    let boxes = (opts.boxes.0.as_str(), opts.boxes.1.as_str());
+    Ok(droop_network(
+        name, &header, &net, droop, boxes, None, opts.form,
+    ))
+}
+
+/// The choices of `netlyap import matpower` besides the case, the buses and the droop data.
+#[derive(Clone, Debug)]
+pub struct ImportOptions {
+    /// Loads as constant-impedance shunts at 1 p.u.
+    pub load_shunts: bool,
+    /// How the injections are written as coupling terms.
+    pub form: Form,
+    /// Domain half-widths (angle, voltage), exact numbers.
+    pub boxes: (String, String),
 }
 
 /// The command line that produces case III.
@@ -496,13 +559,17 @@ pub fn ieee123() -> Result<String, String> {
     let case = matpower::parse_case(IEEE123_CASE, "data/ieee123/case_ieee123.m")
         .map_err(|e| e.to_string())?;
     let droop: DroopFile = toml::from_str(IEEE123_DROOP).map_err(|e| e.to_string())?;
+    let opts = ImportOptions {
+        load_shunts: false,
+        form: Form::Lines,
+        boxes: ("1".into(), "0.5".into()),
+    };
     import_text(
         &case,
         &matpower::ieee123_default_pcc(),
-        false,
+        &opts,
         &droop.mg,
         "ieee123",
-        ("1", "0.5"),
         IEEE123_COMMAND,
     )
 }

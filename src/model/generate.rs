@@ -184,6 +184,7 @@ pub fn droop_feeder(n: usize, seed: u64, topology: Topology) -> Result<String, S
         &droop,
         ("1", "0.5"),
         Some(&desc),
+        cases::Form::Bus,
     ))
 }
 

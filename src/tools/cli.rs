@@ -142,12 +142,15 @@ fn pcc_id(s: &str) -> Result<u32, CliError> {
 pub fn import_matpower(
     case_path: &Path,
     pcc: &[String],
-    load_shunts: bool,
+    opts: &cases::ImportOptions,
     droop: Option<&Path>,
     name: &str,
-    boxes: (&str, &str),
     output: Option<&Path>,
 ) -> R {
+    let (load_shunts, boxes) = (
+        opts.load_shunts,
+        (opts.boxes.0.as_str(), opts.boxes.1.as_str()),
+    );
     let file = case_path.display().to_string();
     let text = std::fs::read_to_string(case_path)
         .map_err(|e| CliError::input(format!("{file}: cannot read: {e}")))?;
@@ -194,6 +197,9 @@ pub fn import_matpower(
     if load_shunts {
         cmd.push_str(" --load-shunts");
     }
+    if opts.form == cases::Form::Bus {
+        cmd.push_str(" --form bus");
+    }
     if let Some(d) = droop {
         cmd.push_str(&format!(" --droop {}", d.display()));
     }
@@ -204,8 +210,8 @@ pub fn import_matpower(
             boxes.0, boxes.1
         ));
     }
-    let text = cases::import_text(&case, &ids, load_shunts, &params, name, boxes, &cmd)
-        .map_err(CliError::input)?;
+    let text =
+        cases::import_text(&case, &ids, opts, &params, name, &cmd).map_err(CliError::input)?;
     // Validate what we wrote before emitting it.
     Problem::from_str(&text, "<generated>").map_err(|e| {
         CliError::failed(format!(
