@@ -456,31 +456,25 @@ pub fn droop_network(
             // Line-flow form: P_i = Σ_k P_ik with P_ik = E_iE_k(G cos + B sin) − E_i²G_ik,
             // Q_ik = E_iE_k(G sin − B cos) + E_i²B_ik; the shunt part E_i²(G_ii + Σ_k G_ik)
             // (−E_i²(B_ii + Σ_k B_ik)) goes into the first line's term.
-            let k0 = nbrs[0];
-            let rest: Vec<String> = std::iter::once(if kind == 'P' {
-                gii.clone()
-            } else {
-                bii.clone()
-            })
-            .chain(nbrs[1..].iter().map(|&k| {
+            // The term's admittance part: G_ik for P, B_ik for Q (G_ii, B_ii for k = i).
+            let adm = |k: usize| {
                 let (g, b) = gb(i, k);
                 if kind == 'P' {
                     g
                 } else {
                     b
                 }
-            }))
-            .collect();
-            let sign = if kind == 'P' { '+' } else { '-' };
-            let first = format!("{} {sign} ae^2*({})", line_f(k0), rest.join(" + "));
+            };
+            let (shunt_sign, line_sign) = if kind == 'P' { ('+', '-') } else { ('-', '+') };
+            let k0 = nbrs[0];
+            let rest: Vec<String> = std::iter::once(i)
+                .chain(nbrs[1..].iter().copied())
+                .map(adm)
+                .collect();
+            let first = format!("{} {shunt_sign} ae^2*({})", line_f(k0), rest.join(" + "));
             write_term(&mut w, &term(k0, first, line_args(k0)));
             for &k in &nbrs[1..] {
-                let (g, b) = gb(i, k);
-                let f = if kind == 'P' {
-                    format!("{} - ae^2*{g}", line_f(k))
-                } else {
-                    format!("{} + ae^2*{b}", line_f(k))
-                };
+                let f = format!("{} {line_sign} ae^2*{}", line_f(k), adm(k));
                 write_term(&mut w, &term(k, f, line_args(k)));
             }
         }
