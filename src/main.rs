@@ -281,7 +281,8 @@ enum ImportCmd {
         /// How the injections are written as coupling terms: lines (line flows, each
         /// vanishing when both ends move together; the shunt part in the first line's term)
         /// or bus (an own term E_i²G_ii per node and one term per neighbour). The same
-        /// dynamics; exact mode proves lines on far larger regions of strongly coupled cases.
+        /// dynamics; exact mode certifies larger regions in line form (case III: 44 times the
+        /// volume, docs/design.md §7.1).
         #[arg(long, default_value = "lines", value_parser = ["lines", "bus"])]
         form: String,
         /// Droop parameters ([[mg]] tables with J_delta, J_E, D_delta, D_E, delta_deg, E).

@@ -90,8 +90,9 @@ fn the_line_and_bus_forms_of_case_iii_are_the_same_network() {
         }
     }
     assert!(worst < 1e-9, "the two forms' fields differ by {worst:e}");
-    assert_eq!(set_point_inputs(&bus).len(), set_point_inputs(&lines).len());
-    for (a, b) in set_point_inputs(&bus).iter().zip(set_point_inputs(&lines)) {
+    let (sb, sl) = (set_point_inputs(&bus), set_point_inputs(&lines));
+    assert_eq!(sb.len(), sl.len());
+    for (a, b) in sb.iter().zip(&sl) {
         assert!((a - b).abs() < 1e-9, "set point {a} vs {b}");
     }
 }
