@@ -5,6 +5,7 @@
 //! the unproved leaves. Each query is searched sequentially and deterministically;
 //! independent queries run in parallel ([`prove_all`]).
 
+use crate::sound::interval::dyadic_f64;
 use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::{Signed, ToPrimitive, Zero};
@@ -275,6 +276,20 @@ fn to_iv(b: &[BigRational; 2]) -> Interval {
     Interval::new(lo, hi)
 }
 
+/// (lo + hi)/2 as a float when it is one and both bounds are floats (the dyadic split
+/// points and scaled domains of every tree): the f64 sum is exact when its rounding error
+/// (Knuth's TwoSum) is 0, and halving a normal float is exact. `None` otherwise, and the
+/// caller takes the exact rational midpoint; both give the same point then.
+fn exact_midpoint(lo: &BigRational, hi: &BigRational) -> Option<f64> {
+    let (a, b) = (dyadic_f64(lo)?, dyadic_f64(hi)?);
+    let s = a + b;
+    let bb = s - a;
+    let err = (a - (s - bb)) + (b - bb);
+    let m = s / 2.0;
+    (err == 0.0 && s.is_finite() && m * 2.0 == s && (s == 0.0 || s.abs() >= f64::MIN_POSITIVE))
+        .then_some(m)
+}
+
 /// The relative margin an `outside` leaf keeps over the level: S > c(1 + 2⁻⁴⁰) on the leaf.
 const OUTSIDE_MARGIN: f64 = 1.0 / 1_099_511_627_776.0;
 
@@ -322,7 +337,10 @@ impl Search<'_, '_> {
         let two = BigRational::from_integer(BigInt::from(2));
         let m: Vec<Interval> = bx
             .iter()
-            .map(|[lo, hi]| Interval::from_rational(&((lo + hi) / &two)))
+            .map(|[lo, hi]| match exact_midpoint(lo, hi) {
+                Some(v) => Interval::point(v),
+                None => Interval::from_rational(&((lo + hi) / &two)),
+            })
             .collect();
         if !self
             .c
@@ -438,11 +456,13 @@ impl Search<'_, '_> {
         check_positive_definite(&hq, &order).is_ok()
     }
 
-    fn rec(&mut self, bx: &mut QBox, depth: usize) {
+    /// Proves the box `bx`, whose f64 enclosure `xf` the caller keeps in step with it (each
+    /// bound converted once, where it is made: at the root or at a split).
+    fn rec(&mut self, bx: &mut QBox, xf: &mut Vec<Interval>, depth: usize) {
         if self.stop {
             return;
         }
-        let x: Vec<Interval> = bx.iter().map(to_iv).collect();
+        let x = xf.clone();
         let strict = self.c.q.strict;
         if let Some((tape, level)) = &self.c.outside {
             tape.eval_interval_into(&x, &mut self.work, &mut self.out);
@@ -547,12 +567,15 @@ impl Search<'_, '_> {
             var: j,
             at: at.clone(),
         });
-        let saved = bx[j].clone();
+        let (saved, fsaved, fat) = (bx[j].clone(), xf[j], Interval::from_rational(&at));
         bx[j] = [saved[0].clone(), at.clone()];
-        self.rec(bx, depth + 1);
+        xf[j] = Interval::new(fsaved.lo(), fat.hi());
+        self.rec(bx, xf, depth + 1);
         bx[j] = [at, saved[1].clone()];
-        self.rec(bx, depth + 1);
+        xf[j] = Interval::new(fat.lo(), fsaved.hi());
+        self.rec(bx, xf, depth + 1);
         bx[j] = saved;
+        xf[j] = fsaved;
     }
 
     fn leaf(&mut self, m: Method) {
@@ -634,7 +657,8 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
         out: Vec::new(),
     };
     let mut bx = c.q.bx.clone();
-    s.rec(&mut bx, 0);
+    let mut xf: Vec<Interval> = bx.iter().map(to_iv).collect();
+    s.rec(&mut bx, &mut xf, 0);
     if let Some((point, value)) = s.refuted {
         return Verdict::Refuted { point, value };
     }
@@ -658,4 +682,32 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
 /// on the number of threads.
 pub fn prove_all(qs: &[Query], opts: &ProverOptions) -> Vec<Verdict> {
     qs.par_iter().map(|q| prove(q, opts)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn dy(n: i64, k: u32) -> BigRational {
+        BigRational::new(BigInt::from(n), BigInt::from(2).pow(k))
+    }
+
+    proptest! {
+        /// The float midpoint, where it is taken, is the exact rational midpoint; and it is
+        /// taken for every pair of short dyadics of one scale (split points of one tree).
+        #[test]
+        fn exact_midpoint_is_the_rational_midpoint(
+            a in -(1i64 << 54)..(1i64 << 54), b in -(1i64 << 54)..(1i64 << 54),
+            ka in 0u32..1080, kb in 0u32..1080,
+        ) {
+            let (lo, hi) = (dy(a, ka), dy(b, kb));
+            let exact = (&lo + &hi) / BigRational::from_integer(BigInt::from(2));
+            if let Some(m) = exact_midpoint(&lo, &hi) {
+                prop_assert_eq!(BigRational::from_float(m), Some(exact));
+            }
+            let (c, d) = (a >> 12, b >> 12);
+            prop_assert!(exact_midpoint(&dy(c, 40), &dy(d, 40)).is_some());
+        }
+    }
 }

@@ -54,6 +54,19 @@ mod tests;
 
 use round::*;
 
+/// q as a float when q = n/2^k exactly with |n| < 2^53 and k ≤ 1022 (reduced form, so the
+/// denominator is 2^k): then n is an exact f64, 2^−k a normal one, and their product, of
+/// magnitude ≥ 2^−1022 unless n = 0, is exact. `None` otherwise.
+pub(crate) fn dyadic_f64(q: &BigRational) -> Option<f64> {
+    let d = q.denom();
+    let k = d.trailing_zeros()?;
+    if d.bits() != k + 1 || k > 1022 || q.numer().bits() > 53 {
+        return None;
+    }
+    let n = q.numer().to_i64()? as f64;
+    Some(n * f64::from_bits((1023 - k) << 52))
+}
+
 /// `f64` nearest to π; it lies below π (π − PI_RN ≈ 1.2246·10⁻¹⁶), so `[PI_RN, next_up]`
 /// encloses π (checked in the tests against π to 80 digits and Machin's formula).
 const PI_HI: f64 = PI_RN.next_up();
@@ -166,17 +179,29 @@ impl Interval {
     /// An approximation from `to_f64` is corrected by exact comparisons with the rational
     /// value of each candidate float (`BigRational::from_float` is exact), so the result does
     /// not depend on how well `to_f64` rounds.
+    ///
+    /// A dyadic q = n/2^k with |n| < 2^53 and k ≤ 1022 (every split point of a proof tree)
+    /// is a float, n·2^−k exactly: it takes a fast path without big-number comparisons.
     #[must_use]
     pub fn from_rational(q: &BigRational) -> Self {
+        match dyadic_f64(q) {
+            Some(x) => Interval { lo: x, hi: x },
+            None => Self::from_rational_by_search(q),
+        }
+    }
+
+    /// [`from_rational`](Self::from_rational) without the dyadic fast path.
+    fn from_rational_by_search(q: &BigRational) -> Self {
         let exact = |x: f64| BigRational::from_float(x).expect("finite float");
-        let max = exact(f64::MAX);
-        if *q > max {
+        static MAX: std::sync::OnceLock<BigRational> = std::sync::OnceLock::new();
+        let max = MAX.get_or_init(|| exact(f64::MAX));
+        if q > max {
             return Interval {
                 lo: f64::MAX,
                 hi: f64::INFINITY,
             };
         }
-        if *q < -max.clone() {
+        if *q < -max {
             return Interval {
                 lo: f64::NEG_INFINITY,
                 hi: -f64::MAX,

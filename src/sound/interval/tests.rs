@@ -1573,3 +1573,19 @@ proptest! {
         assert_tight(y, &lo, &hi, &format!("{f:?}({x:?})"));
     }
 }
+
+proptest! {
+    /// The dyadic fast path of `from_rational` against the exact search, on n/2^k across the
+    /// path's edges (53-bit numerators, k up to and past 1022, subnormal results).
+    #[test]
+    fn dyadic_fast_path_matches_the_search(n in -(1i64 << 54)..(1i64 << 54), k in 0u32..1100) {
+        let v = BigRational::new(BigInt::from(n), BigInt::from(2).pow(k));
+        let got = Interval::from_rational(&v);
+        let want = Interval::from_rational_by_search(&v);
+        prop_assert_eq!(got.lo().to_bits(), want.lo().to_bits());
+        prop_assert_eq!(got.hi().to_bits(), want.hi().to_bits());
+        if dyadic_f64(&v).is_some() {
+            prop_assert_eq!(q(got.lo()), v);
+        }
+    }
+}
