@@ -1,6 +1,7 @@
 //! Certificate domain types, and `interp_*`: wire → exact values. A failure here is a
 //! malformed certificate (exit 2) and names the JSON field.
 
+use crate::fail_if;
 use crate::num::{parse_q, Q};
 use crate::wire::*;
 use std::collections::BTreeMap;
@@ -328,9 +329,7 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
         let piece = |k: usize, pc: Obj<WPiece>| {
             let (pc, a) = (pc.0, format!("{at}.c2[{k}]"));
             let (drift, q) = (num(pc.drift, &format!("{a}.drift"))?, mat(pc.q, &format!("{a}.Q"))?);
-            if v1 && pc.basis.is_some() {
-                return Err(format!("{a}.basis: needs format_version 2"));
-            }
+            fail_if(v1 && pc.basis.is_some(), || format!("{a}.basis: needs format_version 2"))?;
             let basis = pc.basis.map(|b| mat(b, &format!("{a}.basis"))).transpose()?;
             Ok(Piece { terms: pc.terms, drift, q, proof: proof(pc.bx, pc.tree, &a, v1)?, basis })
         };

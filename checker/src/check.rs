@@ -7,6 +7,7 @@
 use crate::ad::Ad;
 use crate::cert::{Central, Cert, Mat, Mode, Proof, QBox, Storage};
 use crate::expr::{affine_in_inputs, eval_ad, Env};
+use crate::fail_if;
 use crate::ival::Iv;
 use crate::linalg::{check_dims, check_shape, check_symmetric, ldlt, positive_definite, rounded_ldlt, Sparse};
 use crate::num::{f64_to_q, q_up, qcmp, qeq, qop, show, Work, MAX_CERT_WORK, Q};
@@ -138,9 +139,7 @@ fn check_box(got: &QBox, want: &QBox, w: &str) -> Result<(), String> {
     if want.len() > MAX_QUERY_DIM {
         return Err(format!("{w} box: the query has {} variables, beyond the limit of {MAX_QUERY_DIM}", want.len()));
     }
-    if got.len() != want.len() {
-        return Err(format!("{w} box: {} variables, expected {} (the query box)", got.len(), want.len()));
-    }
+    fail_if(got.len() != want.len(), || format!("{w} box: {} variables, expected {} (the query box)", got.len(), want.len()))?;
     if let Some((j, (g, e))) = got.iter().zip(want).enumerate().find(|(_, (g, e))| !(qeq(&g.0, &e.0) && qeq(&g.1, &e.1))) {
         let why = "(the query box must be covered exactly)";
         return Err(format!("{w} box: variable {j} is [{}, {}], expected [{}, {}] {why}", g.0, g.1, e.0, e.1));
@@ -154,21 +153,13 @@ fn ivm(m: &[Vec<Q>]) -> Vec<Vec<Iv>> {
 
 /// Checks the certificate against the problem whose bytes hash to `sha`.
 pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
-    if c.sha256 != sha {
-        return Err(format!("problem: sha256 {} does not match the problem file (sha256 {sha})", c.sha256));
-    }
+    fail_if(c.sha256 != sha, || format!("problem: sha256 {} does not match the problem file (sha256 {sha})", c.sha256))?;
     if c.problem_name != p.name {
         return Err(format!("problem: name {:?} does not match the problem's name {:?}", c.problem_name, p.name));
     }
-    if !(c.scale.is_positive() && c.scale <= Q::one()) {
-        return Err(format!("scale: s = {} must satisfy 0 < s <= 1", c.scale));
-    }
-    if !c.level.is_positive() {
-        return Err(format!("level: c = {} must be > 0", c.level));
-    }
-    if !c.epsilon.is_positive() {
-        return Err(format!("epsilon: {} must be > 0", c.epsilon));
-    }
+    fail_if(!(c.scale.is_positive() && c.scale <= Q::one()), || format!("scale: s = {} must satisfy 0 < s <= 1", c.scale))?;
+    fail_if(!c.level.is_positive(), || format!("level: c = {} must be > 0", c.level))?;
+    fail_if(!c.epsilon.is_positive(), || format!("epsilon: {} must be > 0", c.epsilon))?;
     match (c.mode, c.lin_m.is_some(), c.bounded.is_some()) {
         (Mode::Exact, false, false) | (Mode::Linearized, true, false) | (Mode::Bounded, false, true) => {}
         _ => return Err("mode: `linearized` must be present iff mode is linearized, `bounded` iff bounded".into()),
@@ -180,9 +171,7 @@ pub fn check(p: &Problem, c: &Cert, sha: &str) -> Result<(), String> {
         if let Some(nc) = c.nodes.get(i).filter(|nc| nc.name != nd.name) {
             return Err(format!("nodes: entry {:?} where node {:?} was expected (problem order)", nc.name, nd.name));
         }
-        if !nd.output_is_state {
-            return Err(format!("node {}: certification requires y = x (output j must be exactly state j)", nd.name));
-        }
+        fail_if(!nd.output_is_state, || format!("node {}: certification requires y = x (output j must be exactly state j)", nd.name))?;
     }
     let net = Net::new(p, c)?;
     if let Some(m) = &c.lin_m {
@@ -219,18 +208,14 @@ fn check_v(st: &Storage, alpha: &Q, d: usize, at: [String; 3], tag: &str) -> Res
     let [w, wp, wa] = at;
     check_symmetric(st.p(), d, &wp)?;
     if let Storage::Neural { w1, w2, .. } = st {
-        if w1.is_empty() || w2.is_empty() {
-            return Err(format!("{w}: W1 and W2 need at least one row"));
-        }
+        fail_if(w1.is_empty() || w2.is_empty(), || format!("{w}: W1 and W2 need at least one row"))?;
         if w1.len().max(w2.len()) > MAX_STORAGE_WIDTH {
             return Err(format!("{w}: W1 and W2 have {} and {} rows, beyond the limit of {MAX_STORAGE_WIDTH}", w1.len(), w2.len()));
         }
         check_shape(w1, w1.len(), d, &format!("{w}.W1"))?;
         check_shape(w2, w2.len(), w1.len(), &format!("{w}.W2"))?;
     }
-    if !alpha.is_positive() {
-        return Err(format!("{wa}: {alpha} must be > 0"));
-    }
+    fail_if(!alpha.is_positive(), || format!("{wa}: {alpha} must be > 0"))?;
     let mut shifted = st.p().clone();
     for (j, row) in shifted.iter_mut().enumerate() {
         row[j] -= alpha;
@@ -242,9 +227,7 @@ fn check_v(st: &Storage, alpha: &Q, d: usize, at: [String; 3], tag: &str) -> Res
 /// face of variable j (x_j = lo_j), proofs[2j + 1] on the upper; `w` names the list, `at(k)`
 /// entry k's box and its tree.
 fn check_faces(net: &Net, st: &StorageIv, x: &QBox, proofs: &[Proof], w: &str, at: impl Fn(usize) -> [String; 2]) -> Result<(), String> {
-    if proofs.len() != 2 * x.len() {
-        return Err(format!("{w}: {} entries, expected 2*{} (one per face)", proofs.len(), x.len()));
-    }
+    fail_if(proofs.len() != 2 * x.len(), || format!("{w}: {} entries, expected 2*{} (one per face)", proofs.len(), x.len()))?;
     let level = Query::Level { st, c: Iv::from_q(&net.c.level) };
     for (k, pr) in proofs.iter().enumerate() {
         let mut face = x.clone();
@@ -326,9 +309,7 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
         (Mode::Exact, Some(_)) => return Err(format!("{w} input_box: must be absent in exact mode (U_i is the neighbours' boxes)")),
         (_, None) => return Err(format!("{w} input_box: required in this mode")),
         (_, Some(b)) => {
-            if b.len() != nd.inputs.len() {
-                return Err(format!("{w} input_box: {} entries, the node has {} inputs", b.len(), nd.inputs.len()));
-            }
+            fail_if(b.len() != nd.inputs.len(), || format!("{w} input_box: {} entries, the node has {} inputs", b.len(), nd.inputs.len()))?;
             // 0 ∈ U_ij (u = 0 at the equilibrium; T and H leaves use G(0) = 0 at a point of the box).
             if let Some(j) = b.iter().position(|(l, h)| l.is_positive() || h.is_negative() || !qcmp(l, h).is_lt()) {
                 return Err(format!("{w} input_box[{j}]: [{}, {}] must satisfy lo <= 0 <= hi and lo < hi", b[j].0, b[j].1));
@@ -352,9 +333,7 @@ fn check_node(net: &Net, i: usize) -> Result<(), String> {
 fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result<(), String> {
     let (p, c, nd, nc) = (net.p, net.c, &net.p.nodes[i], &net.c.nodes[i]);
     let (d, feeds) = (nd.states.len(), &net.feeds[i]);
-    if nc.c2.is_empty() {
-        return Err(format!("{w} c2: at least one piece is required"));
-    }
+    fail_if(nc.c2.is_empty(), || format!("{w} c2: at least one piece is required"))?;
     let mut used: Vec<Vec<usize>> = Vec::new();
     let mut all = BTreeSet::new();
     let mut sum = Q::zero();
@@ -364,35 +343,23 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
             let Some(&t) = net.term_ix.get(name.as_str()) else {
                 return Err(format!("{w} c2[{k}] terms: unknown coupling term {name:?}"));
             };
-            if p.terms[t].node != i {
-                return Err(format!("{w} c2[{k}] terms: {name} does not feed node {}", nd.name));
-            }
-            if !all.insert(t) {
-                return Err(format!("{w} c2[{k}] terms: {name} appears twice (pieces must be disjoint)"));
-            }
+            fail_if(p.terms[t].node != i, || format!("{w} c2[{k}] terms: {name} does not feed node {}", nd.name))?;
+            fail_if(!all.insert(t), || format!("{w} c2[{k}] terms: {name} appears twice (pieces must be disjoint)"))?;
             ts.push(t);
         }
-        if pc.drift.is_negative() {
-            return Err(format!("{w} c2[{k}] drift: {} must be >= 0", pc.drift));
-        }
+        fail_if(pc.drift.is_negative(), || format!("{w} c2[{k}] drift: {} must be >= 0", pc.drift))?;
         acc(&net.work, &mut sum, pc.drift.clone()).map_err(|e| format!("{w} c2: the drifts' sum: {e}"))?;
         used.push(ts);
     }
     if let Some(&t) = feeds.iter().find(|t| !all.contains(t)) {
         return Err(format!("{w} c2: coupling term {} feeds the node but is in no piece", p.terms[t].name));
     }
-    if !sum.is_one() {
-        return Err(format!("{w} c2: the drifts sum to {sum}, not exactly 1"));
-    }
+    fail_if(!sum.is_one(), || format!("{w} c2: the drifts sum to {sum}, not exactly 1"))?;
     let gain = ivm(&nc.gain);
     if c.mode != Mode::Exact {
-        if nc.c2.len() != 1 {
-            return Err(format!("{w} c2: this mode takes exactly one piece"));
-        }
+        fail_if(nc.c2.len() != 1, || format!("{w} c2: this mode takes exactly one piece"))?;
         let pc = &nc.c2[0];
-        if !mat_eq(&pc.q, &nc.supply) {
-            return Err(format!("{w} c2[0] Q: must equal the supply matrix R_i in this mode"));
-        }
+        fail_if(!mat_eq(&pc.q, &nc.supply), || format!("{w} c2[0] Q: must equal the supply matrix R_i in this mode"))?;
         let want: QBox = ubox.iter().chain(&net.xbox[i]).cloned().collect();
         let wk = format!("{w} c2[0]");
         check_box(&pc.proof.bx, &want, &wk)?;
@@ -449,9 +416,7 @@ fn check_c2(net: &Net, i: usize, w: &str, st: &StorageIv, ubox: &QBox) -> Result
         let qy = Query::Dissip { node: i, st, gain: gain.clone(), quad: QuadForm::new(&pc.q), inputs: Inputs::Terms(per), drift };
         pieces.push((qy, wk, rows, net.outside(&coords)));
     }
-    if !mat_eq(&rsum, &nc.supply) {
-        return Err(format!("{w} supply: R_i is not exactly the sum of the pieces' E_p^T Q_p E_p"));
-    }
+    fail_if(!mat_eq(&rsum, &nc.supply), || format!("{w} supply: R_i is not exactly the sum of the pieces' E_p^T Q_p E_p"))?;
     for ((qy, wk, rows, out), pc) in pieces.iter().zip(&nc.c2) {
         net.prove(qy, &pc.proof, wk, Rules { strict: false, taylor: true, basis: rows.as_deref(), outside: Some(out) })?;
     }
@@ -503,9 +468,7 @@ fn check_c4_linear(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), Stri
 /// Bounded (C4): trees for U.hi − c_j ≥ 0 and c_j − U.lo ≥ 0 over the outputs c_j reads.
 fn check_c4_bounded(net: &Net, i: usize, w: &str, ubox: &QBox) -> Result<(), String> {
     let (p, nc) = (net.p, &net.c.nodes[i]);
-    if nc.c4.len() != 2 * ubox.len() {
-        return Err(format!("{w} c4: {} entries, expected 2 per input ({})", nc.c4.len(), 2 * ubox.len()));
-    }
+    fail_if(nc.c4.len() != 2 * ubox.len(), || format!("{w} c4: {} entries, expected 2 per input ({})", nc.c4.len(), 2 * ubox.len()))?;
     for (j, u) in ubox.iter().enumerate() {
         let ts: Vec<usize> = net.feeds[i].iter().copied().filter(|&t| p.terms[t].input == j).collect();
         let outs: Vec<(usize, usize)> =
@@ -536,9 +499,7 @@ fn check_jacobian(net: &Net) -> Result<(), String> {
         let n = t.args.len();
         let args: Vec<Ad> = t.args.iter().enumerate().map(|(j, a)| Ad::var(a.at, j, n, 1)).collect();
         let f = eval_ad(&t.f, &Env { params: &p.params, state: &[], input: &[], secondary: &[], arg: &args });
-        if f.v.is_nan() {
-            return Err(format!("linearized.M: the coupling term {} is undefined at its set point", t.name));
-        }
+        fail_if(f.v.is_nan(), || format!("linearized.M: the coupling term {} is undefined at its set point", t.name))?;
         for (j, a) in t.args.iter().enumerate() {
             let e = jac[net.uoff[t.node] + t.input].entry(net.yoff[a.node] + a.output).or_insert(Iv::ZERO);
             *e = *e + f.grad(j);
@@ -571,12 +532,8 @@ fn check_sector(net: &Net) -> Result<(), String> {
         if tb.name != t.name {
             return Err(format!("{w}: name {:?}, expected {:?} (problem order)", tb.name, t.name));
         }
-        if tb.j.len() != t.args.len() {
-            return Err(format!("{w} J: {} entries, the term has {} arguments", tb.j.len(), t.args.len()));
-        }
-        if tb.gamma.is_negative() || tb.tau.is_negative() {
-            return Err(format!("{w}: gamma and tau must be >= 0"));
-        }
+        fail_if(tb.j.len() != t.args.len(), || format!("{w} J: {} entries, the term has {} arguments", tb.j.len(), t.args.len()))?;
+        fail_if(tb.gamma.is_negative() || tb.tau.is_negative(), || format!("{w}: gamma and tau must be >= 0"))?;
         let want: QBox = t.args.iter().map(|a| net.xbox[a.node][a.output].clone()).collect();
         let w = format!("{w} ({})", t.name);
         check_box(&tb.proof.bx, &want, &w)?;
@@ -695,9 +652,7 @@ fn check_lmi(net: &Net) -> Result<(), String> {
     let n = a.len();
     let mut seen = vec![false; n];
     let mut order = Vec::with_capacity(n);
-    if c.order.len() != n {
-        return Err(format!("lmi order: {} entries, the LMI matrix has dimension {n}", c.order.len()));
-    }
+    fail_if(c.order.len() != n, || format!("lmi order: {} entries, the LMI matrix has dimension {n}", c.order.len()))?;
     for (k, &o) in c.order.iter().enumerate() {
         match usize::try_from(o).ok().filter(|&o| o < n) {
             Some(o) if !seen[o] => {
@@ -707,9 +662,7 @@ fn check_lmi(net: &Net) -> Result<(), String> {
             _ => return Err(format!("lmi order[{k}]: {o} makes the order not a permutation of 0..{n}")),
         }
     }
-    if c.pivots.len() != n {
-        return Err(format!("lmi pivots: {} entries, expected {n}", c.pivots.len()));
-    }
+    fail_if(c.pivots.len() != n, || format!("lmi pivots: {} entries, expected {n}", c.pivots.len()))?;
     let reduced = |d: &Q| show(&Q::new(d.numer().clone(), d.denom().clone()));
     let elim = |a: &Sparse, o: &[usize], f: &mut dyn FnMut(usize, &Q) -> Result<(), String>| match c.frac_bits {
         Some(b) => rounded_ldlt(a, o, b, f),

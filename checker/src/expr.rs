@@ -3,6 +3,7 @@
 //! derivatives ([`Ad`]), and syntactically (affinity in the inputs).
 
 use crate::ad::Ad;
+use crate::fail_if;
 use crate::ival::{consts, Iv};
 use crate::num::{bits, parse_decimal, Work, MAX_BITS, MAX_NUMBER_LEN, Q};
 use num_traits::{One, Signed, Zero};
@@ -102,9 +103,7 @@ pub fn parse(src: &str, resolve: &dyn Fn(&str) -> Option<Sym>) -> Result<Expr, P
     let mut p = Parser { s: src.as_bytes(), src, i: 0, nest: 0, resolve };
     let (e, _) = p.expr()?;
     p.ws();
-    if p.i < p.s.len() {
-        return Err(p.err(format!("unexpected `{}`", p.ch())));
-    }
+    fail_if(p.i < p.s.len(), || p.err(format!("unexpected `{}`", p.ch())))?;
     Ok(e)
 }
 
@@ -126,9 +125,7 @@ impl Parser<'_> {
     }
     fn bin(&self, op: u8, a: (Expr, usize), b: (Expr, usize)) -> R {
         let d = a.1.max(b.1) + 1;
-        if d > MAX_DEPTH {
-            return Err(self.err(format!("expression deeper than {MAX_DEPTH}")));
-        }
+        fail_if(d > MAX_DEPTH, || self.err(format!("expression deeper than {MAX_DEPTH}")))?;
         let (a, b) = (Box::new(a.0), Box::new(b.0));
         Ok((
             match op {
@@ -142,9 +139,7 @@ impl Parser<'_> {
     }
     fn enter(&mut self) -> Result<(), ParseError> {
         self.nest += 1;
-        if self.nest > MAX_NESTING {
-            return Err(self.err(format!("nesting deeper than {MAX_NESTING}")));
-        }
+        fail_if(self.nest > MAX_NESTING, || self.err(format!("nesting deeper than {MAX_NESTING}")))?;
         Ok(())
     }
     fn expr(&mut self) -> R {
@@ -179,9 +174,7 @@ impl Parser<'_> {
         }
         self.i += 1;
         let n = self.exponent()?;
-        if self.peek() == Some(b'^') {
-            return Err(self.err("`^` cannot be chained (write a^(b*c) as an integer power of one atom)"));
-        }
+        fail_if(self.peek() == Some(b'^'), || self.err("`^` cannot be chained (write a^(b*c) as an integer power of one atom)"))?;
         Ok((Expr::Pow(Box::new(a), n), d + 1))
     }
     fn exponent(&mut self) -> Result<i64, ParseError> {
@@ -198,18 +191,14 @@ impl Parser<'_> {
         while self.i < self.s.len() && self.s[self.i].is_ascii_digit() {
             self.i += 1;
         }
-        if start == self.i {
-            return Err(self.err("the exponent must be an integer"));
-        }
+        fail_if(start == self.i, || self.err("the exponent must be an integer"))?;
         let txt = &self.src[start..self.i];
         let n = match txt.parse::<i64>() {
             Ok(n) if n <= MAX_POW => n,
             _ => return Err(ParseError { pos: start, msg: format!("exponent beyond ±{MAX_POW}") }),
         };
         if paren {
-            if self.peek() != Some(b')') {
-                return Err(self.err("expected `)` after the exponent"));
-            }
+            fail_if(self.peek() != Some(b')'), || self.err("expected `)` after the exponent"))?;
             self.i += 1;
         }
         Ok(if neg { -n } else { n })
@@ -220,9 +209,7 @@ impl Parser<'_> {
         self.enter()?;
         let e = self.expr()?;
         self.nest -= 1;
-        if self.peek() != Some(b')') {
-            return Err(self.err("expected `)`"));
-        }
+        fail_if(self.peek() != Some(b')'), || self.err("expected `)`"))?;
         self.i += 1;
         Ok(e)
     }
@@ -270,9 +257,7 @@ impl Parser<'_> {
                 _ => None,
             };
             if let Some(f) = f {
-                if self.peek() != Some(b'(') {
-                    return Err(self.err(format!("`{name}` must be followed by `(`")));
-                }
+                fail_if(self.peek() != Some(b'('), || self.err(format!("`{name}` must be followed by `(`")))?;
                 let (e, d) = self.group()?;
                 return Ok((Expr::Func(f, Box::new(e)), d + 1));
             }
@@ -350,9 +335,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal, w: &Work
         }
         Expr::Div(a, b) => {
             let (x, y) = (eval_exact(a, params, var, w)?, eval_exact(b, params, var, w)?);
-            if y.is_zero() {
-                return Err("division by zero".into());
-            }
+            fail_if(y.is_zero(), || String::from("division by zero"))?;
             let nonzero = |v: &XVal| match v {
                 XVal::Q(_) => true,
                 XVal::R(i) => !i.is_nan() && !i.contains_zero(),
@@ -369,9 +352,7 @@ pub fn eval_exact(e: &Expr, params: &[XVal], var: &dyn Fn(Var) -> XVal, w: &Work
             X(q) if q.is_zero() && *n < 0 => return Err("0 raised to a negative power".into()),
             X(q) => {
                 let b = bits(&q).saturating_mul(n.unsigned_abs());
-                if b > MAX_BITS {
-                    return Err(format!("a number of more than {MAX_BITS} bits would arise (the limit)"));
-                }
+                fail_if(b > MAX_BITS, || format!("a number of more than {MAX_BITS} bits would arise (the limit)"))?;
                 w.charge(2 * (b / 64 + 16).pow(2))?;
                 // q is in lowest terms, so are its powers: no gcd needed.
                 let k = n.unsigned_abs() as u32;

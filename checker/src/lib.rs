@@ -72,6 +72,15 @@ impl Outcome {
     }
 }
 
+/// `Err(msg())` if `bad`, else `Ok(())`: the checker's `if bad { return Err(…) }`, in one line.
+pub(crate) fn fail_if<E>(bad: bool, msg: impl FnOnce() -> E) -> Result<(), E> {
+    if bad {
+        Err(msg())
+    } else {
+        Ok(())
+    }
+}
+
 /// SHA-256 of bytes as 64 lowercase hex digits.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()

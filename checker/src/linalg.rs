@@ -10,6 +10,7 @@
 //! where it arises), so a tree in a fill-free order costs O(nnz).
 
 use crate::cert::Mat;
+use crate::fail_if;
 use crate::num::{qeq, Work, Q};
 use num_bigint::BigInt;
 use num_integer::Integer;
@@ -31,9 +32,7 @@ pub fn check_shape(m: &Mat, rows: usize, cols: usize, what: &str) -> Result<(), 
 
 /// Checks that rows of these lengths make a `rows × cols` matrix.
 pub fn check_dims(lens: &[usize], rows: usize, cols: usize, what: &str) -> Result<(), String> {
-    if lens.len() != rows {
-        return Err(format!("{what}: expected {rows} rows, got {}", lens.len()));
-    }
+    fail_if(lens.len() != rows, || format!("{what}: expected {rows} rows, got {}", lens.len()))?;
     match lens.iter().position(|&l| l != cols) {
         Some(i) => Err(format!("{what}: expected {cols} columns, row {i} has {}", lens[i])),
         None => Ok(()),
@@ -85,9 +84,7 @@ fn too_big(what: &str, b: u64) -> String {
 /// or after the first pivot ≤ 0. D_k is passed unreduced (a positive denominator).
 pub fn ldlt(a: &Sparse, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Result<(), String>) -> Result<(), String> {
     let (n, zero) = (order.len(), Q::zero());
-    if n > MAX_EXACT_DIM {
-        return Err(format!("cannot be decided: its exact LDLT has dimension {n}, beyond the limit of {MAX_EXACT_DIM}"));
-    }
+    fail_if(n > MAX_EXACT_DIM, || format!("cannot be decided: its exact LDLT has dimension {n}, beyond the limit of {MAX_EXACT_DIM}"))?;
     let at = |i: usize, j: usize| a[order[i]].get(&order[j]).unwrap_or(&zero);
     let w = Work::new(MAX_LDLT_WORK);
     let charge = |units| w.charge(units).map_err(|e| format!("cannot be decided: {e}"));
@@ -99,9 +96,7 @@ pub fn ldlt(a: &Sparse, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Resu
             if !d.is_one() {
                 charge(16 * cost(&l, d))?;
                 l = l.lcm(d);
-                if l.bits() > MAX_LDLT_BITS {
-                    return Err(too_big("a common denominator", l.bits()));
-                }
+                fail_if(l.bits() > MAX_LDLT_BITS, || too_big("a common denominator", l.bits()))?;
             }
         }
     }
@@ -118,9 +113,7 @@ pub fn ldlt(a: &Sparse, order: &[usize], each: &mut dyn FnMut(usize, &Q) -> Resu
     }
     let half_log_n = u64::from(usize::BITS - n.leading_zeros()) / 2 + 1;
     let h: u64 = row.iter().map(|r| r + half_log_n).sum();
-    if h > MAX_LDLT_BITS {
-        return Err(too_big("a Hadamard bound", h));
-    }
+    fail_if(h > MAX_LDLT_BITS, || too_big("a Hadamard bound", h))?;
     let mut prev = BigInt::one();
     for k in 0..n {
         let p = b[k][k].clone();
@@ -208,9 +201,7 @@ pub fn rounded_ldlt(a: &Sparse, order: &[usize], bits: u64, each: &mut dyn FnMut
                     *e -= rows.len() - 1;
                 }
                 held += e.bits().saturating_sub(old) + if old == 0 { 1024 } else { 0 };
-                if e.bits() > MAX_LDLT_BITS {
-                    return Err(too_big("an entry", e.bits()));
-                }
+                fail_if(e.bits() > MAX_LDLT_BITS, || too_big("an entry", e.bits()))?;
                 if held > MAX_HELD_BITS {
                     return Err(format!("cannot be decided: its rounded elimination holds more than {MAX_HELD_BITS} bits of entries (fill), beyond the limit"));
                 }

@@ -2,6 +2,7 @@
 //! f64 — exact (f64 → ℚ) and outward (ℚ → f64, rounded down or up). Nothing here goes
 //! through binary floating point lossily.
 
+use crate::fail_if;
 use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::{One, Signed, ToPrimitive, Zero};
@@ -117,9 +118,7 @@ pub const MAX_EXPONENT: i64 = 1000;
 /// Parses a certificate number: an integer (`-3`), a decimal with optional exponent
 /// (`0.125`, `-1.5e-3`) or a fraction `p/q` with q > 0. Only a leading `-` is allowed.
 pub fn parse_q(s: &str) -> Result<Q, String> {
-    if s.len() > MAX_NUMBER_LEN {
-        return Err(format!("number longer than {MAX_NUMBER_LEN} characters"));
-    }
+    fail_if(s.len() > MAX_NUMBER_LEN, || format!("number longer than {MAX_NUMBER_LEN} characters"))?;
     let bad = || format!("not an exact number: {s:?} (expected an integer, a decimal or p/q)");
     let (neg, body) = (s.starts_with('-'), s.strip_prefix('-').unwrap_or(s));
     let v = if let Some((p, q)) = body.split_once('/') {
@@ -150,20 +149,16 @@ fn digits(s: &str) -> Option<BigInt> {
 pub fn parse_decimal(s: &str) -> Result<Q, String> {
     let (mant, exp) = s.split_once(['e', 'E']).map_or((s, None), |(m, e)| (m, Some(e)));
     let (int, frac) = mant.split_once('.').unwrap_or((mant, ""));
-    if int.is_empty() || (mant.contains('.') && frac.is_empty()) {
-        return Err("malformed digits".into());
-    }
+    fail_if(int.is_empty() || (mant.contains('.') && frac.is_empty()), || String::from("malformed digits"))?;
     let m = if frac.is_empty() { digits(int) } else { digits(&format!("{int}{frac}")) }.ok_or("malformed digits")?;
     let mut e: i64 = 0;
     if let Some(es) = exp {
         let (eneg, ed) = (es.starts_with('-'), es.strip_prefix(['-', '+']).unwrap_or(es));
-        if ed.is_empty() || ed.len() > 6 || !ed.bytes().all(|b| b.is_ascii_digit()) {
-            return Err("malformed or too large exponent".into());
-        }
+        fail_if(ed.is_empty() || ed.len() > 6 || !ed.bytes().all(|b| b.is_ascii_digit()), || {
+            String::from("malformed or too large exponent")
+        })?;
         e = ed.parse::<i64>().map_err(|_| "malformed exponent")?;
-        if e > MAX_EXPONENT {
-            return Err(format!("exponent beyond ±{MAX_EXPONENT}"));
-        }
+        fail_if(e > MAX_EXPONENT, || format!("exponent beyond ±{MAX_EXPONENT}"))?;
         e = if eneg { -e } else { e };
     }
     let e = e - frac.len() as i64;

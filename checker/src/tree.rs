@@ -13,6 +13,7 @@
 //! outward, so every leaf also has an enclosing f64 box.
 
 use crate::cert::{Method, QBox, Token};
+use crate::fail_if;
 use crate::ival::Iv;
 use crate::linalg::{ldlt, sparse};
 use crate::num::{f64_to_q, q_down, q_up, qcmp, Q};
@@ -43,9 +44,7 @@ pub fn replay(root: &QBox, tokens: &[Token], leaf: &mut LeafFn) -> Result<usize,
     let mut stack: Vec<Frame> = Vec::new();
     let (mut done, mut peak) = (false, 0);
     for (i, tok) in tokens.iter().enumerate() {
-        if done {
-            return Err(format!("tree[{i}]: entry after the end of the complete tree"));
-        }
+        fail_if(done, || format!("tree[{i}]: entry after the end of the complete tree"))?;
         match tok {
             Token::Split(j, p) => {
                 let Some(&(lo, hi)) = qb.get(*j) else {
@@ -105,9 +104,7 @@ fn verdict(i: usize, what: &str, lo: f64, strict: bool) -> Result<(), String> {
     if (strict && lo > 0.0) || (!strict && lo >= 0.0) {
         return Ok(());
     }
-    if lo.is_nan() {
-        return Err(format!("leaf {i}: {what}: G is undefined on the leaf (no enclosure)"));
-    }
+    fail_if(lo.is_nan(), || format!("leaf {i}: {what}: G is undefined on the leaf (no enclosure)"))?;
     let op = if strict { "is not > 0" } else { "< 0" };
     Err(format!("leaf {i}: {what} lower bound {lo:.3e} {op}"))
 }
@@ -167,12 +164,8 @@ pub fn prove_leaf(q: &Query, p: &Problem, i: usize, m: Method, qb: &[(&Q, &Q)], 
                 Method::TaylorBasis => ("taylor2 in a basis (TB)", "taylor2 in the basis", true, Some(basis)),
                 _ => ("hull-taylor2 in a basis (HB)", "taylor2 in the basis", false, Some(basis)),
             };
-            if !taylor {
-                return Err(format!("leaf {i}: {name} is allowed only in c2 trees"));
-            }
-            if seed == Some(None) {
-                return Err(format!("leaf {i}: {name} needs the piece's basis, and the piece has none"));
-            }
+            fail_if(!taylor, || format!("leaf {i}: {name} is allowed only in c2 trees"))?;
+            fail_if(seed == Some(None), || format!("leaf {i}: {name} needs the piece's basis, and the piece has none"))?;
             if at_origin && !qb.iter().all(|(l, h)| !l.is_positive() && !h.is_negative()) {
                 return Err(format!("leaf {i}: {tag} leaf does not contain the origin"));
             }
