@@ -81,8 +81,11 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
             Some(s) if s.starts_with("rounded-") => {
                 run(&repo("certificates/feeder20/problem.toml"), cert)
             }
-            // The cnl-* defects are about mg3's CNL certificate (a neural central one).
-            Some(s) if s.starts_with("cnl-") => run(&repo("certificates/mg3/problem.toml"), cert),
+            // The cnl-* defects are about mg3's CNL certificate (a neural central one), the
+            // linearized-* ones about mg3's linearized certificate (a sparse M).
+            Some(s) if s.starts_with("cnl-") || s.starts_with("linearized-") => {
+                run(&repo("certificates/mg3/problem.toml"), cert)
+            }
             _ => run(&problem, cert),
         };
         assert_eq!(
@@ -97,8 +100,8 @@ fn golden_invalid_certificates_are_rejected_with_their_messages() {
         n += 1;
     }
     assert_eq!(
-        n, 16,
-        "one golden certificate per defect of issue 3, two for format 2 (issue 11), two central and two neural central (issue 9), two rounded LMI eliminations (issue 10)"
+        n, 17,
+        "one golden certificate per defect of issue 3, two for format 2 (issue 11), two central and two neural central (issue 9), two rounded LMI eliminations and one sparse M (issue 10)"
     );
 }
 

@@ -10,6 +10,7 @@ use std::path::Path;
 use std::process::Command;
 
 use netlyap_check::check_bytes;
+use serde_json::json;
 
 use crate::common::repo;
 
@@ -379,12 +380,12 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("null", b"null".to_vec(), 2, s("cert.json:1:4: invalid type: null, expected an object")),
         ("wrong type: scale a JSON number", crep(c, "\"scale\": \"1\"", "\"scale\": 1"), 2, s("cert.json:{pos}: invalid type: integer `1`, expected a string")),
         ("wrong type: a supply entry a JSON float", crep(c, "\"437132231/4194304\",\n          \"-478954197", "0.5,\n          \"-478954197"), 2, s("cert.json:{pos}: invalid type: floating point `0.5`, expected a string")),
-        ("wrong type: format_version a string", crep(c, "\"format_version\": 2", "\"format_version\": \"1\""), 2, s("cert.json:{pos}: invalid type: string \"1\", expected u64")),
-        ("wrong type: format_version 1.0", crep(c, "\"format_version\": 2", "\"format_version\": 1.0"), 2, s("cert.json:{pos}: invalid type: floating point `1.0`, expected u64")),
+        ("wrong type: format_version a string", crep(c, "\"format_version\": 3", "\"format_version\": \"1\""), 2, s("cert.json:{pos}: invalid type: string \"1\", expected u64")),
+        ("wrong type: format_version 1.0", crep(c, "\"format_version\": 3", "\"format_version\": 1.0"), 2, s("cert.json:{pos}: invalid type: floating point `1.0`, expected u64")),
         ("wrong type: a negative pivot index", crep(c, "\"order\": [\n      0,", "\"order\": [\n      -2,"), 2, s("cert.json:{pos}: invalid value: integer `-2`, expected u64")),
         ("wrong shape: a box entry with one bound", crep(c, "\"input_box\": [\n        [\n          \"-2.988311767578125\",\n          \"2.988311767578125\"\n        ]", "\"input_box\": [\n        [\n          \"-2.988311767578125\"\n        ]"), 2, s("cert.json:{pos}: invalid length 1, expected a tuple of size 2")),
-        ("wrong version", crep(c, "\"format_version\": 2", "\"format_version\": 3"), 2, s("cert.json: format_version: expected 1 or 2, got 3")),
-        ("format_version 1e400", crep(c, "\"format_version\": 2", "\"format_version\": 1e400"), 2, s("cert.json:{pos}: number out of range")),
+        ("wrong version", crep(c, "\"format_version\": 3", "\"format_version\": 4"), 2, s("cert.json: format_version: expected 1, 2 or 3, got 4")),
+        ("format_version 1e400", crep(c, "\"format_version\": 3", "\"format_version\": 1e400"), 2, s("cert.json:{pos}: number out of range")),
         ("huge exponent", num("1e1001"), 2, not_exact("1e1001", "exponent beyond ±1000")),
         ("a 2001-character number", num(&format!("1{}", "0".repeat(2000))), 2, s("cert.json: level: number longer than 2000 characters")),
         ("huge but exact level (1e1000)", num("1e1000"), 1, s("INVALID: node mg1 c3[0] leaf 0: natural lower bound -inf is not > 0")),
@@ -413,7 +414,45 @@ fn cert_cases(c: &str) -> Vec<CertCase> {
         ("a tree of 100000 splits", crep_first(c, tree0, &format!("\"tree\": [{}\"T\"]", "\"S 0 0\", ".repeat(100_000))), 1, s("INVALID: node mg1 c2[0] tree[1]: split point 0 is not strictly inside [-97921/32768, 0] of variable 0")),
         ("a 1001-deep tree covering the box exactly (H leaves)", crep_first(c, tree0, &comb(1000)), 0, s("problem: mg3 (sha256 2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94)")),
         ("a tree with 100000 trailing leaves", crep_first(c, tree0, &format!("\"tree\": [\"T\"{}]", ", \"T\"".repeat(100_000))), 1, s("INVALID: node mg1 c2[0] tree[1]: entry after the end of the complete tree")),
+        // The sparse M (format 3): its rules, and the dense form of formats 1 and 2.
+        ("sparse M in format 2", jedit(c, |v| v["format_version"] = json!(2)), 2, s("cert.json: linearized.M: the sparse form {cols, rows} needs format_version 3, got 2")),
+        ("M's entries out of column order", jedit(c, |v| v["linearized"]["M"]["rows"][0].as_array_mut().unwrap().swap(0, 1)), 2, s("cert.json: linearized.M.rows[0][1]: column 0 does not come after the previous entry's")),
+        ("an M column listed twice", jedit(c, |v| v["linearized"]["M"]["rows"][0][1][0] = json!(0)), 2, s("cert.json: linearized.M.rows[0][1]: column 0 does not come after the previous entry's")),
+        ("an M column beyond cols", jedit(c, |v| v["linearized"]["M"]["cols"] = json!(2)), 2, s("cert.json: linearized.M.rows[0][2]: column 2 is not below cols = 2")),
+        ("an M entry 0", jedit(c, |v| v["linearized"]["M"]["rows"][1][0][1] = json!("0")), 2, s("cert.json: linearized.M.rows[1][0]: an entry 0 (zeros are not listed)")),
+        ("an M entry not a number", jedit(c, |v| v["linearized"]["M"]["rows"][1][0][1] = json!("x")), 2, s("cert.json: linearized.M.rows[1][0]: not an exact number: \"x\" (expected an integer, a decimal or p/q): malformed digits")),
+        ("M with cols 4 (the network has 3 outputs)", jedit(c, |v| v["linearized"]["M"]["cols"] = json!(4)), 1, s("INVALID: linearized.M: expected 3 columns, row 0 has 4")),
+        ("M with an unknown field", jedit(c, |v| v["linearized"]["M"]["n"] = json!(3)), 2, s("cert.json:{pos}: unknown field `n`, expected `cols` or `rows`")),
+        ("M dense in format 2 (still read)", jedit(c, |v| dense_m(v, 2)), 0, s("problem: mg3 (sha256 2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94)")),
+        ("M dense in format 3 (still read)", jedit(c, |v| dense_m(v, 3)), 0, s("problem: mg3 (sha256 2cfce4aa08f411a07d92ac66810b8cc761919e2d89484612132570fca94b5d94)")),
     ]
+}
+
+/// The base certificate parsed, edited by `f` and written pretty.
+fn jedit(base: &str, f: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
+    let mut v: serde_json::Value = serde_json::from_str(base).unwrap();
+    f(&mut v);
+    serde_json::to_vec_pretty(&v).unwrap()
+}
+
+/// M rewritten as dense rows ("0" where no entry is listed), with `format_version` set.
+fn dense_m(v: &mut serde_json::Value, version: u64) {
+    let m = &v["linearized"]["M"];
+    let cols = m["cols"].as_u64().unwrap() as usize;
+    let rows: Vec<Vec<serde_json::Value>> = m["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            let mut d = vec![json!("0"); cols];
+            for e in r.as_array().unwrap() {
+                d[e[0].as_u64().unwrap() as usize] = e[1].clone();
+            }
+            d
+        })
+        .collect();
+    v["linearized"]["M"] = json!(rows);
+    v["format_version"] = json!(version);
 }
 
 #[test]
@@ -525,7 +564,7 @@ fn checker_rejects_null_for_optional_fields() {
 
 /// The fields of each certificate object in declaration order, by the name of the field
 /// holding it (`""`: the top level); serde's sequence form lists the values in this order.
-const FIELD_ORDER: [(&str, &[&str]); 11] = [
+const FIELD_ORDER: [(&str, &[&str]); 12] = [
     (
         "",
         &[
@@ -564,6 +603,7 @@ const FIELD_ORDER: [(&str, &[&str]); 11] = [
     ("bounded", &["terms"]),
     ("terms", &["name", "J", "gamma", "tau", "box", "tree"]),
     ("linearized", &["M"]),
+    ("M", &["cols", "rows"]),
     ("lmi", &["order", "pivots"]),
 ];
 
@@ -610,10 +650,14 @@ fn checker_rejects_positional_objects() {
                 .collect();
             let (code, line, out) =
                 check_cert(serde_json::to_string_pretty(&w).unwrap().as_bytes());
-            let ok = matches(
-                "cert.json:{pos}: invalid type: sequence, expected an object",
-                &line,
-            );
+            // M's array form is the dense M of formats 1 and 2: its positional form
+            // [cols, rows] is read as dense rows and fails at `cols` (3 for mg3).
+            let want = if key == "M" {
+                "cert.json:{pos}: invalid type: integer `3`, expected a sequence"
+            } else {
+                "cert.json:{pos}: invalid type: sequence, expected an object"
+            };
+            let ok = matches(want, &line);
             if !(code == 2 && ok && out.is_empty()) {
                 bad.push(format!(
                     "{name} `{ptr}` as an array: got {code} {line:?} {:?}",

@@ -195,7 +195,8 @@ fn field_kind(path: &[Seg]) -> Option<&'static str> {
         "drift" => "c2.drift",
         "Q" => "c2.Q",
         "box" => "box",
-        "M" => "linearized.M",
+        // M's entries are `[column, value]` pairs in `linearized.M.rows` (format 3).
+        "M" | "rows" => "linearized.M",
         "J" => "bounded.J",
         "gamma" => "bounded.gamma",
         "tau" => "bounded.tau",
@@ -494,14 +495,15 @@ fn structure_mutations(c: &Value, out: &mut Vec<Mutation>) {
     let inc = Meaning::Hint;
     let mode = s(&c["mode"]).to_string();
     let nn = c["nodes"].as_array().unwrap().len();
-    // Versions: 3 does not exist; 1 is 2 without O, TB, HB and `basis` (the oracle decides
-    // whether the certificate uses them); strings and floats are not versions.
+    // Versions: 4 does not exist; 2 is 3 without the sparse M, 1 is 2 without O, TB, HB and
+    // `basis` (the oracle decides whether the certificate uses them); strings and floats are
+    // not versions.
     for (d, v) in [
-        ("format_version -> 3", json!(3)),
+        ("format_version -> 4", json!(4)),
         ("format_version -> 1", json!(1)),
         ("format_version -> 2", json!(2)),
-        ("format_version -> \"2\"", json!("2")),
-        ("format_version -> 2.0", json!(2.0)),
+        ("format_version -> \"3\"", json!("3")),
+        ("format_version -> 3.0", json!(3.0)),
     ] {
         out.push(st(
             "format_version",
@@ -891,7 +893,25 @@ fn structure_mutations(c: &Value, out: &mut Vec<Mutation>) {
             "linearized.M: last row removed",
             inc.clone(),
             false,
-            vec![Edit::Remove(vec![k("linearized"), k("M"), i(nn - 1)])],
+            vec![Edit::Remove(vec![
+                k("linearized"),
+                k("M"),
+                k("rows"),
+                i(nn - 1),
+            ])],
+        ));
+        // A listed entry moved to the next column (or to column 0 from the last one).
+        let cols = c["linearized"]["M"]["cols"].as_u64().unwrap();
+        let j = c["linearized"]["M"]["rows"][0][0][0].as_u64().unwrap();
+        out.push(st(
+            "linearized.M",
+            "linearized.M: row 0's first entry in another column",
+            inc.clone(),
+            false,
+            vec![Edit::Set(
+                vec![k("linearized"), k("M"), k("rows"), i(0), i(0), i(0)],
+                json!((j + 1) % cols),
+            )],
         ));
     }
     // LMI order and pivots.
@@ -1310,7 +1330,7 @@ fn semantic_mutations(p: &Prob, c: &Value, out: &mut Vec<Mutation>) {
     }
     // (C4) linearized: input_box shrunk just inside the exact range of M y (c2 box too).
     if mode == "linearized" {
-        let mm = &c["linearized"]["M"][0];
+        let mm = &c["linearized"]["M"]["rows"][0];
         let (mut lo, mut hi) = (Q::zero(), Q::zero());
         // Output y = x in the committed cases: column `col` is state j of some node, whose
         // box bounds are the lower and upper faces c3[2j], c3[2j + 1] (in state order).
@@ -1320,7 +1340,8 @@ fn semantic_mutations(p: &Prob, c: &Value, out: &mut Vec<Mutation>) {
                 (0..d).map(move |j| (nd, j))
             })
             .collect();
-        for (col, x) in mm.as_array().unwrap().iter().enumerate() {
+        for e in mm.as_array().unwrap() {
+            let (col, x) = (e[0].as_u64().unwrap() as usize, &e[1]);
             let (nd, j) = cols[col];
             let b = &c["nodes"][nd]["c3"];
             let (a, bb) = (

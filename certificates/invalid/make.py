@@ -8,7 +8,9 @@ Lyapunov function of the whole network) about the same problem. The rounded-* de
 to certificates/feeder20/quadratic-linearized.cert.json (about certificates/feeder20/
 problem.toml), whose network LMI is proved by the rounded elimination (lmi.frac_bits). The
 cnl-* defects apply to certificates/mg3/cnl.cert.json (about certificates/mg3/problem.toml),
-a central certificate with a neural V and (Z3') face trees.
+a central certificate with a neural V and (Z3') face trees. The linearized-* defects apply to
+certificates/mg3/quadratic-linearized.cert.json (about certificates/mg3/problem.toml), whose M
+is written sparse (format 3).
 
 Run from the repository root after `cargo build --release -p netlyap-check`; review the
 .expected files by hand: each must name the defect. tests/certificates.rs replays them."""
@@ -186,6 +188,14 @@ def rounded_coarse(c):
     c["lmi"]["frac_bits"] = 2
 
 
+def linearized_m_entry(c):
+    # Format 3, sparse M: the first listed entry of M's first row raised by 1/1024, no longer
+    # the coupling's Jacobian at the origin (the 1e-9 check).
+    from fractions import Fraction as F
+    e = c["linearized"]["M"]["rows"][0][0]
+    e[1] = str(F(e[1]) + F(1, 1024))
+
+
 def repin(c, path, problem):
     # Replace each recorded pivot the checker recomputes differently, until it stops on a
     # non-positive pivot instead.
@@ -218,16 +228,20 @@ DEFECTS = {
     "cnl-changed-weight": cnl_weight,
     "rounded-pivot-changed": rounded_pivot,
     "rounded-grid-too-coarse": rounded_coarse,
+    "linearized-m-entry-changed": linearized_m_entry,
 }
 central = json.load(open("certificates/mg4/qcl.cert.json"))
 rounded = json.load(open("certificates/feeder20/quadratic-linearized.cert.json"))
 cnl = json.load(open("certificates/mg3/cnl.cert.json"))
+linearized = json.load(open("certificates/mg3/quadratic-linearized.cert.json"))
 
 for name, f in DEFECTS.items():
     if name.startswith("central-"):
         c, problem = copy.deepcopy(central), PROBLEM
     elif name.startswith("cnl-"):
         c, problem = copy.deepcopy(cnl), "certificates/mg3/problem.toml"
+    elif name.startswith("linearized-"):
+        c, problem = copy.deepcopy(linearized), "certificates/mg3/problem.toml"
     elif name.startswith("rounded-"):
         c, problem = copy.deepcopy(rounded), "certificates/feeder20/problem.toml"
     else:

@@ -4,6 +4,7 @@
 use crate::fail_if;
 use crate::num::{parse_q, Q};
 use crate::wire::*;
+use num_traits::Zero;
 use std::collections::BTreeMap;
 
 /// Interconnection mode (docs/design.md §3).
@@ -202,8 +203,30 @@ fn mat(m: WMat, at: &str) -> Result<Mat, String> {
     let row = |(i, r): (usize, Vec<WNum>)| r.into_iter().enumerate().map(|(j, x)| num(x, &format!("{at}[{i}][{j}]"))).collect();
     m.into_iter().enumerate().map(row).collect()
 }
-fn rows_m(m: Vec<WSparseRow>) -> Result<RowsM, String> {
-    m.into_iter().enumerate().map(|(i, r)| r.0.map_err(|(j, e)| format!("linearized.M[{i}][{j}]: {e}"))).collect()
+/// M's rows as (length, non-zero entries). The sparse form (format 3) lists each row's entries
+/// with increasing columns below `cols`, none of them 0, so each entry of M is listed once.
+fn rows_m(m: WM, version: u64) -> Result<RowsM, String> {
+    let s = match m {
+        WM::Dense(m) => {
+            return m.into_iter().enumerate().map(|(i, r)| r.0.map_err(|(j, e)| format!("linearized.M[{i}][{j}]: {e}"))).collect()
+        }
+        WM::Sparse(s) => s,
+    };
+    fail_if(version < 3, || format!("linearized.M: the sparse form {{cols, rows}} needs format_version 3, got {version}"))?;
+    let row = |(i, r): (usize, Vec<(u64, WNum)>)| {
+        let mut out = BTreeMap::new();
+        for (k, (j, x)) in r.into_iter().enumerate() {
+            let at = format!("linearized.M.rows[{i}][{k}]");
+            fail_if(j >= s.cols, || format!("{at}: column {j} is not below cols = {}", s.cols))?;
+            let after = |(&l, _): (&usize, _)| j as usize <= l;
+            fail_if(out.last_key_value().is_some_and(after), || format!("{at}: column {j} does not come after the previous entry's"))?;
+            let x = num(x, &at)?;
+            fail_if(x.is_zero(), || format!("{at}: an entry 0 (zeros are not listed)"))?;
+            out.insert(j as usize, x);
+        }
+        Ok((s.cols as usize, out))
+    };
+    s.rows.into_iter().enumerate().map(row).collect()
 }
 fn qbox(b: WBox, at: &str) -> Result<QBox, String> {
     b.into_iter().enumerate().map(|(i, (l, h))| Ok((num(l, &format!("{at}[{i}][0]"))?, num(h, &format!("{at}[{i}][1]"))?))).collect()
@@ -257,8 +280,8 @@ fn proof(b: WBox, tree: WTree, at: &str, v1: bool) -> Result<Proof, String> {
 /// The checks of the top level both kinds share: `format_version` (2 for a central
 /// certificate), `problem.sha256`'s form, and `mode` (not `bounded` for a central one).
 fn header(version: u64, sha: &str, mode: &str, central: bool) -> Result<Mode, String> {
-    if !matches!(version, 1 | 2) || (central && version != 2) {
-        let want = if central { "2 (a central certificate)" } else { "1 or 2" };
+    if !matches!(version, 1..=3) || (central && version == 1) {
+        let want = if central { "2 or 3 (a central certificate)" } else { "1, 2 or 3" };
         return Err(format!("format_version: expected {want}, got {version}"));
     }
     if sha.len() != 64 || !sha.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
@@ -307,7 +330,7 @@ pub fn interp_central(w: WCentral) -> Result<Cert, String> {
         level: num(w.level, "level")?,
         epsilon: num(w.epsilon, "epsilon")?,
         nodes: Vec::new(),
-        lin_m: w.linearized.map(|l| rows_m(l.0.m)).transpose()?,
+        lin_m: w.linearized.map(|l| rows_m(l.0.m, w.format_version)).transpose()?,
         bounded: None,
         order: Vec::new(),
         pivots: Vec::new(),
@@ -369,7 +392,7 @@ pub fn interp_cert(w: WCert) -> Result<Cert, String> {
         level: num(w.level, "level")?,
         epsilon: num(w.epsilon, "epsilon")?,
         nodes,
-        lin_m: w.linearized.map(|l| rows_m(l.0.m)).transpose()?,
+        lin_m: w.linearized.map(|l| rows_m(l.0.m, w.format_version)).transpose()?,
         bounded,
         order: w.lmi.0.order,
         pivots: w.lmi.0.pivots.into_iter().enumerate().map(|(k, x)| num(x, &format!("lmi.pivots[{k}]"))).collect::<Result<_, _>>()?,

@@ -1020,7 +1020,7 @@ args = [ { name = "w", output = "b.yb", at = "0" } ]
         }
         let cases = [
             ("/mode", json!("bounded"), "cert.json: mode: \"bounded\" is not a mode of central certificates (expected exact or linearized)"),
-            ("/format_version", json!(1), "cert.json: format_version: expected 2 (a central certificate), got 1"),
+            ("/format_version", json!(1), "cert.json: format_version: expected 2 or 3 (a central certificate), got 1"),
             ("/kind", json!("global"), "cert.json: kind: unknown kind \"global\" (expected compositional or central)"),
             ("/storage", json!({"type": "neural", "W1": [["1"]], "W2": [["1"]], "P": [["1"]]}), "cert.json: containment: required with a neural storage ((Z3') trees, one per face of D)"),
             ("/storage/type", json!("cubic"), "cert.json: storage.type: unknown type \"cubic\""),

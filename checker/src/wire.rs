@@ -10,7 +10,8 @@
 use crate::cert::{interp_token, Token};
 use crate::num::{parse_q, Q};
 use num_traits::Zero;
-use serde::de::{value::MapAccessDeserializer, Deserializer, MapAccess, SeqAccess, Visitor};
+use serde::de::value::{MapAccessDeserializer, SeqAccessDeserializer};
+use serde::de::{Deserializer, MapAccess, SeqAccess, Visitor};
 use serde::Deserialize;
 use serde_json::Value;
 use std::{collections::BTreeMap, fmt, marker::PhantomData};
@@ -156,7 +157,7 @@ pub fn may_hold_null(json: &[u8]) -> bool {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WCert {
-    /// The integer 1 or 2 (2 adds the leaf methods `TB`, `HB`, `O` and a piece's `basis`).
+    /// 1, 2 or 3 (2 adds the leaf methods `TB`, `HB`, `O` and a piece's `basis`; 3 the sparse M).
     pub format_version: u64,
     /// The problem it is about.
     pub problem: Obj<WProblem>,
@@ -202,7 +203,7 @@ pub enum WDoc {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WCentral {
-    /// The integer 2.
+    /// 2 or 3 (3 adds the sparse M).
     pub format_version: u64,
     /// `central`.
     pub kind: String,
@@ -358,9 +359,47 @@ pub struct WTermBound {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WLinearized {
-    /// M, read row by row as its non-zero entries.
+    /// M.
     #[serde(rename = "M")]
-    pub m: Vec<WSparseRow>,
+    pub m: WM,
+}
+
+/// M: dense rows (an array), read row by row as their non-zero entries; or (format 3, an
+/// object) its column count and per row its entries `[column, value]`.
+pub enum WM {
+    /// An array of dense rows.
+    Dense(Vec<WSparseRow>),
+    /// `{"cols": n, "rows": [[[j, x], ...], ...]}`.
+    Sparse(WMSparse),
+}
+
+/// The sparse form of M.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WMSparse {
+    /// The number of columns.
+    pub cols: u64,
+    /// Per row, its listed entries (column, value).
+    pub rows: Vec<Vec<(u64, WNum)>>,
+}
+
+impl<'de> Deserialize<'de> for WM {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = WM;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("an array of rows or an object {cols, rows}")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, a: A) -> Result<WM, A::Error> {
+                Deserialize::deserialize(SeqAccessDeserializer::new(a)).map(WM::Dense)
+            }
+            fn visit_map<A: MapAccess<'de>>(self, a: A) -> Result<WM, A::Error> {
+                Deserialize::deserialize(MapAccessDeserializer::new(a)).map(WM::Sparse)
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 /// `lmi`.

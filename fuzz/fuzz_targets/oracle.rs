@@ -765,6 +765,53 @@ fn arr<'a>(v: &'a Value, at: &str) -> Result<&'a Vec<Value>, Reject> {
     }
 }
 
+/// M, dense rows or (format 3) `{"cols": n, "rows": [[[j, x], ...], ...]}` with each row's
+/// columns strictly increasing and below n and no listed value 0; as a dense matrix.
+fn m_mat(v: &Value, at: &str) -> Result<Mat, Reject> {
+    if !v.is_object() {
+        return mat(v, at);
+    }
+    let o = obj(v, at, &["cols", "rows"], &[])?;
+    let Some(n) = o["cols"].as_u64().filter(|_| o["cols"].is_u64()) else {
+        return inc(format!("{at}.cols: not an integer"));
+    };
+    if n > 1 << 20 {
+        return inc(format!("{at}.cols: too large"));
+    }
+    let mut out = Vec::new();
+    for (i, r) in arr(&o["rows"], at)?.iter().enumerate() {
+        let mut row = vec![Q::zero(); n as usize];
+        let mut last: Option<u64> = None;
+        for (k, e) in arr(r, at)?.iter().enumerate() {
+            let ek = format!("{at}.rows[{i}][{k}]");
+            let pair = arr(e, &ek)?;
+            let j = match pair.first().and_then(Value::as_u64) {
+                Some(j)
+                    if pair.len() == 2
+                        && pair[0].is_u64()
+                        && j < n
+                        && last.is_none_or(|l| j > l) =>
+                {
+                    j
+                }
+                _ => {
+                    return inc(format!(
+                        "{ek}: not [column, value] with increasing columns below cols"
+                    ))
+                }
+            };
+            let x = num(&pair[1], &ek)?;
+            if x.is_zero() {
+                return inc(format!("{ek}: an entry 0"));
+            }
+            row[j as usize] = x;
+            last = Some(j);
+        }
+        out.push(row);
+    }
+    Ok(out)
+}
+
 fn mat(v: &Value, at: &str) -> Result<Mat, Reject> {
     arr(v, at)?
         .iter()
@@ -918,12 +965,13 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
         ],
         &["bounded", "linearized", "meta"],
     )?;
-    // Version 2 adds the leaf methods O, TB, HB and the pieces' optional `basis`.
-    let v2 = match top["format_version"].as_u64() {
-        Some(1) if top["format_version"].is_u64() => false,
-        Some(2) if top["format_version"].is_u64() => true,
-        _ => return inc("format_version is not the integer 1 or 2"),
+    // Version 2 adds the leaf methods O, TB, HB and the pieces' optional `basis`; version 3
+    // the sparse form of M.
+    let version = match top["format_version"].as_u64() {
+        Some(v @ 1..=3) if top["format_version"].is_u64() => v,
+        _ => return inc("format_version is not the integer 1, 2 or 3"),
     };
+    let v2 = version >= 2;
     let pr = obj(&top["problem"], "problem", &["name", "sha256"], &[])?;
     if pr["name"].as_str() != Some(p.name.as_str()) {
         return inc("problem.name");
@@ -971,7 +1019,10 @@ pub fn judge(p: &Prob, c: &Value, orig: Option<&Value>) -> Result<(), Reject> {
     let lin_m = match top.get("linearized") {
         Some(l) => {
             let l = obj(l, "linearized", &["M"], &[])?;
-            let m = mat(&l["M"], "linearized.M")?;
+            if l["M"].is_object() && version < 3 {
+                return inc("linearized.M: the sparse form needs format_version 3");
+            }
+            let m = m_mat(&l["M"], "linearized.M")?;
             shape(&m, nu_all, ny, "linearized.M")?;
             Some(m)
         }
@@ -1368,7 +1419,7 @@ pub fn recompute_pivots(p: &Prob, c: &Value) -> Option<Vec<Q>> {
         .iter()
         .map(|n| mat(&n["supply"], "").ok())
         .collect::<Option<_>>()?;
-    let m = c.get("linearized").and_then(|l| mat(&l["M"], "").ok());
+    let m = c.get("linearized").and_then(|l| m_mat(&l["M"], "").ok());
     let tl: Option<Vec<TermLmi>> = c.get("bounded").map(|b| {
         b["terms"]
             .as_array()

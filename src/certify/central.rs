@@ -16,7 +16,7 @@ use num_rational::BigRational;
 
 use super::certificate::{
     mat_to_wire, CentralCertificate, DecreaseCert, LinearizedCert, ProblemRef, ProofCert,
-    StorageCert, FORMAT_VERSION,
+    StorageCert, WireM, FORMAT_VERSION,
 };
 use super::round::dyadic;
 use super::Mode;
@@ -342,7 +342,9 @@ pub(super) fn assemble(
         storage: StorageCert::from(c.storage),
         alpha: format_rational(c.alpha),
         gain: mat_to_wire(c.gain),
-        linearized: c.m.map(|m| LinearizedCert { m: mat_to_wire(m) }),
+        linearized: c.m.map(|m| LinearizedCert {
+            m: WireM::sparse_of(m, c.bx.len()),
+        }),
         decrease: DecreaseCert {
             bx: wbox(c.bx),
             tree: c.decrease.to_wire(),

@@ -8,8 +8,8 @@ use serde::{Deserialize, Serialize};
 use crate::sound::exact::{format_rational, parse_rational};
 use crate::sound::storage::{QMat, Storage};
 
-/// Current certificate format version.
-pub const FORMAT_VERSION: u32 = 2;
+/// Current certificate format version (3: M is written sparse, [`SparseWire`]).
+pub const FORMAT_VERSION: u32 = 3;
 
 /// A rational as a string.
 pub type Num = String;
@@ -147,7 +147,87 @@ pub struct ProofCert {
 pub struct LinearizedCert {
     /// M (inputs × outputs).
     #[serde(rename = "M")]
-    pub m: WireMatrix,
+    pub m: WireM,
+}
+
+/// M on the wire: sparse (written from format 3), or dense rows (formats 1 and 2, read).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum WireM {
+    /// `{"cols": n, "rows": [[[column, value], ...], ...]}`.
+    Sparse(SparseWire),
+    /// Dense rows.
+    Dense(WireMatrix),
+}
+
+/// A sparse matrix on the wire: its column count and, per row, its non-zero entries as
+/// `[column, value]` with increasing columns (certificates/README.md, "Linearized mode").
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SparseWire {
+    /// The number of columns.
+    pub cols: usize,
+    /// Per row, its non-zero entries.
+    pub rows: Vec<Vec<(usize, Num)>>,
+}
+
+impl WireM {
+    /// The sparse wire form of a dense matrix of `cols` columns (its zeros left out).
+    pub fn sparse_of(m: &QMat, cols: usize) -> WireM {
+        let row = |r: &Vec<_>| -> Vec<(usize, Num)> {
+            r.iter()
+                .enumerate()
+                .filter(|(_, v): &(usize, &num_rational::BigRational)| {
+                    !num_traits::Zero::is_zero(*v)
+                })
+                .map(|(j, v)| (j, format_rational(v)))
+                .collect()
+        };
+        WireM::Sparse(SparseWire {
+            cols,
+            rows: m.iter().map(row).collect(),
+        })
+    }
+
+    /// The matrix, dense.
+    pub fn to_dense(&self) -> Result<QMat, String> {
+        match self {
+            WireM::Dense(m) => mat_from_wire(m),
+            WireM::Sparse(s) => s
+                .rows
+                .iter()
+                .map(|r| {
+                    let mut out = vec![num_rational::BigRational::from_integer(0.into()); s.cols];
+                    for (j, v) in r {
+                        let slot = out
+                            .get_mut(*j)
+                            .ok_or_else(|| format!("column {j} beyond cols = {}", s.cols))?;
+                        *slot = parse_rational(v).map_err(|e| format!("`{v}`: {e}"))?;
+                    }
+                    Ok(out)
+                })
+                .collect(),
+        }
+    }
+
+    /// The number of rows.
+    pub fn rows(&self) -> usize {
+        match self {
+            WireM::Dense(m) => m.len(),
+            WireM::Sparse(s) => s.rows.len(),
+        }
+    }
+
+    /// The indices of the rows that are 0.
+    pub fn zero_rows(&self) -> Vec<usize> {
+        let zero = |v: &Num| v.trim_start_matches('-') == "0";
+        match self {
+            WireM::Dense(m) => (0..m.len()).filter(|&k| m[k].iter().all(zero)).collect(),
+            WireM::Sparse(s) => (0..s.rows.len())
+                .filter(|&k| s.rows[k].iter().all(|(_, v)| zero(v)))
+                .collect(),
+        }
+    }
 }
 
 /// Bounded-mode data.

@@ -275,20 +275,22 @@ pub struct RowSparse {
 }
 
 impl RowSparse {
-    /// The certificate's wire form: dense rows of exact strings, "0" for the zeros (the
-    /// bytes of [`crate::certify::certificate::mat_to_wire`] of the dense matrix, without
-    /// the dense big rationals).
-    pub fn to_wire(&self) -> Vec<Vec<String>> {
-        self.rows
-            .iter()
-            .map(|r| {
-                let mut out = vec![format_rational(&BigRational::zero()); self.ncols];
-                for (c, v) in r {
-                    out[*c] = format_rational(v);
-                }
-                out
-            })
-            .collect()
+    /// The certificate's wire form: per row its non-zero entries (column, exact string).
+    pub fn to_wire(&self) -> crate::certify::certificate::WireM {
+        use crate::certify::certificate::{SparseWire, WireM};
+        WireM::Sparse(SparseWire {
+            cols: self.ncols,
+            rows: self
+                .rows
+                .iter()
+                .map(|r| {
+                    r.iter()
+                        .filter(|(_, v)| !v.is_zero())
+                        .map(|(c, v)| (*c, format_rational(v)))
+                        .collect()
+                })
+                .collect(),
+        })
     }
 
     /// An f64 copy, dense.
@@ -700,7 +702,7 @@ impl<'a> Target<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::certify::certificate::mat_to_wire;
+    use crate::certify::certificate::WireM;
     use crate::sound::storage::qmat_f64;
     use proptest::prelude::*;
     use rand::Rng;
@@ -795,7 +797,8 @@ mod tests {
                 prop_assert_eq!(row.len(), drow.iter().filter(|v| !v.is_zero()).count());
             }
             prop_assert_eq!(&to_dense(&s), &dense);
-            prop_assert_eq!(s.to_wire(), mat_to_wire(&dense));
+            prop_assert_eq!(s.to_wire(), WireM::sparse_of(&dense, c));
+            prop_assert_eq!(&s.to_wire().to_dense().unwrap(), &dense);
             if r > 0 {
                 prop_assert_eq!(s.to_f64(), qmat_f64(&dense));
             }

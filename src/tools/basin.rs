@@ -189,7 +189,7 @@ impl RegionF64 {
             level,
             gains: any.then_some(gains),
             model: match &cert.linearized {
-                Some(l) => Some(qmat_f64(&mat_from_wire(&l.m)?)),
+                Some(l) => Some(qmat_f64(&l.m.to_dense()?)),
                 None => None,
             },
         })
@@ -230,7 +230,7 @@ impl RegionF64 {
             level,
             gains: any.then_some(gains),
             model: match &cert.linearized {
-                Some(l) => Some(qmat_f64(&mat_from_wire(&l.m)?)),
+                Some(l) => Some(qmat_f64(&l.m.to_dense()?)),
                 None => None,
             },
         })

@@ -615,13 +615,7 @@ fn summary(p: &Problem, c: &Certified) -> String {
     // The paper's model with a zero row of M (a coupling without a Jacobian at 0, such as
     // m·x_i·x_j) certifies the node uncoupled: say so (issue 13).
     if let Some(l) = &c.cert.linearized {
-        let zero = |r: &Vec<String>| r.iter().all(|v| v.trim_start_matches('-') == "0");
-        let rows: Vec<usize> =
-            l.m.iter()
-                .enumerate()
-                .filter(|(_, r)| zero(r))
-                .map(|(k, _)| k)
-                .collect();
+        let rows = l.m.zero_rows();
         if !rows.is_empty() {
             let inputs: Vec<String> = p
                 .nodes
@@ -633,7 +627,7 @@ fn summary(p: &Problem, c: &Certified) -> String {
                 .iter()
                 .filter_map(|&k| inputs.get(k).cloned())
                 .collect();
-            if rows.len() == l.m.len() {
+            if rows.len() == l.m.rows() {
                 s += "WARNING: M = 0: the certified (linearised) model has no coupling at all; the claim says nothing about the coupled network\n";
             } else {
                 s += &format!(

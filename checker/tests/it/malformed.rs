@@ -64,8 +64,8 @@ fn bad_number_strings() {
 #[test]
 fn version_unknown_and_duplicate_keys() {
     let mut c = scalar_cert("exact", false);
-    c["format_version"] = json!(3);
-    assert_eq!(malformed_cert(&c.to_string()), "cert.json: format_version: expected 1 or 2, got 3");
+    c["format_version"] = json!(4);
+    assert_eq!(malformed_cert(&c.to_string()), "cert.json: format_version: expected 1, 2 or 3, got 4");
     let mut c = scalar_cert("exact", false);
     c["extra"] = json!("1");
     assert!(malformed_cert(&c.to_string()).contains("unknown field `extra`"));

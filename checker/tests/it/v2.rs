@@ -83,7 +83,7 @@ fn outside_leaves_in_c2() {
             v(&c, 1),
             Want::Malformed("cert.json: nodes[0].c2[0].tree[1]: leaf methods TB, HB and O need format_version 2"),
         ),
-        ("format_version 3", v(&c, 3), Want::Malformed("cert.json: format_version: expected 1 or 2, got 3")),
+        ("format_version 4", v(&c, 4), Want::Malformed("cert.json: format_version: expected 1, 2 or 3, got 4")),
     ];
     for (name, c, want) in &cases {
         expect(name, &p, c, want);
