@@ -276,6 +276,108 @@ fn to_iv(b: &[BigRational; 2]) -> Interval {
     Interval::new(lo, hi)
 }
 
+/// The exact taylor2 test on the upper triangle's enclosures `ends` (as
+/// [`interval_margin_test`], in ℚ): Hc − δ'I ≻ 0 by exact LDLᵀ.
+fn exact_margin_test(n: usize, ends: &[(f64, f64)], k: u32) -> bool {
+    let two = BigRational::from_integer(BigInt::from(2));
+    let mut hq = vec![vec![BigRational::zero(); n]; n];
+    let mut dq = BigRational::zero();
+    let mut rows = vec![BigRational::zero(); n];
+    let mut idx = 0;
+    for j in 0..n {
+        for kk in j..n {
+            let (lo, hi) = ends[idx];
+            idx += 1;
+            let lo = BigRational::from_float(lo).unwrap_or_default();
+            let hi = BigRational::from_float(hi).unwrap_or_default();
+            let c = (&lo + &hi) / &two;
+            let r = (&hi - &lo) / &two;
+            hq[j][kk] = c.clone();
+            hq[kk][j] = c;
+            rows[j] += &r;
+            if kk != j {
+                rows[kk] += &r;
+            }
+        }
+    }
+    for r in &rows {
+        if *r > dq {
+            dq = r.clone();
+        }
+    }
+    // A stated margin over the checker's test, whose enclosures differ from ours:
+    // δ(1 + 2⁻ᵏ) + 2⁻⁴⁰·max_j |Hc_jj| (k = `taylor_margin`, 20 by default).
+    let hmax = (0..n).map(|j| hq[j][j].abs()).max().unwrap_or_default();
+    dq = &dq
+        + &dq / BigRational::from_integer(BigInt::from(1u64 << k))
+        + hmax / BigRational::from_integer(BigInt::from(1u64 << 40));
+    for (j, row) in hq.iter_mut().enumerate() {
+        row[j] -= &dq;
+    }
+    let order: Vec<usize> = (0..n).collect();
+    check_positive_definite(&hq, &order).is_ok()
+}
+
+/// The taylor2 test of [`Search::taylor2`] on the upper triangle's enclosures `ends` (row by
+/// row, (lo, hi) of each entry), in interval arithmetic: with c_jk = (lo + hi)/2, r_jk =
+/// (hi − lo)/2, δ = max_j Σ_k r_jk, δ' = δ(1 + 2^−k) + 2^−40·max_j |c_jj|, is C − δ'I ≻ 0?
+/// Every quantity is enclosed outward and δ' bounded above, so the matrix the exact test
+/// decides lies in the interval matrix used here, and a smaller δ' only raises it. `true`
+/// when the interval Cholesky factorisation has every pivot > 0: then every symmetric matrix
+/// of the interval matrix is positive definite (each point factorisation stays inside the
+/// interval one, by inclusion monotonicity), the exact one included. `false` decides
+/// nothing.
+fn interval_margin_test(n: usize, ends: &[(f64, f64)], k: u32) -> bool {
+    let half = Interval::point(0.5);
+    let mut c = vec![vec![Interval::ZERO; n]; n];
+    let mut rows = vec![Interval::ZERO; n];
+    let mut idx = 0;
+    for j in 0..n {
+        for kk in j..n {
+            let (lo, hi) = (Interval::point(ends[idx].0), Interval::point(ends[idx].1));
+            idx += 1;
+            let (cj, r) = ((lo + hi) * half, (hi - lo) * half);
+            c[j][kk] = cj;
+            c[kk][j] = cj;
+            rows[j] += r;
+            if kk != j {
+                rows[kk] += r;
+            }
+        }
+    }
+    let delta = rows.iter().fold(0.0f64, |a, r| a.max(r.hi()));
+    let hmax = (0..n).fold(0.0f64, |a, j| a.max(c[j][j].abs().hi()));
+    let d = Interval::point(delta);
+    let dq = d
+        + d * Interval::point(1.0 / (1u64 << k) as f64)
+        + Interval::point(hmax) * Interval::point(1.0 / (1u64 << 40) as f64);
+    let dq = Interval::point(dq.hi());
+    for (j, row) in c.iter_mut().enumerate() {
+        row[j] -= dq;
+    }
+    // Interval Cholesky, lower factor in place.
+    let mut l = vec![vec![Interval::ZERO; n]; n];
+    for j in 0..n {
+        let mut dj = c[j][j];
+        for lk in &l[j][..j] {
+            dj -= *lk * *lk;
+        }
+        if dj.lo() <= 0.0 || !dj.hi().is_finite() {
+            return false;
+        }
+        let sj = dj.sqrt();
+        l[j][j] = sj;
+        for i in j + 1..n {
+            let mut s = c[i][j];
+            for kk in 0..j {
+                s -= l[i][kk] * l[j][kk];
+            }
+            l[i][j] = s / sj;
+        }
+    }
+    true
+}
+
 /// (lo + hi)/2 as a float when it is one and both bounds are floats (the dyadic split
 /// points and scaled domains of every tree): the f64 sum is exact when its rounding error
 /// (Knuth's TwoSum) is 0, and halving a normal float is exact. `None` otherwise, and the
@@ -415,45 +517,18 @@ impl Search<'_, '_> {
         if !cholesky_ok(&mut a) {
             return false;
         }
-        // Exact: Hc − δI ≻ 0 with Hc, Δ rational from the interval endpoints.
-        let two = BigRational::from_integer(BigInt::from(2));
-        let mut hq = vec![vec![BigRational::zero(); n]; n];
-        let mut dq = BigRational::zero();
-        let mut rows = vec![BigRational::zero(); n];
-        idx = 0;
-        for j in 0..n {
-            for k in j..n {
-                let iv = self.out[idx];
-                idx += 1;
-                let lo = BigRational::from_float(iv.lo()).unwrap_or_default();
-                let hi = BigRational::from_float(iv.hi()).unwrap_or_default();
-                let c = (&lo + &hi) / &two;
-                let r = (&hi - &lo) / &two;
-                hq[j][k] = c.clone();
-                hq[k][j] = c;
-                rows[j] += &r;
-                if k != j {
-                    rows[k] += &r;
-                }
-            }
-        }
-        for r in &rows {
-            if *r > dq {
-                dq = r.clone();
-            }
-        }
-        // A stated margin over the checker's test, whose enclosures differ from ours:
-        // δ(1 + 2⁻ᵏ) + 2⁻⁴⁰·max_j |Hc_jj| (k = `taylor_margin`, 20 by default).
-        let hmax = (0..n).map(|j| hq[j][j].abs()).max().unwrap_or_default();
+        // The same test in interval arithmetic first: when it decides, the exact one below
+        // would decide alike (it is run only when this one cannot tell).
         let k = self.opts.taylor_margin.min(62);
-        dq = &dq
-            + &dq / BigRational::from_integer(BigInt::from(1u64 << k))
-            + hmax / BigRational::from_integer(BigInt::from(1u64 << 40));
-        for (j, row) in hq.iter_mut().enumerate() {
-            row[j] -= &dq;
+        let ends: Vec<(f64, f64)> = self.out[..n * (n + 1) / 2]
+            .iter()
+            .map(|iv| (iv.lo(), iv.hi()))
+            .collect();
+        if interval_margin_test(n, &ends, k) {
+            return true;
         }
-        let order: Vec<usize> = (0..n).collect();
-        check_positive_definite(&hq, &order).is_ok()
+        // Exact: Hc − δI ≻ 0 with Hc, Δ rational from the interval endpoints.
+        exact_margin_test(n, &ends, k)
     }
 
     /// Proves the box `bx`, whose f64 enclosure `xf` the caller keeps in step with it (each
@@ -587,6 +662,42 @@ impl Search<'_, '_> {
 /// A split point strictly inside (lo, hi): the midpoint, rounded to a short dyadic when
 /// that stays comfortably inside (keeps the certificate numbers short).
 pub fn split_point(lo: &BigRational, hi: &BigRational, two: &BigRational) -> BigRational {
+    let fast =
+        exact_midpoint(lo, hi).and_then(|m| split_point_f64(dyadic_f64(lo)?, dyadic_f64(hi)?, m));
+    if let Some(r) = fast.and_then(BigRational::from_float) {
+        return r;
+    }
+    split_point_exact(lo, hi, two)
+}
+
+/// [`split_point`] in f64 for float bounds a < b with the exact midpoint m, when every step is
+/// exact there: the width b − a (TwoSum error 0, so it is the rational width's f64 value and
+/// gives the same k), m·2^k and its rounding (half away from zero, as `BigRational::round`),
+/// and the quotient by 2^k. `None` where any step would round; the caller then takes the
+/// rational path, which gives the same point whenever this one does.
+fn split_point_f64(a: f64, b: f64, m: f64) -> Option<f64> {
+    let w = b - a;
+    let bb = w - b;
+    let err = (b - (w - bb)) + (-a - bb);
+    if err != 0.0 || w <= 0.0 || !w.is_finite() {
+        return None;
+    }
+    let k = (-(w / 16.0).log2()).ceil().max(0.0) as u32 + 1;
+    if k >= 1000 {
+        return None;
+    }
+    let scale = f64::from_bits((1023 + u64::from(k)) << 52);
+    let x = m * scale;
+    let n = x.round();
+    let r = n / scale;
+    if !x.is_finite() || x / scale != m || r * scale != n {
+        return None;
+    }
+    Some(if r > a && r < b { r } else { m })
+}
+
+/// [`split_point`] in rationals.
+fn split_point_exact(lo: &BigRational, hi: &BigRational, two: &BigRational) -> BigRational {
     let mid = (lo + hi) / two;
     let w = (hi - lo).to_f64().unwrap_or(0.0);
     if w > 0.0 {
@@ -694,6 +805,65 @@ mod tests {
     }
 
     proptest! {
+        /// The f64 split point, where it is taken, is the rational one.
+        #[test]
+        fn split_point_fast_path_matches_the_rational_one(
+            a in -(1i64 << 50)..(1i64 << 50), d in 1i64..(1i64 << 40), ka in 0u32..80, kd in 0u32..80,
+        ) {
+            let two = BigRational::from_integer(BigInt::from(2));
+            let lo = dy(a, ka);
+            let hi = &lo + dy(d, kd);
+            prop_assert_eq!(split_point(&lo, &hi, &two), split_point_exact(&lo, &hi, &two));
+        }
+    }
+
+    /// The fast path is the one taken on a tree's usual bounds.
+    #[test]
+    fn split_point_fast_path_is_taken() {
+        assert_eq!(split_point_f64(-3.0, 3.0, 0.0), Some(0.0));
+        assert_eq!(split_point_f64(0.0, 0.75, 0.375), Some(0.375));
+        // A width that is not a float (2^60 + 1 − 1/4 is not): the rational path.
+        assert_eq!(split_point_f64(-0.25, 1152921504606846976.0, 5.0e17), None);
+    }
+
+    /// Upper-triangle enclosures (row by row) of a random symmetric n × n matrix near
+    /// `scale`·I plus coupling `off`, each entry widened by `w` (relative).
+    fn ends_of(n: usize, seed: &[f64], off: f64, w: f64) -> Vec<(f64, f64)> {
+        let mut out = Vec::new();
+        let mut t = 0;
+        for j in 0..n {
+            for k in j..n {
+                let v = if j == k {
+                    1.0 + seed[t].abs()
+                } else {
+                    off * seed[t]
+                };
+                let r = w * (v.abs() + 1e-3) * seed[t + 1].abs();
+                out.push((v - r, v + r));
+                t += 2;
+            }
+        }
+        out
+    }
+
+    proptest! {
+        /// The interval pre-test never says "positive definite" where the exact test does
+        /// not (so taylor2's verdicts, and the certificates, are those of the exact test),
+        /// across well and badly conditioned matrices near the decision's edge.
+        #[test]
+        fn interval_margin_test_implies_the_exact_one(
+            n in 1usize..5,
+            seed in proptest::collection::vec(-1.0f64..1.0, 20),
+            off in 0.0f64..1.5,
+            w in 0.0f64..0.3,
+            k in 0u32..30,
+        ) {
+            let ends = ends_of(n, &seed, off, w);
+            if interval_margin_test(n, &ends, k) {
+                prop_assert!(exact_margin_test(n, &ends, k), "{ends:?}");
+            }
+        }
+
         /// The float midpoint, where it is taken, is the exact rational midpoint; and it is
         /// taken for every pair of short dyadics of one scale (split points of one tree).
         #[test]
@@ -709,5 +879,30 @@ mod tests {
             let (c, d) = (a >> 12, b >> 12);
             prop_assert!(exact_midpoint(&dy(c, 40), &dy(d, 40)).is_some());
         }
+    }
+
+    /// The pre-test decides the clear cases (it is not vacuous) and rejects an indefinite one.
+    #[test]
+    fn interval_margin_test_decides_clear_cases() {
+        let diag = vec![(2.0, 2.0), (0.1, 0.1), (3.0, 3.0)];
+        assert!(interval_margin_test(2, &diag, 20) && exact_margin_test(2, &diag, 20));
+        let wide = vec![(2.0, 2.0), (-2.5, 2.5), (3.0, 3.0)];
+        assert!(!interval_margin_test(2, &wide, 20) && !exact_margin_test(2, &wide, 20));
+        let indefinite = vec![(1.0, 1.0), (2.0, 2.0), (1.0, 1.0)];
+        assert!(
+            !interval_margin_test(2, &indefinite, 20) && !exact_margin_test(2, &indefinite, 20)
+        );
+        let mut decided = 0;
+        for t in 0..200 {
+            let seed: Vec<f64> = (0..20)
+                .map(|i| (((t * 37 + i * 11) % 97) as f64 / 48.5) - 1.0)
+                .collect();
+            let ends = ends_of(4, &seed, 0.3, 0.01);
+            if interval_margin_test(4, &ends, 20) {
+                assert!(exact_margin_test(4, &ends, 20));
+                decided += 1;
+            }
+        }
+        assert!(decided > 100, "{decided} of 200 decided");
     }
 }
