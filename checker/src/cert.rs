@@ -277,7 +277,7 @@ fn proof(b: WBox, tree: WTree, at: &str, v1: bool) -> Result<Proof, String> {
     Ok(Proof { bx: qbox(b, &format!("{at}.box"))?, tree: tree.toks })
 }
 
-/// The checks of the top level both kinds share: `format_version` (2 for a central
+/// The checks of the top level both kinds share: `format_version` (2 or 3 for a central
 /// certificate), `problem.sha256`'s form, and `mode` (not `bounded` for a central one).
 fn header(version: u64, sha: &str, mode: &str, central: bool) -> Result<Mode, String> {
     if !matches!(version, 1..=3) || (central && version == 1) {
