@@ -422,14 +422,20 @@ impl Search<'_, '_> {
     /// G's natural enclosure on `x`, or ENTIRE where G is possibly undefined on `x` (an
     /// undefined value proves nothing).
     fn natural(&mut self, x: &[Interval]) -> Interval {
+        self.natural_defined(x).0
+    }
+
+    /// The natural enclosure of G on `x` (`ENTIRE` where undefined), and whether G is
+    /// defined on `x`.
+    fn natural_defined(&mut self, x: &[Interval]) -> (Interval, bool) {
         if self
             .c
             .g
             .eval_interval_defined(x, &mut self.work, &mut self.out)
         {
-            self.out[0]
+            (self.out[0], true)
         } else {
-            Interval::ENTIRE
+            (Interval::ENTIRE, false)
         }
     }
 
@@ -469,14 +475,16 @@ impl Search<'_, '_> {
     /// The taylor2 test on the box `x` (the leaf for `T`/`TB`, the hull with the origin for
     /// `H`/`HB`), with the Hessian of G (`basis = false`) or of G̃(w) = G(Bw) in the query's
     /// basis B, Bᵀ∇²G(z)B enclosed over z ∈ x (`basis = true`).
-    fn taylor2(&mut self, x: &[Interval], basis: bool) -> bool {
+    ///
+    /// `g_defined`: whether G is defined on `x` (the caller has evaluated it there).
+    fn taylor2(&mut self, x: &[Interval], basis: bool, g_defined: bool) -> bool {
         let c = self.c;
         let Some(h) = (if basis { &c.hess_basis } else { &c.hess }) else {
             return false;
         };
         let n = c.n;
         // G itself must be defined on the box whose Hessian is enclosed.
-        if !c.g.eval_interval_defined(x, &mut self.work, &mut self.out) {
+        if !g_defined {
             return false;
         }
         let defined = if basis {
@@ -548,7 +556,7 @@ impl Search<'_, '_> {
                 return;
             }
         }
-        let g = self.natural(&x);
+        let (g, g_defined) = self.natural_defined(&x);
         if accept(g.lo(), g.hi(), strict, self.opts.slack) {
             self.leaf(Method::Natural);
             return;
@@ -557,11 +565,11 @@ impl Search<'_, '_> {
             .iter()
             .all(|[lo, hi]| !lo.is_positive() && !hi.is_negative());
         if self.c.q.taylor2 && contains_origin {
-            if self.taylor2(&x, false) {
+            if self.taylor2(&x, false, g_defined) {
                 self.leaf(Method::Taylor2);
                 return;
             }
-            if self.c.hess_basis.is_some() && self.taylor2(&x, true) {
+            if self.c.hess_basis.is_some() && self.taylor2(&x, true, g_defined) {
                 self.leaf(Method::TaylorBasis);
                 return;
             }
@@ -577,11 +585,12 @@ impl Search<'_, '_> {
                 .iter()
                 .map(|i| Interval::new(i.lo().min(0.0), i.hi().max(0.0)))
                 .collect();
-            if self.taylor2(&hull, false) {
+            let hull_defined = self.natural_defined(&hull).1;
+            if self.taylor2(&hull, false, hull_defined) {
                 self.leaf(Method::HullTaylor2);
                 return;
             }
-            if self.c.hess_basis.is_some() && self.taylor2(&hull, true) {
+            if self.c.hess_basis.is_some() && self.taylor2(&hull, true, hull_defined) {
                 self.leaf(Method::HullTaylorBasis);
                 return;
             }
