@@ -380,16 +380,16 @@ fn interval_margin_test(n: usize, ends: &[(f64, f64)], k: u32) -> bool {
 
 /// (lo + hi)/2 as a float when it is one and both bounds are floats (the dyadic split
 /// points and scaled domains of every tree): the f64 sum is exact when its rounding error
-/// (Knuth's TwoSum) is 0, and halving a normal float is exact. `None` otherwise, and the
-/// caller takes the exact rational midpoint; both give the same point then.
+/// (Knuth's TwoSum) is 0, and the halving is exact when doubling it gives the sum back.
+/// `None` otherwise, and the caller takes the exact rational midpoint; both give the same
+/// point then.
 fn exact_midpoint(lo: &BigRational, hi: &BigRational) -> Option<f64> {
     let (a, b) = (dyadic_f64(lo)?, dyadic_f64(hi)?);
     let s = a + b;
     let bb = s - a;
     let err = (a - (s - bb)) + (b - bb);
     let m = s / 2.0;
-    (err == 0.0 && s.is_finite() && m * 2.0 == s && (s == 0.0 || s.abs() >= f64::MIN_POSITIVE))
-        .then_some(m)
+    (err == 0.0 && s.is_finite() && m * 2.0 == s).then_some(m)
 }
 
 /// The relative margin an `outside` leaf keeps over the level: S > c(1 + 2⁻⁴⁰) on the leaf.
@@ -442,12 +442,11 @@ impl Search<'_, '_> {
     fn centered(&mut self, bx: &QBox, x: &[Interval]) -> Option<Interval> {
         let n = self.c.n;
         // Mean value form around the exact midpoint m (enclosed by intervals).
-        let two = BigRational::from_integer(BigInt::from(2));
         let m: Vec<Interval> = bx
             .iter()
             .map(|[lo, hi]| match exact_midpoint(lo, hi) {
                 Some(v) => Interval::point(v),
-                None => Interval::from_rational(&((lo + hi) / &two)),
+                None => Interval::from_rational(&((lo + hi) / BigRational::from_integer(2.into()))),
             })
             .collect();
         if !self
