@@ -103,9 +103,10 @@ pub fn c4_queries(t: &Target) -> Result<Vec<Query>, String> {
 
 /// Bounded mode: the (C6) query of every coupling term (empty in the other modes).
 pub fn c6_queries(t: &Target) -> Result<Vec<Query>, String> {
+    let mut src = t.problem.pool.clone();
     t.bounds
         .iter()
         .enumerate()
-        .map(|(k, b)| query::c6_term(t.problem, k, &b.j, &b.gamma, &t.scale))
+        .map(|(k, b)| query::c6_term(t.problem, &mut src, k, &b.j, &b.gamma, &t.scale))
         .collect()
 }

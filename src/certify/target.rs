@@ -556,9 +556,10 @@ impl<'a> Target<'a> {
         } else {
             let mut acc: Vec<std::collections::BTreeMap<usize, BigRational>> =
                 vec![Default::default(); problem.n_inputs()];
+            // One pool for every term's derivatives (a clone per term was O(N²)).
+            let mut pool = problem.pool.clone();
             for (t, c) in problem.couplings.iter().enumerate() {
                 // J_k: midpoint of the interval Jacobian over W_k; γ_k from a grid bound.
-                let mut pool = problem.pool.clone();
                 let grads: Vec<_> = c
                     .args
                     .iter()
@@ -578,7 +579,7 @@ impl<'a> Target<'a> {
                     let col = problem.output_offset(a.output.0) + a.output.1;
                     *acc[row].entry(col).or_insert_with(BigRational::zero) += jv;
                 }
-                let probe = query::c6_term(problem, t, &j, &q(0), scale)?;
+                let probe = query::c6_term(problem, &mut pool, t, &j, &q(0), scale)?;
                 // sup of Σ(∂φ − J)² = −G with γ = 0.
                 let mut pp = probe.pool.clone();
                 let neg = pp.neg(probe.g);

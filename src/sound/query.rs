@@ -705,8 +705,14 @@ pub fn c4_bound_of(
 }
 
 /// The (C6) query of coupling term `t`: γ² − Σ_j (∂φ/∂w_j(w) − J_j)² ≥ 0 on W_t.
+///
+/// `src` is the pool the term's derivatives are taken in: a clone of `problem.pool` that the
+/// caller makes once for all the terms (cloning it per term made a network's terms cost
+/// O(N²)). Derivatives are hash-consed, so what other terms left in it changes nothing: the
+/// query is imported from it by structure.
 pub fn c6_term(
     problem: &Problem,
+    src: &mut Pool,
     t: usize,
     jrow: &[BigRational],
     gamma: &BigRational,
@@ -720,7 +726,6 @@ pub fn c6_term(
             c.args.len()
         ));
     }
-    let mut src = problem.pool.clone();
     let grads: Vec<Id> = c
         .args
         .iter()
@@ -737,7 +742,7 @@ pub fn c6_term(
                 None => p.zero(),
             }
         };
-        let d = pool.import(&src, gk, &mut sub, &mut memo);
+        let d = pool.import(src, gk, &mut sub, &mut memo);
         let jc = pool.constant(jrow[k].clone());
         let diff = pool.sub(d, jc);
         terms.push(pool.powi(diff, 2));
