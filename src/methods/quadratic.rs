@@ -11,6 +11,8 @@
 //! (P_i, Q) at every fixed z, so sampled constraints G(z_s) ≥ μ|z_s|² are linear; at the
 //! origin G ≈ zᵀ(Q − L(P_i))z with L(P) = E_xᵀPA + AᵀPE_x, A = ∂F/∂z(0).
 
+use std::collections::{BTreeMap, BTreeSet};
+
 use nalgebra::DMatrix;
 use num_traits::ToPrimitive;
 
@@ -580,7 +582,6 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
                 sdp.psd_sparse(&phi.neg_minus_diagonal(&eps))
                     .map_err(|e| e.to_string())?;
             } else {
-                let phi = phi.to_dense();
                 let kt = problem.couplings.len();
                 let tau: Vec<_> = (0..kt).map(|_| sdp.var()).collect();
                 for &tv in &tau {
@@ -589,17 +590,13 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
                 let l = bounded_lmi(
                     t,
                     &qs.iter().map(|v| v[0].as_mat().clone()).collect::<Vec<_>>(),
-                    &phi,
+                    phi,
                     &tau.iter().map(|&tv| AffExpr::from(tv)).collect::<Vec<_>>(),
                     &eps,
                 )?;
-                let mut a = -l;
-                let dim = a.nrows();
-                for j in 0..dim {
-                    let v = a[(j, j)].clone() - AffExpr::constant(1e-7);
-                    a.set(j, j, v);
-                }
-                sdp.psd(&a).map_err(|e| e.to_string())?;
+                // −L − 10⁻⁷I ⪰ 0.
+                sdp.psd_sparse(&l.neg_minus_diagonal(&AffExpr::constant(1e-7)))
+                    .map_err(|e| e.to_string())?;
                 taus = tau;
             }
         }
@@ -663,69 +660,126 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
     }))
 }
 
-/// The bounded-mode S-procedure matrix L(R, τ, ε) (certificates/README.md) as an affine
-/// matrix.
+/// The bounded-mode S-procedure matrix L(R, τ, ε) (certificates/README.md), n_y + K square,
+/// by its non-zero entries:
+/// L = [[Φ + εI + Σ_k τ_k γ_k² C_kᵀC_k, Nᵀ B], [Bᵀ N, Bᵀ R¹¹ B − T]] with N = R¹¹M + R¹²,
+/// R¹¹ and R¹² the input rows of the nodes' supply matrices (block diagonal by node), and B
+/// the 0/1 map of the coupling terms to the inputs they feed. Every entry is the same
+/// sequence of [`AffExpr::lin_comb`] calls as in the dense products (`R¹¹.postmul(M)`,
+/// `R¹¹.congruence(B)`, …) over their non-zero items, so clarabel gets bit-identical data
+/// (a unit test compares it with the dense formula), at O(non-zeros) cost instead of the
+/// dense O((n_u)² n_y): at N = 1000 feeders L has dimension 7996.
 fn bounded_lmi(
     t: &Target,
     r: &[AffMat],
-    phi: &AffMat,
+    phi: SparseSym,
     tau: &[AffExpr],
     eps: &AffExpr,
-) -> Result<AffMat, String> {
+) -> Result<SparseSym, String> {
     let problem = t.problem;
     let (nu, ny, kt) = (
         problem.n_inputs(),
         problem.n_outputs(),
         problem.couplings.len(),
     );
-    let m = t.m.as_ref().ok_or("bounded target without M")?.to_f64();
-    let mut r11 = AffMat::zeros(nu, nu);
-    let mut r12 = AffMat::zeros(nu, ny);
+    let m = t.m.as_ref().ok_or("bounded target without M")?;
+    // R¹¹ is block diagonal; its dense congruence is the mirrored one only if it is exactly
+    // symmetric, which the supply variables are by construction.
     for (i, node) in problem.nodes.iter().enumerate() {
-        let (ni, d) = (node.inputs.len(), node.states.len());
-        let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
-        for a in 0..ni {
-            for b in 0..ni {
-                r11.set(ro + a, ro + b, r[i][(a, b)].clone());
-            }
-            for b in 0..d {
-                r12.set(ro + a, yo + b, r[i][(a, ni + b)].clone());
-            }
+        let ni = node.inputs.len();
+        if (0..ni).any(|a| (0..a).any(|b| r[i][(a, b)] != r[i][(b, a)])) {
+            return Err(format!(
+                "node {}: supply matrix not exactly symmetric",
+                node.name
+            ));
         }
     }
-    let bm = DMatrix::from_fn(nu, kt, |row, k| {
-        let c = &problem.couplings[k];
-        if problem.input_offset(c.feeds.0) + c.feeds.1 == row {
-            1.0
-        } else {
-            0.0
+    let mut owner = vec![(0, 0); nu];
+    for (i, node) in problem.nodes.iter().enumerate() {
+        let ro = problem.input_offset(i);
+        for a in 0..node.inputs.len() {
+            owner[ro + a] = (i, a);
         }
-    });
-    let mut tl = phi.clone();
+    }
+    let mut l = phi.resized(ny + kt);
     for j in 0..ny {
-        let v = tl[(j, j)].clone() + eps.clone();
-        tl.set(j, j, v);
+        l.add_entry(j, j, eps);
     }
     for (k, c) in problem.couplings.iter().enumerate() {
         let g2 = t.bounds[k].gamma.to_f64().unwrap_or(0.0).powi(2);
         for a in &c.args {
             let col = problem.output_offset(a.output.0) + a.output.1;
-            let v = tl[(col, col)].clone() + tau[k].clone() * g2;
-            tl.set(col, col, v);
+            l.add_entry(col, col, &(tau[k].clone() * g2));
         }
     }
-    let rm = r11
-        .postmul(&m)
-        .map_err(|e| e.to_string())?
-        .try_add(&r12)
-        .map_err(|e| e.to_string())?;
-    let tr = rm.transpose().postmul(&bm).map_err(|e| e.to_string())?;
-    let mut br = r11.congruence(&bm).map_err(|e| e.to_string())?;
-    for k in 0..kt {
-        let v = br[(k, k)].clone() - tau[k].clone();
-        br.set(k, k, v);
+    // N's row of each input: Σ_k M_kj R¹¹_{row,k} over the node's inputs k (ascending, the
+    // non-zero M_kj only), plus R¹².
+    let zero = AffExpr::zero();
+    let mut nrow: Vec<BTreeMap<usize, AffExpr>> = Vec::with_capacity(nu);
+    for &(i, a) in &owner {
+        let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
+        let (ni, d) = (problem.nodes[i].inputs.len(), problem.nodes[i].states.len());
+        let mut items: BTreeMap<usize, Vec<(f64, &AffExpr)>> = BTreeMap::new();
+        for k in ro..ro + ni {
+            for (j, v) in &m.rows[k] {
+                let v = v.to_f64().unwrap_or(f64::NAN);
+                if !v.is_finite() {
+                    return Err(format!("M entry ({k}, {j}) is not a finite float"));
+                }
+                if v != 0.0 {
+                    items.entry(*j).or_default().push((v, &r[i][(a, k - ro)]));
+                }
+            }
+        }
+        let mut out = BTreeMap::new();
+        for j in items
+            .keys()
+            .copied()
+            .chain(yo..yo + d)
+            .collect::<BTreeSet<_>>()
+        {
+            let pm = items
+                .get(&j)
+                .map_or_else(AffExpr::zero, |it| AffExpr::lin_comb(it.iter().copied()));
+            let r12 = if (yo..yo + d).contains(&j) {
+                &r[i][(a, ni + j - yo)]
+            } else {
+                &zero
+            };
+            out.insert(j, AffExpr::lin_comb([(1.0, &pm), (1.0, r12)]));
+        }
+        nrow.push(out);
     }
-    AffMat::blocks(&[vec![tl, tr.clone()], vec![tr.transpose(), br]]).map_err(|e| e.to_string())
+    let inp: Vec<usize> = problem
+        .couplings
+        .iter()
+        .map(|c| problem.input_offset(c.feeds.0) + c.feeds.1)
+        .collect();
+    // Nᵀ B: column k is N's row of the input term k feeds.
+    for (k, &u) in inp.iter().enumerate() {
+        for (j, e) in &nrow[u] {
+            l.set(*j, ny + k, AffExpr::lin_comb([(1.0, e)]));
+        }
+    }
+    // Bᵀ R¹¹ B − T: terms k1 ≤ k2 feeding inputs of the same node.
+    let mut by_node = vec![Vec::new(); problem.nodes.len()];
+    for (k, &u) in inp.iter().enumerate() {
+        by_node[owner[u].0].push(k);
+    }
+    for (i, ks) in by_node.iter().enumerate() {
+        for (b, &k2) in ks.iter().enumerate() {
+            for &k1 in &ks[..=b] {
+                let (a1, a2) = (owner[inp[k1]].1, owner[inp[k2]].1);
+                let y = AffExpr::lin_comb([(1.0, &r[i][(a1, a2)])]);
+                l.set(ny + k1, ny + k2, AffExpr::lin_comb([(1.0, &y)]));
+            }
+        }
+    }
+    for (k, tk) in tau.iter().enumerate().take(kt) {
+        let v = l.get(ny + k, ny + k) - tk.clone();
+        l.set(ny + k, ny + k, v);
+    }
+    Ok(l)
 }
 
 impl Design {
@@ -898,5 +952,140 @@ impl Session for QuadraticSession {
         } else {
             AfterLimit::Prove
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::certify::method::DriftSplit;
+    use crate::certify::target::TargetSpec;
+    use crate::model::problem::Problem;
+    use num_bigint::BigInt;
+    use num_rational::BigRational;
+
+    /// The dense formula the sparse assembly replaced (its oracle): L(R, τ, ε) by dense
+    /// products of affine matrices.
+    fn dense_bounded_lmi(
+        t: &Target,
+        r: &[AffMat],
+        phi: &AffMat,
+        tau: &[AffExpr],
+        eps: &AffExpr,
+    ) -> Result<AffMat, String> {
+        let problem = t.problem;
+        let (nu, ny, kt) = (
+            problem.n_inputs(),
+            problem.n_outputs(),
+            problem.couplings.len(),
+        );
+        let m = t.m.as_ref().ok_or("bounded target without M")?.to_f64();
+        let mut r11 = AffMat::zeros(nu, nu);
+        let mut r12 = AffMat::zeros(nu, ny);
+        for (i, node) in problem.nodes.iter().enumerate() {
+            let (ni, d) = (node.inputs.len(), node.states.len());
+            let (ro, yo) = (problem.input_offset(i), problem.output_offset(i));
+            for a in 0..ni {
+                for b in 0..ni {
+                    r11.set(ro + a, ro + b, r[i][(a, b)].clone());
+                }
+                for b in 0..d {
+                    r12.set(ro + a, yo + b, r[i][(a, ni + b)].clone());
+                }
+            }
+        }
+        let bm = DMatrix::from_fn(nu, kt, |row, k| {
+            let c = &problem.couplings[k];
+            if problem.input_offset(c.feeds.0) + c.feeds.1 == row {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let mut tl = phi.clone();
+        for j in 0..ny {
+            let v = tl[(j, j)].clone() + eps.clone();
+            tl.set(j, j, v);
+        }
+        for (k, c) in problem.couplings.iter().enumerate() {
+            let g2 = t.bounds[k].gamma.to_f64().unwrap_or(0.0).powi(2);
+            for a in &c.args {
+                let col = problem.output_offset(a.output.0) + a.output.1;
+                let v = tl[(col, col)].clone() + tau[k].clone() * g2;
+                tl.set(col, col, v);
+            }
+        }
+        let rm = r11
+            .postmul(&m)
+            .map_err(|e| e.to_string())?
+            .try_add(&r12)
+            .map_err(|e| e.to_string())?;
+        let tr = rm.transpose().postmul(&bm).map_err(|e| e.to_string())?;
+        let mut br = r11.congruence(&bm).map_err(|e| e.to_string())?;
+        for k in 0..kt {
+            let v = br[(k, k)].clone() - tau[k].clone();
+            br.set(k, k, v);
+        }
+        AffMat::blocks(&[vec![tl, tr.clone()], vec![tr.transpose(), br]]).map_err(|e| e.to_string())
+    }
+
+    /// The sparse bounded LMI is the dense formula, entry for entry and bit for bit (both
+    /// triangles), on a 20-node feeder whose nodes read several neighbours: supply matrices of
+    /// distinct variables, a Φ with off-diagonal coupling, τ and ε variables.
+    #[test]
+    fn sparse_bounded_lmi_is_the_dense_formula() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/certificates/feeder20/problem.toml"
+        ))
+        .unwrap();
+        let problem = Problem::from_str(&text, "feeder20").unwrap();
+        let spec = TargetSpec {
+            mode: Mode::Bounded,
+            scale: BigRational::new(BigInt::from(1), BigInt::from(64)),
+            within: None,
+            split: DriftSplit::OwnPiece,
+            samples: 4,
+            seed: 1,
+            progress: false,
+        };
+        let t = Target::new(&problem, &spec).unwrap();
+        let mut sdp = Sdp::new();
+        let r: Vec<AffMat> = problem
+            .nodes
+            .iter()
+            .map(|nd| sdp.sym_matrix(nd.inputs.len() + nd.states.len()).into_mat())
+            .collect();
+        let ny = problem.n_outputs();
+        let mut phi = SparseSym::zeros(ny);
+        for (i, ri) in r.iter().enumerate() {
+            phi.add_congruence(ri, &t.maps[i]).unwrap();
+        }
+        let eps = AffExpr::from(sdp.var());
+        let tau: Vec<AffExpr> = (0..problem.couplings.len())
+            .map(|_| AffExpr::from(sdp.var()))
+            .collect();
+        let sparse = bounded_lmi(&t, &r, phi.clone(), &tau, &eps)
+            .unwrap()
+            .to_dense();
+        let dense = dense_bounded_lmi(&t, &r, &phi.to_dense(), &tau, &eps).unwrap();
+        assert_eq!(sparse.shape(), dense.shape());
+        assert_eq!(sparse.nrows(), ny + problem.couplings.len());
+        // Non-zeros by block (Φ part, Nᵀ B, Bᵀ R¹¹ B − T): the comparison is not of empty
+        // blocks.
+        let mut nonzero = [0usize; 3];
+        let nz = |e: &AffExpr| !(e.terms().is_empty() && e.constant_part() == 0.0);
+        for i in 0..dense.nrows() {
+            for j in 0..dense.ncols() {
+                assert_eq!(sparse[(i, j)], dense[(i, j)], "entry ({i}, {j})");
+                if nz(&dense[(i, j)]) {
+                    nonzero[usize::from(i >= ny) + usize::from(j >= ny)] += 1;
+                }
+            }
+        }
+        assert!(
+            nonzero.iter().all(|&k| k > ny),
+            "{nonzero:?} non-zero entries by block"
+        );
     }
 }

@@ -871,6 +871,26 @@ impl SparseSym {
         Ok(())
     }
 
+    /// X_ij = X_ji ← e (replacing what was stored); `false` (and nothing changes) out of
+    /// range.
+    pub fn set(&mut self, i: usize, j: usize, e: AffExpr) -> bool {
+        if i >= self.n || j >= self.n {
+            return false;
+        }
+        self.entries.insert(if i <= j { (i, j) } else { (j, i) }, e);
+        true
+    }
+
+    /// The same entries in an n×n matrix (n ≥ the dimension: the new rows are zero; a
+    /// smaller n drops the entries beyond it).
+    pub fn resized(mut self, n: usize) -> SparseSym {
+        self.entries.retain(|&(_, j), _| j < n);
+        SparseSym {
+            n,
+            entries: self.entries,
+        }
+    }
+
     /// −X − cI (the slack of the LMI X + cI ⪯ 0), as the dense `-X` then `X_jj − c` forms it.
     pub fn neg_minus_diagonal(&self, c: &AffExpr) -> SparseSym {
         let mut out = SparseSym::zeros(self.n);
