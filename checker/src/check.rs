@@ -35,11 +35,13 @@ fn fmt_row(r: &[Q]) -> String {
 }
 /// Largest number of variables of a query box (every (C2)–(C6) query), of the network the
 /// checker certifies (its states, primary and secondary inputs, the network LMI's dimension:
-/// its matrices are sparse), and of the widths of a neural storage (a leaf costs h·m). They
-/// bound the memory of a leaf's Hessian (64³ intervals) and the sizes of the network's data.
+/// its matrices are sparse: 16 384 holds the bounded LMI of a 1000-node feeder, 7996), and of
+/// the widths of a neural storage (a leaf costs h·m). They bound the memory of a leaf's
+/// Hessian (64³ intervals) and the sizes of the network's data; the LDLᵀ's fill and work have
+/// limits of their own.
 pub const MAX_QUERY_DIM: usize = 64;
 /// See [`MAX_QUERY_DIM`].
-pub const MAX_NET_DIM: usize = 4096;
+pub const MAX_NET_DIM: usize = 16384;
 /// See [`MAX_QUERY_DIM`].
 pub const MAX_STORAGE_WIDTH: usize = 256;
 

@@ -370,16 +370,18 @@ fn spec_rules_and_limits() {
         c,
         "INVALID: node n1 c3[0] box: variable 0 is [1, 1], expected [-1, -1] (the query box must be covered exactly)",
     ));
-    // Dimensions: a query of 65 variables; a network of 4097 states; a neural storage of 257 rows.
+    // Dimensions: a query of 65 variables; a network of one state more than the limit; a neural
+    // storage of 257 rows.
     let (p, c) = chain(65, 0);
     cases.push((p, c, "INVALID: node n1 c2[0] box: the query has 65 variables, beyond the limit of 64"));
     let mut pbig = String::from("format = \"netlyap-problem/1\"\nname = \"wide\"\n");
-    for i in 0..4097 {
+    let wide = netlyap_check::check::MAX_NET_DIM + 1;
+    for i in 0..wide {
         pbig += &format!("[[node]]\nname = \"n{i}\"\nstates = [\"x{i}\"]\noutputs = [\"y{i}\"]\n[node.dynamics]\nx{i} = \"-x{i}\"\n[node.output]\ny{i} = \"x{i}\"\n[node.domain]\nx{i} = [-1, 1]\n");
     }
     let mut c = scalar_cert("exact", false);
     let node = c["nodes"][0].clone();
-    c["nodes"] = (0..4097)
+    c["nodes"] = (0..wide)
         .map(|i| {
             let mut n = node.clone();
             n["name"] = json!(format!("n{i}"));
@@ -387,7 +389,8 @@ fn spec_rules_and_limits() {
         })
         .collect();
     c["problem"] = json!({"name": "wide", "sha256": sha256_hex(pbig.as_bytes())});
-    cases.push((pbig, c, "INVALID: nodes: the network has 4097 states, beyond the limit of 4096"));
+    let want = format!("INVALID: nodes: the network has {wide} states, beyond the limit of {}", wide - 1);
+    cases.push((pbig, c, &want));
     let mut c = scalar_cert("exact", true);
     c["nodes"][0]["storage"]["W1"] = json!(vec![["1"]; 257]);
     c["nodes"][0]["storage"]["W2"] = json!([vec!["1"; 257]]);
