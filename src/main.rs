@@ -88,6 +88,13 @@ enum Cmd {
         /// bound for large networks, where every attempt is a network-wide synthesis.
         #[arg(long)]
         level_steps: Option<usize>,
+        /// quadratic: the box scale the box search starts at, in (0, 1] (default 1, the whole
+        /// domain; the float's exact binary value). It halves from there until an attempt
+        /// proves, and bisects upwards only towards a scale that failed: a start that proves
+        /// is the run's one attempt. A bound for large networks, where every attempt is a
+        /// network-wide synthesis.
+        #[arg(long)]
+        scale_start: Option<f64>,
         /// Interconnection mode: exact (the true network), linearized (the paper's model) or bounded.
         #[arg(long, default_value = "exact")]
         mode: String,
@@ -450,6 +457,7 @@ fn main() -> ExitCode {
             epochs,
             admm_iters,
             level_steps,
+            scale_start,
             time_limit,
             quiet,
         } => cli::certify(
@@ -465,6 +473,7 @@ fn main() -> ExitCode {
                 epochs,
                 admm_iters,
                 level_steps,
+                scale_start,
                 time_limit,
                 quiet,
             },

@@ -313,3 +313,48 @@ fn linearized_mode_warns_when_the_coupling_has_no_jacobian() {
     assert_eq!(code, 0, "{err}");
     assert!(!err.contains("WARNING"), "{err}");
 }
+
+/// `--scale-start S`: the box search begins at S (mg4 bounded proves s = 1/16, so that is the
+/// run's one attempt, and the certificate's scale); S outside (0, 1] and neural methods are
+/// refused with a message and exit code 2, before any work.
+#[test]
+fn scale_start_is_the_first_box_tried() {
+    let dir = tempfile::tempdir().unwrap();
+    let problem = concat!(env!("CARGO_MANIFEST_DIR"), "/certificates/mg4/problem.toml");
+    let args = |extra: &[&'static str]| {
+        let mut a = vec!["certify", problem, "--mode", "bounded", "-o", "c.json"];
+        a.extend_from_slice(extra);
+        a
+    };
+    let (code, out, err) = netlyap(
+        &args(&["--scale-start", "0.0625", "--level-steps", "0", "--quiet"]),
+        dir.path(),
+    );
+    assert_eq!(code, 0, "{out}{err}");
+    let all = out + &err;
+    assert!(
+        all.contains("regions tried: scale 0.0625 ✓\n"),
+        "one attempt, at the start scale: {all}"
+    );
+    let cert: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("c.json")).unwrap()).unwrap();
+    assert_eq!(cert["scale"], "0.0625", "{}", cert["scale"]);
+    for (extra, want) in [
+        (
+            &["--scale-start", "2"][..],
+            "netlyap: --scale-start 2: expected a box scale in (0, 1]",
+        ),
+        (
+            &["--scale-start", "0"][..],
+            "netlyap: --scale-start 0: expected a box scale in (0, 1]",
+        ),
+        (
+            &["--scale-start", "0.5", "--method", "dnl"][..],
+            "netlyap: --scale-start: --method dnl starts from its warm start's scale",
+        ),
+    ] {
+        let (code, out, err) = netlyap(&args(extra), dir.path());
+        assert_eq!(code, 2, "{extra:?}: {out}{err}");
+        assert!(err.starts_with(want), "{extra:?}: {err}");
+    }
+}

@@ -86,9 +86,12 @@ pub enum DriftSplit {
 /// How the pipeline walks the box scale s (the certified boxes are X_i = s·D_i).
 #[derive(Clone, Debug, PartialEq)]
 pub enum SearchPlan {
-    /// From s = 1, halve until an attempt proves (not below `min`), then bisect between the
-    /// largest proved and the smallest failed scale, `steps` attempts.
+    /// From s = `start` (1 unless told otherwise), halve until an attempt proves (not below
+    /// `min`), then bisect between the largest proved and the smallest failed scale, `steps`
+    /// attempts (none if `start` proves).
     Halving {
+        /// The first scale tried.
+        start: BigRational,
         /// The smallest scale tried.
         min: f64,
         /// Bisection attempts after the first success.

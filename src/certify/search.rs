@@ -278,8 +278,8 @@ impl<'a> Ctx<'a, '_> {
     pub(crate) fn search(&mut self, plan: &SearchPlan) -> Result<Proved<'a>, String> {
         let two = BigRational::from_integer(BigInt::from(2));
         match plan {
-            SearchPlan::Halving { min, steps } => {
-                let mut s = BigRational::one();
+            SearchPlan::Halving { start, min, steps } => {
+                let mut s = start.clone();
                 let mut fail_hi: Option<BigRational> = None;
                 let mut best = loop {
                     if let Some(p) = self.attempt(&s, None, 0.0)? {

@@ -9,6 +9,8 @@ pub mod neural;
 pub mod quadratic;
 pub mod sdp;
 
+use num_rational::BigRational;
+
 use crate::certify::method::Method;
 
 /// The options of the methods that have them (the CLI's flags).
@@ -27,6 +29,8 @@ pub struct MethodArgs {
     /// Attempts of the level search after the box search (`None`: the method's default,
     /// 8 for quadratic, 10 for dnl/dncl; 0: the box search only).
     pub level_steps: Option<usize>,
+    /// quadratic: the box scale the box search starts at (`None`: 1, the whole domain).
+    pub scale_start: Option<BigRational>,
 }
 
 impl Default for MethodArgs {
@@ -38,6 +42,7 @@ impl Default for MethodArgs {
             epochs: 300,
             admm_iters: 8,
             level_steps: None,
+            scale_start: None,
         }
     }
 }
@@ -56,6 +61,9 @@ pub fn by_name(name: &str, args: &MethodArgs, n_states: usize) -> Option<Box<dyn
             }
             if let Some(k) = args.level_steps {
                 q.level_steps = k;
+            }
+            if let Some(s) = &args.scale_start {
+                q.start_scale = s.clone();
             }
             Some(Box::new(q))
         }

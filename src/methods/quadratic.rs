@@ -14,7 +14,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::DMatrix;
-use num_traits::ToPrimitive;
+use num_rational::BigRational;
+use num_traits::{One, ToPrimitive};
 
 use crate::certify::method::{
     AfterLimit, Candidate, DesignLog, DriftSplit, Feedback, LevelStart, Method, SearchPlan,
@@ -805,6 +806,8 @@ impl Design {
 pub struct Quadratic {
     /// Random samples per (C2) piece.
     pub samples: usize,
+    /// The box scale the box search starts at (1: the whole domain).
+    pub start_scale: BigRational,
     /// The smallest box scale tried.
     pub min_scale: f64,
     /// Bisection steps of the box-scale search after the first success.
@@ -819,6 +822,7 @@ impl Default for Quadratic {
     fn default() -> Self {
         Quadratic {
             samples: 400,
+            start_scale: BigRational::one(),
             min_scale: 1.0 / 1024.0,
             scale_steps: 5,
             level_steps: 8,
@@ -849,11 +853,13 @@ impl Method for Quadratic {
 
     fn search(&self, _warm: Option<&Certified>) -> Result<SearchPlan, String> {
         let halving = LevelStart::Boxes(Box::new(SearchPlan::Halving {
+            start: self.start_scale.clone(),
             min: self.min_scale,
             steps: self.scale_steps,
         }));
         Ok(match self.level_steps {
             0 => SearchPlan::Halving {
+                start: self.start_scale.clone(),
                 min: self.min_scale,
                 steps: self.scale_steps,
             },

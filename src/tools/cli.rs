@@ -6,6 +6,7 @@ use std::io::Write as _;
 use std::path::Path;
 
 use nalgebra::DMatrix;
+use num_rational::BigRational;
 
 use crate::certify::measure::log_domain_share;
 use crate::certify::method::Method;
@@ -518,6 +519,8 @@ pub struct CertifyArgs {
     pub admm_iters: usize,
     /// Level-search attempts (`None`: the method's default).
     pub level_steps: Option<usize>,
+    /// quadratic: the box scale the box search starts at (`None`: 1).
+    pub scale_start: Option<f64>,
     /// Seconds after which the run ends without a certificate (exit code 3).
     pub time_limit: Option<f64>,
     /// No progress bars or lines.
@@ -545,7 +548,23 @@ fn method_of(p: &Problem, a: &CertifyArgs) -> Result<Box<dyn Method>, CliError> 
             a.method
         ))),
     }
+    let scale_start = match (a.scale_start, neural) {
+        (None, _) => None,
+        (Some(_), true) => {
+            return Err(CliError::input(format!(
+                "--scale-start: --method {} starts from its warm start's scale (only --method quadratic takes a start scale)",
+                a.method
+            )))
+        }
+        (Some(s), false) if s > 0.0 && s <= 1.0 => BigRational::from_float(s),
+        (Some(s), false) => {
+            return Err(CliError::input(format!(
+                "--scale-start {s}: expected a box scale in (0, 1]"
+            )))
+        }
+    };
     let args = MethodArgs {
+        scale_start,
         hidden: a.hidden,
         outputs: a.outputs,
         samples: a.samples,
