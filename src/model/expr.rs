@@ -13,6 +13,7 @@
 //! inside it (see [`Pool::exact_at_origin`]).
 
 use std::collections::HashMap;
+use std::hash::{Hash, Hasher};
 
 use num_bigint::BigInt;
 use num_rational::BigRational;
@@ -24,7 +25,7 @@ use crate::sound::interval::Interval;
 pub type Id = u32;
 
 /// One node of the expression DAG.
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Op {
     /// An exact rational constant.
     Const(BigRational),
@@ -57,6 +58,38 @@ pub enum Op {
     /// Deviation F(w* + w) − F(w*): `shifted` − `base`, where `base` is `shifted` with every
     /// deviation variable set to 0. Exactly 0 at the origin.
     Dev(Id, Id),
+}
+
+/// A constant hashes by its numerator and denominator. num-rational's own `Hash` expands the
+/// ratio as a continued fraction, one big division per step, so that it agrees with `Eq` on
+/// unreduced ratios too; in the pool's interning that was ~16 % of a 1000-node certify run.
+/// Every rational this crate makes is reduced: num-rational's constructors and arithmetic
+/// reduce, and nothing here calls `Ratio::new_raw`. So equal constants have equal parts, and
+/// the hash agrees with `Eq`. A ratio that was not reduced would only lose its sharing with an
+/// equal constant; its node would still carry its value.
+impl Hash for Op {
+    fn hash<H: Hasher>(&self, h: &mut H) {
+        std::mem::discriminant(self).hash(h);
+        match self {
+            Op::Const(q) => {
+                q.numer().hash(h);
+                q.denom().hash(h);
+            }
+            Op::Pi => {}
+            Op::Var(k) => k.hash(h),
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::Dev(a, b) => {
+                a.hash(h);
+                b.hash(h);
+            }
+            Op::Powi(a, n) => {
+                a.hash(h);
+                n.hash(h);
+            }
+            Op::Neg(a) | Op::Sin(a) | Op::Cos(a) | Op::Tanh(a) | Op::Exp(a) | Op::Sqrt(a) => {
+                a.hash(h)
+            }
+        }
+    }
 }
 
 /// Bit mask of the variables (below 128) a node depends on; bit 127 also stands for "some
@@ -202,6 +235,10 @@ impl Pool {
 
     /// An exact rational constant.
     pub fn constant(&mut self, q: BigRational) -> Id {
+        debug_assert!(
+            q.denom().is_positive() && num_integer::Integer::gcd(q.numer(), q.denom()).is_one(),
+            "unreduced constant {q:?}"
+        );
         self.intern(Op::Const(q))
     }
 
