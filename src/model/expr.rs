@@ -1391,6 +1391,42 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
 
+        /// The hash of a node against `Eq`: one value reached by different arithmetic (a sum
+        /// of two fractions, one fraction with a common factor, a product and a quotient of
+        /// integers) hashes the same and is interned once; a different value is another node.
+        #[test]
+        fn equal_constants_hash_alike_and_are_interned_once(
+            a in -50i64..50, b in 1i64..40, c in -50i64..50, d in 1i64..40, k in 1i64..30,
+        ) {
+            let q = |n: i64, m: i64| BigRational::new(n.into(), m.into());
+            let x = q(a, b) + q(c, d);
+            // The same value as one unreduced-looking fraction, reduced by the constructor,
+            // and as a product and quotient of others.
+            let y = q((a * d + c * b) * k, b * d * k);
+            let z = (q(a * d + c * b, 1) * q(k, 1)) / q(b * d * k, 1);
+            prop_assert_eq!(&x, &y);
+            prop_assert_eq!(&x, &z);
+            let state = std::collections::hash_map::RandomState::new();
+            let h = |v: &BigRational| {
+                use std::hash::BuildHasher;
+                state.hash_one(Op::Const(v.clone()))
+            };
+            prop_assert_eq!(h(&x), h(&y));
+            prop_assert_eq!(h(&x), h(&z));
+            let mut p = Pool::new();
+            let (ix, iy, iz) = (p.constant(x.clone()), p.constant(y), p.constant(z));
+            prop_assert_eq!(ix, iy);
+            prop_assert_eq!(ix, iz);
+            // A different value is a different node.
+            let other = &x + q(1, b * d);
+            prop_assert_ne!(p.constant(other.clone()), ix);
+            prop_assert_ne!(Op::Const(other), Op::Const(x.clone()));
+            // Structural nodes hash by their children, as derived `Hash` would.
+            let (v0, v1) = (p.var(0), p.var(1));
+            let s1 = p.add(v0, v1);
+            prop_assert_eq!(p.add(v0, v1), s1);
+        }
+
         #[test]
         fn simplified_value_matches_direct_evaluation(t in tree(), x in point()) {
             let mut p = Pool::new();
