@@ -315,8 +315,8 @@ fn linearized_mode_warns_when_the_coupling_has_no_jacobian() {
 }
 
 /// `--scale-start S`: the box search begins at S (mg4 bounded proves s = 1/16, so that is the
-/// run's one attempt, and the certificate's scale); S outside (0, 1] and neural methods are
-/// refused with a message and exit code 2, before any work.
+/// run's one attempt, and the certificate's scale); S outside (0, 1], the neural methods and the
+/// central baselines are refused with a message and exit code 2, before any work.
 #[test]
 fn scale_start_is_the_first_box_tried() {
     let dir = tempfile::tempdir().unwrap();
@@ -351,6 +351,10 @@ fn scale_start_is_the_first_box_tried() {
         (
             &["--scale-start", "0.5", "--method", "dnl"][..],
             "netlyap: --scale-start: --method dnl starts from its warm start's scale",
+        ),
+        (
+            &["--scale-start", "0.5", "--method", "ql"][..],
+            "netlyap: --scale-start: --method ql certifies the whole domain",
         ),
     ] {
         let (code, out, err) = netlyap(&args(extra), dir.path());

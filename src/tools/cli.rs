@@ -771,6 +771,12 @@ fn certify_central(
             kind.name()
         )));
     }
+    if a.scale_start.is_some() {
+        return Err(CliError::input(format!(
+            "--scale-start: --method {} certifies the whole domain and searches its level (only --method quadratic takes a start scale)",
+            kind.name()
+        )));
+    }
     let t0 = std::time::Instant::now();
     let mut opts = central::CentralOptions {
         mode,
