@@ -267,6 +267,12 @@ enum GenerateCmd {
         /// droop (microgrids) or vdp (a ring of Van der Pol oscillators, μ = 1, m = 0.1).
         #[arg(long, default_value = "droop")]
         kind: String,
+        /// How the injections are written as coupling terms (droop kind): bus (the default:
+        /// an own term per node and one term per neighbour, the form of the scaling figures
+        /// in docs/benchmarks.md) or lines (line flows, as `import matpower` writes; the same
+        /// dynamics, and larger regions in exact mode, docs/design.md §7.1).
+        #[arg(long, value_parser = ["bus", "lines"])]
+        form: Option<String>,
         /// Output file (default: stdout).
         #[arg(short, long)]
         output: Option<PathBuf>,
@@ -347,9 +353,10 @@ fn main() -> ExitCode {
                     seed,
                     topology,
                     kind,
+                    form,
                     output,
                 },
-        } => cli::generate_feeder(nodes, seed, topology.as_deref(), &kind)
+        } => cli::generate_feeder(nodes, seed, topology.as_deref(), &kind, form.as_deref())
             .map_err(cli::CliError::input)
             .and_then(|t| cli::emit(output.as_deref(), &t)),
         Cmd::Import {

@@ -39,7 +39,6 @@ fn case_iii_is_produced_by_the_matpower_importer() {
 /// of the domain, with and without the shunt residuals, and the set points agree.
 #[test]
 fn the_line_and_bus_forms_of_case_iii_are_the_same_network() {
-    use netlyap::model::network::{Coupling, Network};
     let mut args: Vec<&str> = cases::IEEE123_COMMAND.split_whitespace().skip(1).collect();
     args.extend(["--form", "bus"]);
     let (code, bus_text, err) = netlyap(&args, &root());
@@ -56,9 +55,22 @@ fn the_line_and_bus_forms_of_case_iii_are_the_same_network() {
     };
     assert_eq!((own(&bus), own(&lines)), (10, 0));
     assert_eq!(bus.couplings.len(), lines.couplings.len() + 10);
+    let worst = field_difference(&bus, &lines);
+    assert!(worst < 1e-9, "the two forms' fields differ by {worst:e}");
+    let (sb, sl) = (set_point_inputs(&bus), set_point_inputs(&lines));
+    assert_eq!(sb.len(), sl.len());
+    for (a, b) in sb.iter().zip(&sl) {
+        assert!((a - b).abs() < 1e-9, "set point {a} vs {b}");
+    }
+}
+
+/// The largest difference between two problems' true-network vector fields over the origin
+/// and 499 pseudo-random states (angles in [−1, 1], voltages in [−0.5, 0.5]).
+fn field_difference(bus: &Problem, lines: &Problem) -> f64 {
+    use netlyap::model::network::{Coupling, Network};
     let (fb, fl) = (
-        Network::new(&bus, &None, &Coupling::True).unwrap(),
-        Network::new(&lines, &None, &Coupling::True).unwrap(),
+        Network::new(bus, &None, &Coupling::True).unwrap(),
+        Network::new(lines, &None, &Coupling::True).unwrap(),
     );
     let n = lines.n_states();
     let mut seed = 0x2545_f491_4f6c_dd1du64;
@@ -89,12 +101,52 @@ fn the_line_and_bus_forms_of_case_iii_are_the_same_network() {
             worst = worst.max((db[j] - dl[j]).abs());
         }
     }
+    worst
+}
+
+/// A synthetic feeder in line-flow form (`generate feeder --form lines`) is the same network
+/// as in the bus form: no own terms, one term fewer per node and input, the same field.
+#[test]
+fn the_line_and_bus_forms_of_a_feeder_are_the_same_network() {
+    let gen = |form: &[&str]| {
+        let mut args = vec![
+            "generate",
+            "feeder",
+            "--nodes",
+            "12",
+            "--seed",
+            "3",
+            "--topology",
+            "meshed",
+        ];
+        args.extend(form);
+        let (code, out, err) = netlyap(&args, &root());
+        assert_eq!(code, 0, "{err}");
+        out
+    };
+    let (bus_text, lines_text) = (gen(&[]), gen(&["--form", "lines"]));
+    assert_eq!(bus_text, gen(&["--form", "bus"]), "bus is the default form");
+    assert!(lines_text.contains("--topology meshed --form lines`"));
+    let bus = Problem::from_str(&bus_text, "<bus>").unwrap();
+    let lines = Problem::from_str(&lines_text, "<lines>").unwrap();
+    let own = |p: &Problem| {
+        p.couplings
+            .iter()
+            .filter(|c| c.nodes_read().len() == 1)
+            .count()
+    };
+    assert_eq!((own(&bus), own(&lines)), (24, 0));
+    assert_eq!(bus.couplings.len(), lines.couplings.len() + 24);
+    let worst = field_difference(&bus, &lines);
     assert!(worst < 1e-9, "the two forms' fields differ by {worst:e}");
-    let (sb, sl) = (set_point_inputs(&bus), set_point_inputs(&lines));
-    assert_eq!(sb.len(), sl.len());
-    for (a, b) in sb.iter().zip(&sl) {
-        assert!((a - b).abs() < 1e-9, "set point {a} vs {b}");
-    }
+    let (code, _, err) = netlyap(
+        &[
+            "generate", "feeder", "--nodes", "4", "--kind", "vdp", "--form", "lines",
+        ],
+        &root(),
+    );
+    assert_eq!(code, 2, "--form with --kind vdp: {err}");
+    assert!(err.contains("--form lines: --kind vdp"), "{err}");
 }
 
 /// The synthetic feeder (issue 10) is what its recorded command writes, through the CLI.

@@ -91,19 +91,28 @@ pub fn generate_feeder(
     seed: u64,
     topology: Option<&str>,
     kind: &str,
+    form: Option<&str>,
 ) -> Result<String, String> {
     use crate::model::generate;
     match kind {
         "droop" => {
             let t = topology.unwrap_or("radial").parse::<generate::Topology>()?;
-            generate::droop_feeder(nodes, seed, t)
+            let f = match form.unwrap_or("bus") {
+                "bus" => cases::Form::Bus,
+                "lines" => cases::Form::Lines,
+                other => return Err(format!("--form {other}: expected bus or lines")),
+            };
+            generate::droop_feeder(nodes, seed, t, f)
         }
-        "vdp" => match topology {
-            Some(t) => Err(format!(
+        "vdp" => match (topology, form) {
+            (Some(t), _) => Err(format!(
                 "--topology {t}: --kind vdp is a ring (of reversed Van der Pol oscillators); \
                  --topology applies to --kind droop"
             )),
-            None => generate::vdp_ring(nodes, "1", "0.1"),
+            (None, Some(f)) => Err(format!(
+                "--form {f}: --kind vdp has no power flows; --form applies to --kind droop"
+            )),
+            (None, None) => generate::vdp_ring(nodes, "1", "0.1"),
         },
         other => Err(format!("--kind {other}: expected droop or vdp")),
     }
