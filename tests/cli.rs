@@ -317,6 +317,63 @@ fn linearized_mode_warns_when_the_coupling_has_no_jacobian() {
 /// `--scale-start S`: the box search begins at S (mg4 bounded proves s = 1/16, so that is the
 /// run's one attempt, and the certificate's scale); S outside (0, 1], the neural methods and the
 /// central baselines are refused with a message and exit code 2, before any work.
+/// A margin design that clarabel ends on a numerical error is still proposed (the prover
+/// decides): a 10-node feeder in exact mode at box scale 2⁻¹⁰, where clarabel reports a
+/// numerical error for the margin SDP on this machine, is certified by the margin design
+/// itself, not by the taylor2-aimed fallback (docs/benchmarks.md: at N = 100 the fallback
+/// has no positive margin there, so discarding the iterate left exact mode unproved).
+#[test]
+fn a_margin_design_stopped_by_a_numerical_error_is_still_a_candidate() {
+    let dir = tempfile::tempdir().unwrap();
+    let gen = [
+        "generate",
+        "feeder",
+        "--nodes",
+        "10",
+        "--seed",
+        "1",
+        "--topology",
+        "radial",
+        "-o",
+        "f.toml",
+    ];
+    let (code, _, err) = netlyap(&gen, dir.path());
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = netlyap(
+        &[
+            "certify",
+            "f.toml",
+            "--method",
+            "quadratic",
+            "--mode",
+            "exact",
+            "--scale-start",
+            "0.0009765625",
+            "--level-steps",
+            "0",
+            "-o",
+            "c.json",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, 0, "{out}{err}");
+    let line = err
+        .lines()
+        .find(|l| l.contains(" c2 at scale 0.0010,"))
+        .unwrap_or_else(|| panic!("no (C2) round at 2^-10: {err}"));
+    assert!(
+        line.starts_with("netlyap: quadratic c2 at scale 0.0010,"),
+        "the margin design is the candidate: {line}"
+    );
+    let (done, all) = line
+        .rsplit_once("proved for ")
+        .and_then(|(_, r)| r.trim_end_matches(" pieces").split_once('/'))
+        .unwrap_or_else(|| panic!("{line}"));
+    assert_eq!(done, all, "{line}");
+    assert!(!err.contains("taylor2 c2 at"), "{err}");
+    assert!(out.contains("VALID") || err.contains("VALID"), "{out}{err}");
+}
+
 #[test]
 fn scale_start_is_the_first_box_tried() {
     let dir = tempfile::tempdir().unwrap();

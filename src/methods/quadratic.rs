@@ -643,7 +643,13 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
             sol.value(&eps)
         );
     }
-    if !sol.status.is_solved() {
+    // A design is only a candidate: the prover, the exact LMI and the checker decide. So
+    // clarabel's last iterate is proposed too when it stopped on a numerical error or the
+    // iteration limit, if every variable is finite (measured: the margin design of a
+    // 100-node feeder in line form at box scale 2⁻¹⁰ stops on a numerical error with
+    // μ = 7.4, docs/benchmarks.md).
+    if !(sol.status.is_solved() || sol.status.has_iterate() && sol.x.iter().all(|v| v.is_finite()))
+    {
         return Ok(None);
     }
     Ok(Some(Design {

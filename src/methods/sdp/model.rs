@@ -606,6 +606,12 @@ impl SdpStatus {
     pub fn is_solved(&self) -> bool {
         matches!(self, SdpStatus::Solved | SdpStatus::AlmostSolved)
     }
+
+    /// Solved, or stopped on a numerical error or the iteration limit: [`Solution::x`] is
+    /// clarabel's last iterate, which may still be a useful (unverified) point.
+    pub fn has_iterate(&self) -> bool {
+        self.is_solved() || matches!(self, SdpStatus::NumericalError | SdpStatus::MaxIterations)
+    }
 }
 
 impl From<SolverStatus> for SdpStatus {
