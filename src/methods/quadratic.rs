@@ -645,12 +645,20 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
     }
     // A design is only a candidate: the prover, the exact LMI and the checker decide. So
     // clarabel's last iterate is proposed too when it stopped on a numerical error or the
-    // iteration limit, if every variable is finite (measured: the margin design of a
-    // 100-node feeder in line form at box scale 2⁻¹⁰ stops on a numerical error with
-    // μ = 7.4, docs/benchmarks.md).
-    if !(sol.status.is_solved() || sol.status.has_iterate() && sol.x.iter().all(|v| v.is_finite()))
-    {
-        return Ok(None);
+    // iteration limit (measured: the margin design of a 100-node feeder in exact mode at box
+    // scale 2⁻¹⁰ stops on a numerical error with μ = 7.1, docs/benchmarks.md), if it is a
+    // design the later stages can take: every variable finite, ε > 0 and every P_i positive
+    // definite (else the level of (C3) is not defined).
+    if !sol.status.is_solved() {
+        let usable = sol.status.has_iterate()
+            && sol.x.iter().all(|v| v.is_finite())
+            && sol.value(&eps) > 0.0
+            && ps
+                .iter()
+                .all(|p| sol.matrix(p.as_mat()).cholesky().is_some());
+        if !usable {
+            return Ok(None);
+        }
     }
     Ok(Some(Design {
         p: ps.iter().map(|p| sol.matrix(p.as_mat())).collect(),
