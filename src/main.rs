@@ -116,7 +116,8 @@ enum Cmd {
     /// write a Markdown table of the measured figures.
     Bench {
         /// Cases (comma-separated): mg3, mg4, ieee123, or a generated feeder
-        /// feederN[-radial|-meshed][-sSEED] (`netlyap generate feeder`; radial, seed 1).
+        /// feederN[-radial|-meshed][-sSEED][-lines|-bus] (`netlyap generate feeder`; radial,
+        /// seed 1, bus form).
         #[arg(long, value_delimiter = ',', default_value = "mg3,mg4,ieee123")]
         cases: Vec<String>,
         /// Modes (comma-separated).

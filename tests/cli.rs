@@ -314,14 +314,11 @@ fn linearized_mode_warns_when_the_coupling_has_no_jacobian() {
     assert!(!err.contains("WARNING"), "{err}");
 }
 
-/// `--scale-start S`: the box search begins at S (mg4 bounded proves s = 1/16, so that is the
-/// run's one attempt, and the certificate's scale); S outside (0, 1], the neural methods and the
-/// central baselines are refused with a message and exit code 2, before any work.
 /// A margin design that clarabel ends on a numerical error is still proposed (the prover
-/// decides): a 10-node feeder in exact mode at box scale 2⁻¹⁰, where clarabel reports a
-/// numerical error for the margin SDP on this machine, is certified by the margin design
-/// itself, not by the taylor2-aimed fallback (docs/benchmarks.md: at N = 100 the fallback
-/// has no positive margin there, so discarding the iterate left exact mode unproved).
+/// decides) when nothing else is: a 50-node feeder in exact mode at box scale 2⁻¹⁰, where
+/// clarabel reports a numerical error for the margin SDP on this machine and the
+/// taylor2-aimed fallback has no positive margin, is certified by the margin design's last
+/// iterate (before, "not proved"; docs/benchmarks.md: the same at N = 100 and 1000).
 #[test]
 fn a_margin_design_stopped_by_a_numerical_error_is_still_a_candidate() {
     let dir = tempfile::tempdir().unwrap();
@@ -329,7 +326,7 @@ fn a_margin_design_stopped_by_a_numerical_error_is_still_a_candidate() {
         "generate",
         "feeder",
         "--nodes",
-        "10",
+        "50",
         "--seed",
         "1",
         "--topology",
@@ -374,6 +371,9 @@ fn a_margin_design_stopped_by_a_numerical_error_is_still_a_candidate() {
     assert!(out.contains("VALID") || err.contains("VALID"), "{out}{err}");
 }
 
+/// `--scale-start S`: the box search begins at S (mg4 bounded proves s = 1/16, so that is the
+/// run's one attempt, and the certificate's scale); S outside (0, 1], the neural methods and the
+/// central baselines are refused with a message and exit code 2, before any work.
 #[test]
 fn scale_start_is_the_first_box_tried() {
     let dir = tempfile::tempdir().unwrap();

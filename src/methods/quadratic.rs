@@ -365,6 +365,9 @@ pub struct Design {
     pub eps: f64,
     /// The design margin μ (the SDP's objective).
     pub mu: f64,
+    /// clarabel solved the SDP (to its tolerances or its reduced ones); `false` for the last
+    /// iterate of a solve that stopped on a numerical error or the iteration limit.
+    pub solved: bool,
 }
 
 /// What the design SDP aims for.
@@ -402,7 +405,7 @@ pub fn taylor_data(t: &Target) -> Vec<Vec<Vec<TaylorBox>>> {
 /// level 1 with 2% to spare: min over each face x_j = ±b_j of x_iᵀP_ix_i is
 /// b_j²/(P_i⁻¹)_jj ≥ 1.02, the LMI [[P_i, e_j], [e_jᵀ, b_j²/1.02]] ⪰ 0.
 pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
-    design_with(t, aim, None)
+    Ok(design_with(t, aim, None)?.filter(|d| d.solved))
 }
 
 /// The region design of a target set (the level search): first [`design`] with ρ = 100 (the
@@ -413,11 +416,19 @@ pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
 /// maximising the region's volume (∝ Π det P_i^{−1/2}). The second design if it solves,
 /// else the first. Without a target set, or in a taylor2-aimed design, just [`design`].
 pub fn region_design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
+    region_design_with(t, aim, false)
+}
+
+/// [`region_design`], and with `iterates` also designs that clarabel did not solve but whose
+/// last iterate is usable (`Design::solved` false; a solved design is preferred where there
+/// are two).
+fn region_design_with(t: &Target, aim: Aim, iterates: bool) -> Result<Option<Design>, String> {
+    let keep = |d: Option<Design>| d.filter(|d| d.solved || iterates);
     let Some(e) = &t.within else {
-        return design(t, aim);
+        return Ok(keep(design_with(t, aim, None)?));
     };
     if !matches!(aim, Aim::Margin) {
-        return design(t, aim);
+        return Ok(keep(design_with(t, aim, None)?));
     }
     let wide = Target {
         within: Some(Ellipsoid {
@@ -426,7 +437,7 @@ pub fn region_design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
         }),
         ..t.clone()
     };
-    let Some(first) = design_with(&wide, aim, None)? else {
+    let Some(first) = keep(design_with(&wide, aim, None)?) else {
         return Ok(None);
     };
     if first.mu <= 0.0 {
@@ -438,7 +449,10 @@ pub fn region_design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
         .map(|p| p.symmetric_eigenvalues().max())
         .fold(0.0, f64::max);
     let r = first.mu / (2.0 * lmax.max(1e-300));
-    Ok(Some(design_with(&wide, aim, Some(r))?.unwrap_or(first)))
+    Ok(Some(match keep(design_with(&wide, aim, Some(r))?) {
+        Some(d) if d.solved || !first.solved => d,
+        _ => first,
+    }))
 }
 
 fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Design>, String> {
@@ -644,12 +658,12 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
         );
     }
     // A design is only a candidate: the prover, the exact LMI and the checker decide. So
-    // clarabel's last iterate is proposed too when it stopped on a numerical error or the
-    // iteration limit (measured: the margin design of a 100-node feeder in exact mode at box
-    // scale 2⁻¹⁰ stops on a numerical error with μ = 7.1, docs/benchmarks.md), if it is a
-    // design the later stages can take: every variable finite, ε > 0 and every P_i positive
-    // definite (else the level of (C3) is not defined).
-    if !sol.status.is_solved() {
+    // clarabel's last iterate is kept too (`solved: false`) when it stopped on a numerical
+    // error or the iteration limit, if the later stages can take it: every variable finite,
+    // ε > 0 and every P_i positive definite (else the level of (C3) is not defined). Only
+    // the quadratic session uses such a design, as its last resort.
+    let solved = sol.status.is_solved();
+    if !solved {
         let usable = sol.status.has_iterate()
             && sol.x.iter().all(|v| v.is_finite())
             && sol.value(&eps) > 0.0
@@ -672,6 +686,7 @@ fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Des
             .collect(),
         eps: sol.value(&eps),
         mu: relative.unwrap_or_else(|| sol.value(&mu)),
+        solved,
     }))
 }
 
@@ -898,6 +913,7 @@ impl Method for Quadratic {
                 .iter()
                 .all(|n| n.pieces.iter().all(|p| p.data.linear)),
             state: State::Margin(0),
+            spare: None,
         }))
     }
 }
@@ -918,6 +934,15 @@ struct QuadraticSession {
     /// change it and one margin design is all there is.
     linear: bool,
     state: State,
+    /// A margin design that clarabel did not solve but whose last iterate is usable
+    /// (`Design::solved` false): proposed only if nothing else is. Measured: at box scale
+    /// 2⁻¹⁰ clarabel stops the margin design of a feeder of 50, 100 or 1000 microgrids in
+    /// exact mode on a numerical error, the taylor2-aimed design has no positive margin
+    /// there, and the iterate proves (docs/benchmarks.md). Only in the box search (no
+    /// target set): in case III's level search the first of the two region designs stops
+    /// on a numerical error five times, and the designs built on those iterates cost five
+    /// failed proof rounds (25.5 s against 18.9 s) for the same certificate.
+    spare: Option<Design>,
 }
 
 impl QuadraticSession {
@@ -950,16 +975,29 @@ impl Session for QuadraticSession {
         }
         loop {
             match self.state {
-                State::Margin(_) => match region_design(target, Aim::Margin)? {
-                    Some(d) if d.mu > 0.0 => return Ok(Some(d.candidate("quadratic"))),
-                    _ => self.state = self.after_margin(),
-                },
+                State::Margin(_) => {
+                    match region_design_with(target, Aim::Margin, target.within.is_none())? {
+                        Some(d) if d.mu > 0.0 && d.solved => {
+                            return Ok(Some(d.candidate("quadratic")))
+                        }
+                        Some(d) if d.mu > 0.0 => {
+                            self.state = self.after_margin();
+                            if self.state == State::Done {
+                                return Ok(Some(d.candidate("quadratic")));
+                            }
+                            self.spare = Some(d);
+                        }
+                        _ => self.state = self.after_margin(),
+                    }
+                }
                 State::Taylor => {
                     self.state = State::Done;
                     let tb = taylor_data(target);
+                    let spare = self.spare.take();
                     return Ok(design(target, Aim::Taylor(&tb))?
                         .filter(|d| d.mu > 0.0)
-                        .map(|d| d.candidate("taylor2")));
+                        .map(|d| d.candidate("taylor2"))
+                        .or_else(|| spare.map(|d| d.candidate("quadratic"))));
                 }
                 State::Done => return Ok(None),
             }

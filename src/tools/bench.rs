@@ -260,7 +260,7 @@ pub fn bench(
             None => crate::model::generate::named_feeder(case)
                 .ok_or_else(|| {
                     CliError::input(format!(
-                        "unknown case `{case}` (built-in: {}; or feederN[-radial|-meshed][-sSEED])",
+                        "unknown case `{case}` (built-in: {}; or feederN[-radial|-meshed][-sSEED][-lines|-bus])",
                         cases::BUILTIN.join(", ")
                     ))
                 })?
