@@ -47,13 +47,7 @@ fn the_line_and_bus_forms_of_case_iii_are_the_same_network() {
     let bus = Problem::from_str(&bus_text, "<bus>").unwrap();
     let lines = load("ieee123");
     // Not the same file twice: the bus form has an own term per node, the line form none.
-    let own = |p: &Problem| {
-        p.couplings
-            .iter()
-            .filter(|c| c.nodes_read().len() == 1)
-            .count()
-    };
-    assert_eq!((own(&bus), own(&lines)), (10, 0));
+    assert_eq!((own_terms(&bus), own_terms(&lines)), (10, 0));
     assert_eq!(bus.couplings.len(), lines.couplings.len() + 10);
     let worst = field_difference(&bus, &lines);
     assert!(worst < 1e-9, "the two forms' fields differ by {worst:e}");
@@ -62,6 +56,14 @@ fn the_line_and_bus_forms_of_case_iii_are_the_same_network() {
     for (a, b) in sb.iter().zip(&sl) {
         assert!((a - b).abs() < 1e-9, "set point {a} vs {b}");
     }
+}
+
+/// The coupling terms that read one node only (the bus form's own terms E_i²G_ii).
+fn own_terms(p: &Problem) -> usize {
+    p.couplings
+        .iter()
+        .filter(|c| c.nodes_read().len() == 1)
+        .count()
 }
 
 /// The largest difference between two problems' true-network vector fields over the origin
@@ -129,13 +131,7 @@ fn the_line_and_bus_forms_of_a_feeder_are_the_same_network() {
     assert!(lines_text.contains("--topology meshed --form lines`"));
     let bus = Problem::from_str(&bus_text, "<bus>").unwrap();
     let lines = Problem::from_str(&lines_text, "<lines>").unwrap();
-    let own = |p: &Problem| {
-        p.couplings
-            .iter()
-            .filter(|c| c.nodes_read().len() == 1)
-            .count()
-    };
-    assert_eq!((own(&bus), own(&lines)), (24, 0));
+    assert_eq!((own_terms(&bus), own_terms(&lines)), (24, 0));
     assert_eq!(bus.couplings.len(), lines.couplings.len() + 24);
     let worst = field_difference(&bus, &lines);
     assert!(worst < 1e-9, "the two forms' fields differ by {worst:e}");

@@ -415,14 +415,9 @@ pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
 /// minimise Σ_i tr(S_i⁻¹P_i)/d_i (≥ 1 each, = 1 iff P_i = S_i), the first-order step of
 /// maximising the region's volume (∝ Π det P_i^{−1/2}). The second design if it solves,
 /// else the first. Without a target set, or in a taylor2-aimed design, just [`design`].
-pub fn region_design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
-    region_design_with(t, aim, false)
-}
-
-/// [`region_design`], and with `iterates` also designs that clarabel did not solve but whose
-/// last iterate is usable (`Design::solved` false; a solved design is preferred where there
-/// are two).
-fn region_design_with(t: &Target, aim: Aim, iterates: bool) -> Result<Option<Design>, String> {
+/// With `iterates`, also designs that clarabel did not solve but whose last iterate is usable
+/// (`Design::solved` false); a solved design is preferred where there are two.
+fn region_design(t: &Target, aim: Aim, iterates: bool) -> Result<Option<Design>, String> {
     let keep = |d: Option<Design>| d.filter(|d| d.solved || iterates);
     let Some(e) = &t.within else {
         return Ok(keep(design_with(t, aim, None)?));
@@ -976,7 +971,7 @@ impl Session for QuadraticSession {
         loop {
             match self.state {
                 State::Margin(_) => {
-                    match region_design_with(target, Aim::Margin, target.within.is_none())? {
+                    match region_design(target, Aim::Margin, target.within.is_none())? {
                         Some(d) if d.mu > 0.0 && d.solved => {
                             return Ok(Some(d.candidate("quadratic")))
                         }
