@@ -415,15 +415,12 @@ pub fn design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
 /// minimise Σ_i tr(S_i⁻¹P_i)/d_i (≥ 1 each, = 1 iff P_i = S_i), the first-order step of
 /// maximising the region's volume (∝ Π det P_i^{−1/2}). The second design if it solves,
 /// else the first. Without a target set, or in a taylor2-aimed design, just [`design`].
-/// With `iterates`, also designs that clarabel did not solve but whose last iterate is usable
-/// (`Design::solved` false); a solved design is preferred where there are two.
-fn region_design(t: &Target, aim: Aim, iterates: bool) -> Result<Option<Design>, String> {
-    let keep = |d: Option<Design>| d.filter(|d| d.solved || iterates);
+fn region_design(t: &Target, aim: Aim) -> Result<Option<Design>, String> {
     let Some(e) = &t.within else {
-        return Ok(keep(design_with(t, aim, None)?));
+        return design(t, aim);
     };
     if !matches!(aim, Aim::Margin) {
-        return Ok(keep(design_with(t, aim, None)?));
+        return design(t, aim);
     }
     let wide = Target {
         within: Some(Ellipsoid {
@@ -432,7 +429,7 @@ fn region_design(t: &Target, aim: Aim, iterates: bool) -> Result<Option<Design>,
         }),
         ..t.clone()
     };
-    let Some(first) = keep(design_with(&wide, aim, None)?) else {
+    let Some(first) = design(&wide, aim)? else {
         return Ok(None);
     };
     if first.mu <= 0.0 {
@@ -444,10 +441,11 @@ fn region_design(t: &Target, aim: Aim, iterates: bool) -> Result<Option<Design>,
         .map(|p| p.symmetric_eigenvalues().max())
         .fold(0.0, f64::max);
     let r = first.mu / (2.0 * lmax.max(1e-300));
-    Ok(Some(match keep(design_with(&wide, aim, Some(r))?) {
-        Some(d) if d.solved || !first.solved => d,
-        _ => first,
-    }))
+    Ok(Some(
+        design_with(&wide, aim, Some(r))?
+            .filter(|d| d.solved)
+            .unwrap_or(first),
+    ))
 }
 
 fn design_with(t: &Target, aim: Aim, relative: Option<f64>) -> Result<Option<Design>, String> {
@@ -971,7 +969,13 @@ impl Session for QuadraticSession {
         loop {
             match self.state {
                 State::Margin(_) => {
-                    match region_design(target, Aim::Margin, target.within.is_none())? {
+                    // The box search (no target set) keeps unsolved iterates; the level
+                    // search does not (`spare`).
+                    let d = match target.within {
+                        None => design_with(target, Aim::Margin, None)?,
+                        Some(_) => region_design(target, Aim::Margin)?,
+                    };
+                    match d {
                         Some(d) if d.mu > 0.0 && d.solved => {
                             return Ok(Some(d.candidate("quadratic")))
                         }
