@@ -26,10 +26,12 @@ pub(super) enum Stop {
 }
 
 /// True if `format_rational(q)` has more than `max` characters (decided from the bit
-/// lengths when they suffice: a b-bit integer has at most ⌊b·log₁₀2⌋ + 1 digits).
+/// lengths when they suffice: a b-bit integer has at most ⌊b·log₁₀2⌋ + 1 digits, and a
+/// finite decimal p/(2^a·5^b) has at most max(a, b) ≤ bits(denominator) more, besides its
+/// sign, "0" and "." — so both printed forms are within numer bits·log₁₀2 + denom bits + 5).
 fn longer_than(q: &BigRational, max: usize) -> bool {
-    let bits = q.numer().bits() + q.denom().bits();
-    if (bits as f64) * std::f64::consts::LOG10_2 + 4.0 < max as f64 {
+    let (pb, db) = (q.numer().bits() as f64, q.denom().bits() as f64);
+    if pb * std::f64::consts::LOG10_2 + db + 5.0 < max as f64 {
         return false;
     }
     format_rational(q).len() > max
