@@ -104,6 +104,7 @@ use clarabel::solver::{
 use nalgebra::DMatrix;
 
 mod affine;
+mod chordal;
 mod model;
 #[cfg(test)]
 mod tests;
@@ -121,6 +122,11 @@ pub const SYMMETRY_RTOL: f64 = 1e-9;
 /// Largest PSD cone dimension for which [`Sdp::solve`] lets clarabel merge cliques by its
 /// default "clique_graph" strategy; above it, "parent_child" (`Sdp::merge_method`).
 pub const CLIQUE_GRAPH_MAX_DIM: usize = 256;
+
+/// Smallest dimension above which [`Sdp::psd_sparse`] decomposes the cone itself
+/// (`chordal.rs`) instead of leaving it to clarabel. Every committed certificate's LMI has
+/// dimension ≤ 200 and keeps clarabel's decomposition and its bytes.
+pub const OWN_CHORDAL_MIN_DIM: usize = 256;
 
 /// Model tag of an expression without variables (a constant).
 const NO_MODEL: u64 = 0;

@@ -223,7 +223,10 @@ impl Sdp {
     /// The LMI X ⪰ 0 for a [`SparseSym`] X (symmetric by construction): the same cone as
     /// [`Sdp::psd`] of its dense form, built from the stored entries only, so a network LMI
     /// of dimension n with O(n) non-zeros costs O(n) here (plus clarabel's n(n+1)/2 slack
-    /// rows, empty but for the pattern).
+    /// rows, empty but for the pattern). Above dimension [`OWN_CHORDAL_MIN_DIM`], if X has at
+    /// most 16 stored entries per row on average, the cone is decomposed here, one small
+    /// cone per clique of a chordal extension of X's pattern (`Sdp::psd_decomposed`), and
+    /// clarabel sees no large cone.
     ///
     /// Errors: `NonFinite`, `ForeignVariable`. Nothing is added on error.
     pub fn psd_sparse(&mut self, x: &SparseSym) -> Result<(), SdpError> {
@@ -233,6 +236,11 @@ impl Sdp {
         match x.dim() {
             0 => {}
             1 => self.nonneg_rows.push(x.get(0, 0)),
+            // A dense pattern gains nothing from a decomposition, and its elimination would
+            // cost O(n³): the cone goes to clarabel whole.
+            n if n > OWN_CHORDAL_MIN_DIM && x.upper().count() <= 16 * n => {
+                self.psd_decomposed(x)
+            }
             n => {
                 let mut rows: Vec<(usize, AffExpr)> = x
                     .upper()

@@ -695,3 +695,107 @@ fn sparse_congruence_names_the_first_asymmetric_entry() {
     }
     assert_eq!(s, SparseSym::zeros(2), "nothing added on error");
 }
+
+/// Our own chordal decomposition (`Sdp::psd_decomposed`, used above dimension
+/// `OWN_CHORDAL_MIN_DIM`) against clarabel's on the undecomposed cone, the oracle: a strictly
+/// convex objective has one optimum, so both must find the same Z_k (to the solvers'
+/// tolerance), and the decomposed one must be feasible for the undecomposed LMI.
+#[test]
+fn own_chordal_decomposition_solves_like_clarabels() {
+    let maps_of = |n: usize, edges: Vec<(usize, usize)>| -> Vec<DMatrix<f64>> {
+        edges
+            .into_iter()
+            .map(|(a, b)| {
+                let mut t = DMatrix::zeros(2, n);
+                t[(0, a)] = 1.0;
+                t[(1, b)] = 1.0;
+                t
+            })
+            .collect()
+    };
+    // A random tree on n vertices (parent drawn below each vertex) plus `extra` chords.
+    let random = |seed: u64, n: usize, extra: usize| -> Vec<DMatrix<f64>> {
+        let mut s = seed | 1;
+        let mut next = move |m: usize| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 33) as usize) % m
+        };
+        let mut edges: Vec<(usize, usize)> = (1..n).map(|k| (next(k), k)).collect();
+        for _ in 0..extra {
+            let (a, b) = (next(n), next(n));
+            if a != b {
+                edges.push((a, b));
+            }
+        }
+        maps_of(n, edges)
+    };
+    let cases: Vec<(&str, Vec<DMatrix<f64>>)> = vec![
+        ("chain", maps_of(12, (0..11).map(|k| (k, k + 1)).collect())),
+        (
+            "cycle (needs fill)",
+            maps_of(9, (0..9).map(|k| (k, (k + 1) % 9)).collect()),
+        ),
+        ("random tree", random(3, 16, 0)),
+        ("random meshed", random(11, 14, 4)),
+    ];
+    for (name, maps) in cases {
+        let n = maps[0].ncols();
+        let solve = |own: bool| {
+            let mut sdp = Sdp::new();
+            let zs: Vec<SymMat> = maps.iter().map(|t| sdp.sym_matrix(t.nrows())).collect();
+            for z in &zs {
+                let d = z.n();
+                // Infeasible for the LMI, so that it is active at the optimum.
+                let target = DMatrix::from_fn(d, d, |i, j| if i == j { 0.5 } else { 1.0 });
+                sdp.minimize_sq_frobenius_distance(z.as_mat(), &target)
+                    .unwrap();
+            }
+            let mut phi = SparseSym::zeros(n);
+            for (z, t) in zs.iter().zip(&maps) {
+                phi.add_congruence(z.as_mat(), t).unwrap();
+            }
+            let slack = phi.neg_minus_diagonal(&AffExpr::constant(0.1));
+            if own {
+                sdp.psd_decomposed(&slack);
+            } else {
+                sdp.psd_sparse(&slack).unwrap();
+            }
+            let sol = sdp.solve(&opts());
+            assert!(
+                sol.status.is_solved(),
+                "{name} (own: {own}): {:?}",
+                sol.status
+            );
+            (
+                zs.iter()
+                    .map(|z| sol.matrix(z.as_mat()))
+                    .collect::<Vec<_>>(),
+                sol.primal_obj,
+                sdp.psds.iter().map(|(d, _)| *d).max().unwrap_or(0),
+            )
+        };
+        let (want, want_obj, whole) = solve(false);
+        let (got, got_obj, largest) = solve(true);
+        assert_eq!(whole, n, "{name}: the oracle keeps one cone");
+        assert!(
+            largest < n,
+            "{name}: the decomposed cones ({largest}) are smaller than {n}"
+        );
+        assert!(
+            (want_obj - got_obj).abs() <= 1e-6 * (1.0 + want_obj.abs()),
+            "{name}: objective {got_obj} against {want_obj}"
+        );
+        for (a, b) in got.iter().zip(&want) {
+            assert!((a - b).amax() <= 1e-4, "{name}: {a} against {b}");
+        }
+        let mut phi = DMatrix::zeros(n, n);
+        for (z, t) in got.iter().zip(&maps) {
+            phi += t.transpose() * z * t;
+        }
+        let top = max_eig(&phi);
+        assert!(top <= -0.1 + 1e-6, "{name}: infeasible ({top})");
+        assert!(top >= -0.1 - 1e-4, "{name}: the LMI is not active ({top})");
+    }
+}
