@@ -238,9 +238,7 @@ impl Sdp {
             1 => self.nonneg_rows.push(x.get(0, 0)),
             // A dense pattern gains nothing from a decomposition, and its elimination would
             // cost O(n³): the cone goes to clarabel whole.
-            n if n > OWN_CHORDAL_MIN_DIM && x.upper().count() <= 16 * n => {
-                self.psd_decomposed(x)
-            }
+            n if n > OWN_CHORDAL_MIN_DIM && x.upper().count() <= 16 * n => self.psd_decomposed(x),
             n => {
                 let mut rows: Vec<(usize, AffExpr)> = x
                     .upper()
