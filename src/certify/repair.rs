@@ -151,9 +151,12 @@ pub fn check_and_repair(
         };
         let refuted = parse_refutation(&msg);
         let Some((key, leaf)) = refuted.filter(|_| repairs < MAX_REPAIRS) else {
-            return Err(format!(
-                "the independent checker rejects the certificate: {msg}"
-            ));
+            return Err(match repairs {
+                MAX_REPAIRS => format!(
+                    "the independent checker still rejects the certificate after {MAX_REPAIRS} leaf repairs: {msg}"
+                ),
+                _ => format!("the independent checker rejects the certificate: {msg}"),
+            });
         };
         let Some(q) = queries.iter().find(|(k, _)| *k == key).map(|(_, q)| *q) else {
             return Err(format!(

@@ -735,7 +735,11 @@ pub fn certify(path: &Path, a: &CertifyArgs, output: Option<&Path>) -> R {
     if rank != 0 {
         return Ok(());
     }
-    // Self-check with the independent checker before anything is written.
+    // Self-check with the independent checker before anything is written. Why the repairs
+    // of refuted leaves (stage 7½) did not make the checker accept it, if they did not:
+    if let Some(why) = &c.report.self_check {
+        eprintln!("netlyap: self-check: {why}");
+    }
     let bytes = std::fs::read(path).map_err(|e| CliError::input(e.to_string()))?;
     let t_check = crate::certify::output::check_and_write(&p.file, &bytes, &c.cert.to_json(), &out)
         .map_err(CliError::failed)?;
