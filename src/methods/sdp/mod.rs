@@ -124,8 +124,9 @@ pub const SYMMETRY_RTOL: f64 = 1e-9;
 pub const CLIQUE_GRAPH_MAX_DIM: usize = 256;
 
 /// Smallest dimension above which [`Sdp::psd_sparse`] decomposes the cone itself
-/// (`chordal.rs`) instead of leaving it to clarabel. Every committed certificate's LMI has
-/// dimension ≤ 200 and keeps clarabel's decomposition and its bytes.
+/// (`chordal.rs`) instead of leaving it to clarabel. Every committed certificate's LMI
+/// (dimension ≤ 40), and the N = 100 feeders' (200), keep clarabel's decomposition and their
+/// bytes.
 pub const OWN_CHORDAL_MIN_DIM: usize = 256;
 
 /// Model tag of an expression without variables (a constant).

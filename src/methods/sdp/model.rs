@@ -438,7 +438,9 @@ impl Sdp {
     /// clique tree only) above. Measured here: on the 2000-dimensional network LMI of a
     /// radial feeder of 1000 microgrids, clique_graph's post-processing had not finished
     /// after 60 s (90 % of the run's samples in `post_process_merge`), while every
-    /// committed certificate's LMI (dimension ≤ 200) keeps the default and its bytes.
+    /// committed certificate's LMI (dimension ≤ 200) keeps the default and its bytes. Since
+    /// [`Sdp::psd_sparse`] decomposes sparse cones above that dimension itself, only a cone
+    /// with a dense pattern reaches clarabel that large.
     fn merge_method(&self) -> &'static str {
         match self.psds.iter().map(|(n, _)| *n).max() {
             Some(n) if n > CLIQUE_GRAPH_MAX_DIM => "parent_child",

@@ -799,3 +799,32 @@ fn own_chordal_decomposition_solves_like_clarabels() {
         assert!(top >= -0.1 - 1e-4, "{name}: the LMI is not active ({top})");
     }
 }
+
+/// `psd_sparse` decomposes a large sparse cone itself and leaves a large dense one whole
+/// (and a small one alone whatever its pattern).
+#[test]
+fn psd_sparse_decomposes_large_sparse_cones_only() {
+    let cones = |n: usize, band: usize| {
+        let mut sdp = Sdp::new();
+        let v = AffExpr::from(sdp.var());
+        let mut x = SparseSym::zeros(n);
+        for i in 0..n {
+            for j in i..(i + band + 1).min(n) {
+                x.add_entry(i, j, &(v.clone() + AffExpr::constant(1.0)));
+            }
+        }
+        sdp.psd_sparse(&x).unwrap();
+        sdp.psds.iter().map(|(d, _)| *d).collect::<Vec<_>>()
+    };
+    let n = OWN_CHORDAL_MIN_DIM + 44;
+    let tridiagonal = cones(n, 1);
+    assert_eq!(
+        tridiagonal.len(),
+        n - 1,
+        "one 2 × 2 cone per edge of the path"
+    );
+    assert!(tridiagonal.iter().all(|&d| d == 2));
+    // 40 stored entries per row: dense enough to go to clarabel whole.
+    assert_eq!(cones(n, 39), vec![n]);
+    assert_eq!(cones(OWN_CHORDAL_MIN_DIM, 1), vec![OWN_CHORDAL_MIN_DIM]);
+}
