@@ -913,4 +913,105 @@ mod tests {
         }
         assert!(decided > 100, "{decided} of 200 decided");
     }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        /// The basis Hessian of `TB`/`HB` leaves (`basis_hessian`, Bᵀ∇²G(z)B by the chain
+        /// rule inside the expressions) encloses, over a box, the Hessian of w ↦ G(z + Bw) at
+        /// w = 0 for every z of the box, as measured by an independent oracle: central second
+        /// differences of G in f64 along the columns of B, at random points of the box.
+        #[test]
+        fn the_basis_hessian_encloses_second_differences_over_the_box(
+            b in proptest::collection::vec(-8i64..=8, 9),
+            centre in proptest::collection::vec(-8i64..=8, 3),
+            pts in proptest::collection::vec(0.0f64..1.0, 3 * 12),
+        ) {
+            // G = tanh(x + 2y)·z² + sin(x·y) + x²·y − cos(z)·x (no structure the rule could
+            // exploit; Hessian entries of order 1 on the box).
+            let mut p = crate::model::expr::Pool::new();
+            let (x, y, z) = (p.var(0), p.var(1), p.var(2));
+            let two = p.int(2);
+            let y2 = p.mul(two, y);
+            let a = p.add(x, y2);
+            let t = p.tanh(a);
+            let z2 = p.powi(z, 2);
+            let t1 = p.mul(t, z2);
+            let xy = p.mul(x, y);
+            let t2 = p.sin(xy);
+            let x2 = p.powi(x, 2);
+            let t3 = p.mul(x2, y);
+            let cz = p.cos(z);
+            let czx = p.mul(cz, x);
+            let s12 = p.add(t1, t2);
+            let s123 = p.add(s12, t3);
+            let g = p.sub(s123, czx);
+            // B = I + b/16 (the enclosure property does not need B invertible; the
+            // certificate's basis is checked for that separately).
+            let bq: crate::sound::storage::QMat = (0..3)
+                .map(|r| {
+                    (0..3)
+                        .map(|c| {
+                            BigRational::from_integer(BigInt::from(i64::from(r == c)))
+                                + BigRational::new(BigInt::from(b[3 * r + c]), BigInt::from(16))
+                        })
+                        .collect()
+                })
+                .collect();
+            // The box: centre/16 ± 1/16.
+            let bxq: QBox = centre
+                .iter()
+                .map(|&m| [dy(2 * m - 2, 5), dy(2 * m + 2, 5)])
+                .collect();
+            let q = Query {
+                label: "basis hessian".into(),
+                pool: p.clone(),
+                g,
+                bx: bxq.clone(),
+                strict: false,
+                taylor2: true,
+                names: vec!["x".into(), "y".into(), "z".into()],
+                outside: None,
+                basis: Some(bq.clone()),
+            };
+            let tape = basis_hessian(&q, &bq);
+            let mut zw: Vec<Interval> = bxq.iter().map(to_iv).collect();
+            zw.resize(6, Interval::ZERO);
+            let enc = tape.eval_interval(&zw);
+            let bf: Vec<Vec<f64>> = bq.iter().map(|r| r.iter().map(|v| v.to_f64().unwrap()).collect()).collect();
+            let gf = |v: &[f64]| p.eval_f64(g, v);
+            let h = 1e-4;
+            for k in 0..12 {
+                let zp: Vec<f64> = (0..3)
+                    .map(|j| {
+                        let [lo, hi] = &bxq[j];
+                        let (lo, hi) = (lo.to_f64().unwrap(), hi.to_f64().unwrap());
+                        lo + pts[3 * k + j] * (hi - lo)
+                    })
+                    .collect();
+                let at = |sa: f64, a: usize, sc: f64, c: usize| -> f64 {
+                    let v: Vec<f64> = (0..3)
+                        .map(|r| zp[r] + h * (sa * bf[r][a] + sc * bf[r][c]))
+                        .collect();
+                    gf(&v)
+                };
+                let mut idx = 0;
+                for a in 0..3 {
+                    for c in a..3 {
+                        let fd = (at(1.0, a, 1.0, c) - at(1.0, a, -1.0, c) - at(-1.0, a, 1.0, c)
+                            + at(-1.0, a, -1.0, c))
+                            / (4.0 * h * h);
+                        let e = enc[idx];
+                        idx += 1;
+                        let tol = 1e-5 * (1.0 + fd.abs());
+                        prop_assert!(
+                            e.lo() - tol <= fd && fd <= e.hi() + tol,
+                            "entry ({}, {}) at {:?}: second difference {} outside [{}, {}]",
+                            a, c, zp, fd, e.lo(), e.hi()
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
