@@ -2,9 +2,11 @@
 //!
 //! `mpirun -n K netlyap certify …` runs K copies of the same deterministic pipeline. Every
 //! rank builds the same queries and the same learners; at the per-node stages (the
-//! R-updates with their retraining, and the interval proofs) [`map`] gives item i to rank
-//! i mod K, each rank works on its items with its rayon threads, and the results are
-//! gathered on every rank in item order (`MPI_Allgatherv` of the encoding below). The
+//! R-updates with their retraining, and the interval proofs) [`map_balanced`] gives each
+//! rank a share of the items by their measured cost (the first time, item i to rank
+//! i mod K; see [`assign`]), each rank works on its items with its rayon threads, and the
+//! results are gathered on every rank in item order (`MPI_Allgatherv` of the encoding
+//! below), with each item's time, from which every rank records the same costs. The
 //! central stages that the issue names, the Z-update and the exact LMI, run on rank 0 only
 //! and are broadcast ([`root`]); the cheap stages between them (sampling, obligations,
 //! rounding, measuring) run on every rank alike. Rank 0 alone prints progress and the
@@ -22,6 +24,8 @@
 //! [`root`] a call: nothing changes. A call from inside a rayon worker (a nested map) is
 //! always local: collectives are issued only by the main thread, in the same order on
 //! every rank, because every rank runs the same program.
+
+use std::sync::atomic::AtomicBool;
 
 use nalgebra::DMatrix;
 use num_rational::BigRational;
@@ -408,29 +412,173 @@ where
     R: Send + Wire,
     F: Fn(usize, &T) -> R + Sync + Send,
 {
+    map_with(items, None::<fn(usize, &T) -> String>, None, |i, x| {
+        (f(i, x), false)
+    })
+}
+
+/// Like [`map`], but the items are spread over the ranks by their cost: an item's cost is the
+/// time the last balanced map took on an item of the same `key` (items of unknown key cost
+/// the mean of the known ones, or 1 if none is known), and [`assign`] gives the costliest
+/// first to the least loaded rank. `f` returns its result and whether its time is
+/// representative of the key (false, for example, for an item that was skipped); only
+/// representative times are recorded.
+///
+/// The assignment does not change any result: items are gathered back in item order. It must
+/// be the same on every rank, so the times are gathered with the results and every rank
+/// records the same times in the same order. Without MPI this is a rayon map
+/// (whose work stealing already balances the threads), and nothing is recorded.
+pub fn map_balanced<T, R, K, F>(items: &[T], key: K, f: F) -> Vec<R>
+where
+    T: Sync,
+    R: Send + Wire,
+    K: Fn(usize, &T) -> String,
+    F: Fn(usize, &T) -> (R, bool) + Sync + Send,
+{
+    map_with(items, Some(key), None, f)
+}
+
+/// The measured cost in seconds of an item, by key (see [`map_balanced`]), the same on every
+/// rank: it is written only from gathered timings, on the main thread, in item order.
+struct Costs(std::sync::Mutex<std::collections::BTreeMap<String, f64>>);
+
+static COSTS: Costs = Costs(std::sync::Mutex::new(std::collections::BTreeMap::new()));
+
+impl Costs {
+    /// The estimated costs of `keys`: the recorded ones, the mean of those for the others
+    /// (1 if none is recorded).
+    fn estimate(&self, keys: &[String]) -> Vec<f64> {
+        let table = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        let known: Vec<Option<f64>> = keys.iter().map(|k| table.get(k).copied()).collect();
+        let (sum, n) = known
+            .iter()
+            .flatten()
+            .fold((0.0, 0usize), |(s, n), &c| (s + c, n + 1));
+        let fill = if n == 0 { 1.0 } else { sum / n as f64 };
+        known.into_iter().map(|c| c.unwrap_or(fill)).collect()
+    }
+
+    fn record(&self, key: &str, seconds: f64) {
+        let mut table = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        table.insert(key.to_string(), seconds);
+    }
+}
+
+/// The rank of each item when items of these costs are spread over `size` ranks: longest
+/// processing time first (costs in decreasing order, ties by index), each to the rank with
+/// the least load so far (ties by the lowest rank). A deterministic function of the costs'
+/// bits; with equal costs it is item i on rank i mod `size`. The largest load is at most the
+/// mean load plus the largest cost (Graham's bound for list scheduling).
+pub fn assign(costs: &[f64], size: usize) -> Vec<usize> {
+    assert!(size > 0, "assign: no ranks");
+    let mut order: Vec<usize> = (0..costs.len()).collect();
+    order.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]).then(a.cmp(&b)));
+    let mut load = vec![0.0f64; size];
+    let mut owner = vec![0usize; costs.len()];
+    for i in order {
+        let r = (0..size)
+            .min_by(|&a, &b| load[a].total_cmp(&load[b]).then(a.cmp(&b)))
+            .expect("size > 0");
+        owner[i] = r;
+        load[r] += costs[i].max(0.0);
+    }
+    owner
+}
+
+/// Like [`map_balanced`], for a map that may stop early: `f` reads `stop` (to skip an item,
+/// or, through the prover's `cancel`, to end one early) and sets it (when an item hits a
+/// search limit). Under MPI the flag is shared by all ranks: once one rank sets it, the
+/// others see it set within about a millisecond (a one-byte message to each other rank,
+/// received by the main thread while the items run). Which items are skipped then depends
+/// on timing and on the number of ranks and threads, so a caller may rely on the results
+/// only when the flag was never set (as with rayon's threads alone).
+pub fn map_stoppable<T, R, K, F>(items: &[T], key: K, stop: &AtomicBool, f: F) -> Vec<R>
+where
+    T: Sync,
+    R: Send + Wire,
+    K: Fn(usize, &T) -> String,
+    F: Fn(usize, &T) -> (R, bool) + Sync + Send,
+{
+    map_with(items, Some(key), Some(stop), f)
+}
+
+fn map_with<T, R, K, F>(items: &[T], key: Option<K>, stop: Option<&AtomicBool>, f: F) -> Vec<R>
+where
+    T: Sync,
+    R: Send + Wire,
+    K: Fn(usize, &T) -> String,
+    F: Fn(usize, &T) -> (R, bool) + Sync + Send,
+{
     match imp::active() {
         Some((rank, size)) if size > 1 => {
-            let mine: Vec<usize> = (rank..items.len()).step_by(size).collect();
-            let local: Vec<R> = mine.par_iter().map(|&i| f(i, &items[i])).collect();
-            let parts = imp::all_gather(&encode(&local));
-            let mut per_rank: Vec<std::vec::IntoIter<R>> = parts
-                .iter()
-                .enumerate()
-                .map(|(r, b)| {
-                    decode::<Vec<R>>(b)
-                        .unwrap_or_else(|e| panic!("dist: rank {r}'s results: {e}"))
-                        .into_iter()
-                })
-                .collect();
-            (0..items.len())
-                .map(|i| {
-                    per_rank[i % size]
-                        .next()
-                        .unwrap_or_else(|| panic!("dist: rank {} sent too few results", i % size))
-                })
+            let keys: Option<Vec<String>> =
+                key.map(|k| items.iter().enumerate().map(|(i, x)| k(i, x)).collect());
+            let costs = match &keys {
+                Some(ks) => COSTS.estimate(ks),
+                None => vec![1.0; items.len()],
+            };
+            let owner = assign(&costs, size);
+            // Each rank's items, costliest first (ties by index): an item that hits a search
+            // limit is usually a costly one, and the sooner it does, the less the others
+            // do in vain. Every rank computes every rank's list, to put the results back.
+            let mut lists: Vec<Vec<usize>> = vec![Vec::new(); size];
+            for i in 0..items.len() {
+                lists[owner[i]].push(i);
+            }
+            if stop.is_some() {
+                for l in &mut lists {
+                    l.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]).then(a.cmp(&b)));
+                }
+            }
+            let mine = &lists[rank];
+            let work = || {
+                let local: Vec<(R, Option<f64>)> = mine
+                    .par_iter()
+                    .map(|&i| {
+                        let t0 = std::time::Instant::now();
+                        let (r, representative) = f(i, &items[i]);
+                        (r, representative.then(|| t0.elapsed().as_secs_f64()))
+                    })
+                    .collect();
+                encode(&local)
+            };
+            let parts = match stop {
+                Some(stop) => imp::gather_stoppable(stop, work),
+                None => imp::all_gather(&work()),
+            };
+            let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+            let mut seconds: Vec<Option<f64>> = vec![None; items.len()];
+            for (r, bytes) in parts.iter().enumerate() {
+                let got = decode::<Vec<(R, Option<f64>)>>(bytes)
+                    .unwrap_or_else(|e| panic!("dist: rank {r}'s results: {e}"));
+                assert_eq!(
+                    got.len(),
+                    lists[r].len(),
+                    "dist: rank {r} sent {} results for {} items",
+                    got.len(),
+                    lists[r].len()
+                );
+                for (&i, (x, t)) in lists[r].iter().zip(got) {
+                    out[i] = Some(x);
+                    seconds[i] = t;
+                }
+            }
+            if let Some(ks) = &keys {
+                for (k, t) in ks.iter().zip(&seconds) {
+                    if let Some(t) = t {
+                        COSTS.record(k, *t);
+                    }
+                }
+            }
+            out.into_iter()
+                .map(|x| x.expect("every item is on one rank's list"))
                 .collect()
         }
-        _ => items.par_iter().enumerate().map(|(i, x)| f(i, x)).collect(),
+        _ => items
+            .par_iter()
+            .enumerate()
+            .map(|(i, x)| f(i, x).0)
+            .collect(),
     }
 }
 
@@ -478,6 +626,7 @@ fn launcher_size() -> usize {
 #[cfg(feature = "mpi")]
 mod imp {
     use std::cell::RefCell;
+    use std::sync::atomic::{AtomicBool, Ordering};
 
     use mpi::datatype::PartitionMut;
     use mpi::environment::Universe;
@@ -558,6 +707,75 @@ mod imp {
         })
     }
 
+    /// The tag of the one-byte "stop" messages of [`gather_stoppable`].
+    const STOP_TAG: i32 = 0x6e6c;
+    static STOP_BYTE: u8 = 1;
+
+    /// `work` (on a thread of its own), then every rank's bytes on every rank, as
+    /// [`all_gather`]; meanwhile the main thread shares `stop` with the other ranks: once it
+    /// is set here it sends one byte to each other rank, and a byte received sets it here.
+    /// Each rank sends at most once per call and tells, in the gathered bytes, whether it
+    /// did; a byte not yet received is then received before returning, so no message of one
+    /// call is left for the next (messages between two ranks do not overtake each other).
+    pub fn gather_stoppable(
+        stop: &AtomicBool,
+        work: impl FnOnce() -> Vec<u8> + Send,
+    ) -> Vec<Vec<u8>> {
+        with_world(|w| {
+            let (rank, size) = (w.rank() as usize, w.size() as usize);
+            let mut received = vec![false; size];
+            mpi::request::scope(|sc| {
+                let mut sends = Vec::new();
+                let mut sent = false;
+                let notify = |sends: &mut Vec<_>| {
+                    for r in (0..size).filter(|&r| r != rank) {
+                        sends.push(
+                            w.process_at_rank(r as i32)
+                                .immediate_send_with_tag(sc, &STOP_BYTE, STOP_TAG),
+                        );
+                    }
+                };
+                let mut mine = std::thread::scope(|ts| {
+                    let h = ts.spawn(work);
+                    loop {
+                        if !sent && stop.load(Ordering::Relaxed) {
+                            notify(&mut sends);
+                            sent = true;
+                        }
+                        while let Some((msg, status)) =
+                            w.any_process().immediate_matched_probe_with_tag(STOP_TAG)
+                        {
+                            let (_byte, _): (u8, _) = msg.matched_receive();
+                            received[status.source_rank() as usize] = true;
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                        if h.is_finished() {
+                            break h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+                        }
+                        std::thread::sleep(std::time::Duration::from_millis(1));
+                    }
+                });
+                if !sent && stop.load(Ordering::Relaxed) {
+                    notify(&mut sends);
+                    sent = true;
+                }
+                mine.push(u8::from(sent));
+                let mut parts = all_gather(&mine);
+                for (s, p) in parts.iter_mut().enumerate() {
+                    let theirs = p.pop() == Some(1);
+                    if theirs && s != rank && !received[s] {
+                        let (_byte, _): (u8, _) =
+                            w.process_at_rank(s as i32).receive_with_tag(STOP_TAG);
+                    }
+                }
+                for req in sends {
+                    req.wait();
+                }
+                parts
+            })
+        })
+    }
+
     /// Rank 0's bytes (`Some` there), on every rank.
     pub fn broadcast(mine: Option<Vec<u8>>) -> Vec<u8> {
         with_world(|w| {
@@ -595,11 +813,18 @@ mod imp {
         None
     }
 
+    pub fn broadcast(_: Option<Vec<u8>>) -> Vec<u8> {
+        unreachable!("no MPI")
+    }
+
     pub fn all_gather(_: &[u8]) -> Vec<Vec<u8>> {
         unreachable!("no MPI")
     }
 
-    pub fn broadcast(_: Option<Vec<u8>>) -> Vec<u8> {
+    pub fn gather_stoppable(
+        _: &std::sync::atomic::AtomicBool,
+        _: impl FnOnce() -> Vec<u8> + Send,
+    ) -> Vec<Vec<u8>> {
         unreachable!("no MPI")
     }
 }
@@ -667,6 +892,71 @@ mod tests {
         );
         assert_eq!(root(|| 41u64 + 1), 42);
         assert_eq!(rank_size(), (0, 1));
+    }
+
+    #[test]
+    fn assign_is_round_robin_for_equal_costs_and_longest_first_otherwise() {
+        assert_eq!(assign(&[1.0; 7], 2), vec![0, 1, 0, 1, 0, 1, 0]);
+        assert_eq!(assign(&[1.0; 5], 3), vec![0, 1, 2, 0, 1]);
+        // mg3's proof times of one call (seconds, measured): round robin would put
+        // 0.213 s on rank 0 and 0.111 s on rank 1.
+        let mg3 = [
+            0.001, 0.030, 0.081, 0.001, 0.108, 0.037, 0.000, 0.043, 0.023,
+        ];
+        let owner = assign(&mg3, 2);
+        let load = |r: usize| -> f64 {
+            (0..mg3.len())
+                .filter(|&i| owner[i] == r)
+                .map(|i| mg3[i])
+                .sum()
+        };
+        assert_eq!(owner[4], 0, "the costliest item goes first, to rank 0");
+        assert_eq!(owner[2], 1, "the second costliest to the idle rank");
+        assert!(load(0).max(load(1)) < 0.17, "{owner:?}");
+        assert!(assign(&[], 4).is_empty());
+    }
+
+    /// A brute-force oracle: the best split of a few items over two ranks.
+    fn best_two_way(costs: &[f64]) -> f64 {
+        (0u32..1 << costs.len())
+            .map(|m| {
+                let a: f64 = (0..costs.len())
+                    .filter(|i| m >> i & 1 == 1)
+                    .map(|i| costs[i])
+                    .sum();
+                let b: f64 = costs.iter().sum::<f64>() - a;
+                a.max(b)
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    proptest! {
+        /// Every item gets a rank below `size`; the largest load is within Graham's bound
+        /// (mean load plus the largest cost) and, for two ranks, within 7/6 of the best split
+        /// (the longest-processing-time rule's bound, (4/3 − 1/(3K)), against brute force).
+        #[test]
+        fn assign_balances_within_the_known_bounds(
+            costs in proptest::collection::vec(0.0f64..10.0, 0..12),
+            size in 1usize..5,
+        ) {
+            let owner = assign(&costs, size);
+            prop_assert_eq!(owner.len(), costs.len());
+            let mut load = vec![0.0f64; size];
+            for (i, &r) in owner.iter().enumerate() {
+                prop_assert!(r < size);
+                load[r] += costs[i];
+            }
+            let max_load = load.iter().copied().fold(0.0, f64::max);
+            let total: f64 = costs.iter().sum();
+            let largest = costs.iter().copied().fold(0.0, f64::max);
+            prop_assert!(max_load <= total / size as f64 + largest + 1e-9);
+            if size == 2 {
+                let best = best_two_way(&costs);
+                prop_assert!(max_load <= best * 7.0 / 6.0 + 1e-9, "{} against {}", max_load, best);
+            }
+            // A function of the costs alone.
+            prop_assert_eq!(assign(&costs, size), owner);
+        }
     }
 
     proptest! {

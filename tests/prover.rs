@@ -399,3 +399,50 @@ fn the_taylor2_margin_is_a_stated_margin_on_delta() {
         v => panic!("expected a proof, got {v:?}"),
     }
 }
+
+/// A set `cancel` flag ends a proof that would otherwise succeed: Inconclusive,
+/// "cancelled" (the region search's rounds that have already failed stop early, and what
+/// they return is not a proof). G = x·x − x + 1/2 = (x − 1/2)² + 1/4 needs splits on [−3, 3]
+/// (x·x's natural enclosure there is [−9, 9]), and the flag is read before the first. The
+/// same query proves without the flag, and with the flag present but not set.
+#[test]
+fn a_cancelled_proof_is_inconclusive_and_an_unset_flag_changes_nothing() {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    let mut p = Pool::new();
+    let x = p.var(0);
+    let xx = p.mul(x, x);
+    let half = p.constant(q(1, 2));
+    let d = p.sub(xx, x);
+    let g = p.add(d, half);
+    let query = Query {
+        label: "test".into(),
+        pool: p,
+        g,
+        bx: bx(&[(-3, 3, 1)]),
+        strict: false,
+        taylor2: false,
+        names: vec!["x".into()],
+        outside: None,
+        basis: None,
+    };
+    let plain = prove(&query, &ProverOptions::default());
+    match &plain {
+        Verdict::Certified(t) => assert!(t.to_wire().len() > 1, "proved without a split"),
+        v => panic!("expected a proof, got {v:?}"),
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    let with = |f: &Arc<AtomicBool>| ProverOptions {
+        cancel: Some(f.clone()),
+        ..ProverOptions::default()
+    };
+    match (prove(&query, &with(&flag)), &plain) {
+        (Verdict::Certified(a), Verdict::Certified(b)) => assert_eq!(a, *b),
+        (v, _) => panic!("an unset flag changed the verdict: {v:?}"),
+    }
+    flag.store(true, std::sync::atomic::Ordering::Relaxed);
+    match prove(&query, &with(&flag)) {
+        Verdict::Inconclusive { reason, .. } => assert_eq!(reason, "cancelled"),
+        v => panic!("expected a cancelled proof, got {v:?}"),
+    }
+}

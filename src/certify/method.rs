@@ -135,8 +135,9 @@ pub enum LevelStart {
 /// search limit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AfterLimit {
-    /// Skip them: the method proposes differently after a search limit anyway (their
-    /// counterexamples would not be used). Only saves time.
+    /// Skip them, and end those under way: the method proposes differently after a search
+    /// limit anyway. Such a round gives the method no counterexamples (which queries ran
+    /// depends on the ranks and threads), only `limit_hit`. Only saves time.
     Skip,
     /// Prove them all: their counterexamples feed the next proposal.
     Prove,

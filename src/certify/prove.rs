@@ -3,6 +3,7 @@
 //! counterexamples for the next candidate.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use indicatif::ProgressBar;
 
@@ -11,32 +12,55 @@ use crate::sound::query::Query;
 
 /// Prove every query (in parallel; the verdicts in query order).
 pub fn prove_many(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdict> {
-    crate::dist::map(qs, |_, q| {
+    crate::dist::map_balanced(qs, cost_key, |_, q| {
         let r = prover::prove(q, opts);
         pb.inc(1);
-        r
+        (r, true)
     })
 }
 
+/// What a query's proof time is remembered by, to spread the next proofs over MPI ranks
+/// ([`crate::dist::map_balanced`]): its label. A piece costs about the same, relative to the
+/// others, from one candidate to the next (measured on mg3: the quadratic warm start's costliest
+/// pieces are the neural storage's too), so the first neural proofs use the warm start's times.
+fn cost_key(_: usize, q: &Query) -> String {
+    q.label.clone()
+}
+
 /// Like [`prove_many`], but once a query hits a search limit (`Inconclusive`), the queries
-/// not yet started are skipped (`Inconclusive`, "skipped"). Which ones are skipped may
-/// depend on the number of threads; callers only use the verdicts when none is
-/// `Inconclusive`, and then every query was proved, so its results do not.
+/// not yet started are skipped (`Inconclusive`, "skipped") and those under way end early
+/// (`Inconclusive`, "cancelled"), on every MPI rank ([`crate::dist::map_stoppable`]). Which
+/// ones are skipped or cancelled depends on the number of ranks and threads, so callers
+/// use only two things: whether some verdict is `Inconclusive` (the same for every count:
+/// true exactly when some query hits a limit, whether or not others were skipped) and,
+/// when none is, the verdicts, and then every query was proved in full.
 pub fn prove_until_limit(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -> Vec<Verdict> {
-    let stop = AtomicBool::new(false);
-    crate::dist::map(qs, |_, q| {
+    let stop = Arc::new(AtomicBool::new(false));
+    // A proof under way when another query hits its limit ends too (its round has failed).
+    let opts = ProverOptions {
+        cancel: Some(stop.clone()),
+        ..opts.clone()
+    };
+    crate::dist::map_stoppable(qs, cost_key, &stop, |_, q| {
         if stop.load(Ordering::Relaxed) {
-            return Verdict::Inconclusive {
+            let skipped = Verdict::Inconclusive {
                 unproved: vec![],
                 reason: "skipped after a search limit elsewhere".into(),
             };
+            // A skipped query's time says nothing about its cost.
+            return (skipped, false);
         }
-        let r = prover::prove(q, opts);
-        if matches!(r, Verdict::Inconclusive { .. }) {
+        let r = prover::prove(q, &opts);
+        // A proof stopped at a search limit (or cancelled) took the limit's time, not the
+        // proof's: recorded, it would mislead the next candidate's spread (measured on mg3,
+        // where the warm start's last attempts stop at the limit on a piece that the neural
+        // storage proves fast).
+        let limited = matches!(r, Verdict::Inconclusive { .. });
+        if limited {
             stop.store(true, Ordering::Relaxed);
         }
         pb.inc(1);
-        r
+        (r, !limited)
     })
 }
 

@@ -210,9 +210,11 @@ impl<'a> Ctx<'a, '_> {
                 level.to_f64().unwrap_or(0.0)
             );
             let pb = progress(qs.len() as u64, &label, opts.progress);
-            let verdicts = match session.after_limit() {
-                AfterLimit::Skip => prove_until_limit(&qs, &po, &pb),
-                AfterLimit::Prove => prove_many(&qs, &po, &pb),
+            let skip = matches!(session.after_limit(), AfterLimit::Skip);
+            let verdicts = if skip {
+                prove_until_limit(&qs, &po, &pb)
+            } else {
+                prove_many(&qs, &po, &pb)
             };
             pb.finish_and_clear();
             self.report.t_prove += t1.elapsed().as_secs_f64();
@@ -252,12 +254,22 @@ impl<'a> Ctx<'a, '_> {
                     session,
                 }));
             }
+            let limit_hit = verdicts
+                .iter()
+                .any(|v| matches!(v, Verdict::Inconclusive { .. }));
+            // After a limit in a round that skips, which queries ran (and so which leaves
+            // were left unproved) depends on the ranks and threads: such a round gives no
+            // counterexamples, so that the next candidate does not depend on them either.
             let mut cex = Vec::new();
             let mut k = 0;
             for node in &target.nodes {
                 let mut per = Vec::new();
                 for _ in &node.pieces {
-                    per.push(counterexamples(&verdicts[k]));
+                    per.push(if skip && limit_hit {
+                        Vec::new()
+                    } else {
+                        counterexamples(&verdicts[k])
+                    });
                     k += 1;
                 }
                 cex.push(per);
@@ -266,9 +278,7 @@ impl<'a> Ctx<'a, '_> {
             let round = feedback.as_ref().map_or(0, |f| f.round) + 1;
             feedback = Some(Feedback {
                 counterexamples: cex,
-                limit_hit: verdicts
-                    .iter()
-                    .any(|v| matches!(v, Verdict::Inconclusive { .. })),
+                limit_hit,
                 round,
             });
         }

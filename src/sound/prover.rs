@@ -148,6 +148,10 @@ pub struct ProverOptions {
     pub slack: f64,
     /// Stop (Inconclusive, "time limit") once this instant has passed.
     pub deadline: Option<std::time::Instant>,
+    /// Stop (Inconclusive, "cancelled") once this flag is set, for example because another
+    /// query of the same round hit a search limit ([`crate::certify`]'s region search).
+    /// Checked with the deadline, every 256 leaves.
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     /// The taylor2 leaves' margin over the checker's test: Hc − δ(1 + 2⁻ᵏ)I ≻ 0 with
     /// k = `taylor_margin` (default 20). The repair of a leaf the checker refuted proves its
     /// halves with a larger margin (k = 4), where the two enclosures of the Hessian differ.
@@ -162,6 +166,7 @@ impl Default for ProverOptions {
             fail_fast: false,
             slack: 0.0,
             deadline: None,
+            cancel: None,
             taylor_margin: 20,
         }
     }
@@ -412,8 +417,10 @@ struct Search<'a, 'q> {
     unproved: Vec<(Vec<[f64; 2]>, Interval)>,
     refuted: Option<(Vec<f64>, Interval)>,
     stop: bool,
-    /// The deadline passed.
+    /// The deadline passed (or the search was cancelled).
     timed_out: bool,
+    /// The search was cancelled.
+    cancelled: bool,
     work: Vec<Interval>,
     out: Vec<Interval>,
 }
@@ -621,11 +628,22 @@ impl Search<'_, '_> {
                 best = Some(j);
             }
         }
-        let late = self.leaves.is_multiple_of(256)
+        let check = self.leaves.is_multiple_of(256);
+        let cancelled = check
             && self
                 .opts
-                .deadline
-                .is_some_and(|d| std::time::Instant::now() > d);
+                .cancel
+                .as_ref()
+                .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed));
+        let late = cancelled
+            || check
+                && self
+                    .opts
+                    .deadline
+                    .is_some_and(|d| std::time::Instant::now() > d);
+        if cancelled {
+            self.cancelled = true;
+        }
         if late {
             self.timed_out = true;
             self.stop = true;
@@ -772,6 +790,7 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
         refuted: None,
         stop: false,
         timed_out: false,
+        cancelled: false,
         work: Vec::new(),
         out: Vec::new(),
     };
@@ -782,7 +801,9 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
         return Verdict::Refuted { point, value };
     }
     if !s.unproved.is_empty() {
-        let reason = if s.timed_out {
+        let reason = if s.cancelled {
+            "cancelled".to_string()
+        } else if s.timed_out {
             "time limit reached".to_string()
         } else if s.leaves >= opts.max_leaves {
             format!("leaf limit {} reached", opts.max_leaves)

@@ -224,7 +224,7 @@ impl NodeLearner {
 pub type Retrained = (NeuralStorage, Option<DMatrix<f64>>);
 
 /// The R-updates of all nodes for their targets, in node order: over the MPI ranks and
-/// rayon's threads ([`crate::dist::map`]); the kept V_i, K_i are stored in `nodes`. The
+/// rayon's threads ([`crate::dist::map_balanced`]); the kept V_i, K_i are stored in `nodes`. The
 /// seed of node i is `seed(i)`.
 pub fn r_updates(
     nodes: &mut [NodeLearner],
@@ -233,7 +233,12 @@ pub fn r_updates(
     seed: &(dyn Fn(usize) -> u64 + Sync),
 ) -> Vec<Result<RStep, String>> {
     let pairs: Vec<(&NodeLearner, &DMatrix<f64>)> = nodes.iter().zip(targets).collect();
-    let steps = crate::dist::map(&pairs, |i, (node, t)| node.r_step(t, opts, seed(i)));
+    let n = pairs.len();
+    let steps = crate::dist::map_balanced(
+        &pairs,
+        |i, _| format!("r-update of node {i} of {n}"),
+        |i, (node, t)| (node.r_step(t, opts, seed(i)), true),
+    );
     nodes
         .iter_mut()
         .zip(steps)
