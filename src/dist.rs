@@ -464,13 +464,35 @@ impl Costs {
     }
 }
 
-/// The rank of each item when items of these costs are spread over `size` ranks: longest
-/// processing time first (costs in decreasing order, ties by index), each to the rank with
-/// the least load so far (ties by the lowest rank). A deterministic function of the costs'
-/// bits; with equal costs it is item i on rank i mod `size`. The largest load is at most the
-/// mean load plus the largest cost (Graham's bound for list scheduling).
+/// The rank of each item when items of these costs are spread over `size` ranks: round
+/// robin (item i on rank i mod `size`) unless the longest-processing-time rule lowers the
+/// largest load by more than 5 %. That rule takes the costs in decreasing order (ties by
+/// index), each to the rank with the least load so far (ties by the lowest rank); its
+/// largest load is at most the mean load plus the largest cost (Graham's bound). Round robin
+/// is kept where it is about as good because it keeps each item on the same rank from one
+/// map to the next while the measured costs jitter (measured on mg3: three nodes' R-updates
+/// moving between the ranks took about 5 % longer). A deterministic function of the costs'
+/// bits; with equal costs it is round robin.
 pub fn assign(costs: &[f64], size: usize) -> Vec<usize> {
     assert!(size > 0, "assign: no ranks");
+    let max_load = |owner: &[usize]| {
+        let mut load = vec![0.0f64; size];
+        for (i, &r) in owner.iter().enumerate() {
+            load[r] += costs[i].max(0.0);
+        }
+        load.into_iter().fold(0.0, f64::max)
+    };
+    let round_robin: Vec<usize> = (0..costs.len()).map(|i| i % size).collect();
+    let longest_first = longest_first(costs, size);
+    if max_load(&longest_first) < 0.95 * max_load(&round_robin) {
+        longest_first
+    } else {
+        round_robin
+    }
+}
+
+/// The longest-processing-time rule of [`assign`].
+fn longest_first(costs: &[f64], size: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..costs.len()).collect();
     order.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]).then(a.cmp(&b)));
     let mut load = vec![0.0f64; size];
@@ -914,6 +936,13 @@ mod tests {
         assert_eq!(owner[2], 1, "the second costliest to the idle rank");
         assert!(load(0).max(load(1)) < 0.17, "{owner:?}");
         assert!(assign(&[], 4).is_empty());
+        // mg3's three R-updates (measured): longest first is no better than round robin,
+        // which keeps each node on its rank.
+        assert_eq!(assign(&[0.030, 0.031, 0.025], 2), vec![0, 1, 0]);
+        // Better by less than 5 % is not enough: longest first would give 2.0 against
+        // round robin's 2.1.
+        assert_eq!(assign(&[1.0, 1.0, 1.1, 0.9], 2), vec![0, 1, 0, 1]);
+        assert_eq!(longest_first(&[1.0, 1.0, 1.1, 0.9], 2), vec![1, 1, 0, 0]);
     }
 
     /// A brute-force oracle: the best split of a few items over two ranks.
@@ -933,7 +962,8 @@ mod tests {
     proptest! {
         /// Every item gets a rank below `size`; the largest load is within Graham's bound
         /// (mean load plus the largest cost) and, for two ranks, within 7/6 of the best split
-        /// (the longest-processing-time rule's bound, (4/3 − 1/(3K)), against brute force).
+        /// (the longest-processing-time rule's bound, (4/3 − 1/(3K)), against brute force),
+        /// both widened by the 5 % by which round robin may be worse when it is kept.
         #[test]
         fn assign_balances_within_the_known_bounds(
             costs in proptest::collection::vec(0.0f64..10.0, 0..12),
@@ -949,10 +979,15 @@ mod tests {
             let max_load = load.iter().copied().fold(0.0, f64::max);
             let total: f64 = costs.iter().sum();
             let largest = costs.iter().copied().fold(0.0, f64::max);
-            prop_assert!(max_load <= total / size as f64 + largest + 1e-9);
+            prop_assert!(max_load <= (total / size as f64 + largest) / 0.95 + 1e-9);
             if size == 2 {
                 let best = best_two_way(&costs);
-                prop_assert!(max_load <= best * 7.0 / 6.0 + 1e-9, "{} against {}", max_load, best);
+                prop_assert!(
+                    max_load <= best * 7.0 / 6.0 / 0.95 + 1e-9,
+                    "{} against {}",
+                    max_load,
+                    best
+                );
             }
             // A function of the costs alone.
             prop_assert_eq!(assign(&costs, size), owner);
