@@ -470,9 +470,10 @@ impl Costs {
 /// index), each to the rank with the least load so far (ties by the lowest rank); its
 /// largest load is at most the mean load plus the largest cost (Graham's bound). Round robin
 /// is kept where it is about as good because it keeps each item on the same rank from one
-/// map to the next while the measured costs jitter (measured on mg3: three nodes' R-updates
-/// moving between the ranks took about 5 % longer). A deterministic function of the costs'
-/// bits; with equal costs it is round robin.
+/// map to the next while the measured costs jitter (on mg3, without this rule, the R-updates
+/// took about 5 % longer in four of five alternated pairs; that the three near-equal nodes
+/// moving between the ranks is the cause is a reading, not measured). A deterministic
+/// function of the costs' bits; with equal costs it is round robin.
 pub fn assign(costs: &[f64], size: usize) -> Vec<usize> {
     assert!(size > 0, "assign: no ranks");
     let max_load = |owner: &[usize]| {
