@@ -413,7 +413,7 @@ where
     F: Fn(usize, &T) -> R + Sync + Send,
 {
     map_with(items, None::<fn(usize, &T) -> String>, None, |i, x| {
-        (f(i, x), false)
+        (f(i, x), Timing::Unmeasured)
     })
 }
 
@@ -435,7 +435,15 @@ where
     K: Fn(usize, &T) -> String,
     F: Fn(usize, &T) -> (R, bool) + Sync + Send,
 {
-    map_with(items, Some(key), None, f)
+    map_with(items, Some(key), None, |i, x| {
+        let (r, representative) = f(i, x);
+        let timing = if representative {
+            Timing::Measured
+        } else {
+            Timing::Unmeasured
+        };
+        (r, timing)
+    })
 }
 
 /// The measured cost in seconds of an item, by key (see [`map_balanced`]), the same on every
@@ -508,6 +516,44 @@ fn longest_first(costs: &[f64], size: usize) -> Vec<usize> {
     owner
 }
 
+/// What an item of a [`map_stoppable`] says about its own cost.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Timing {
+    /// Its time is its cost: recorded for its key.
+    Measured,
+    /// Its time says nothing (skipped, or cancelled because another item stopped the map).
+    Unmeasured,
+    /// It hit a search limit itself (and set the stop flag): its time is the limit's, not
+    /// recorded, and its key is tried first by the next stoppable map (see
+    /// [`map_stoppable`]), until an item of that key is measured again.
+    HitLimit,
+}
+
+impl Wire for Timing {
+    fn put(&self, out: &mut Vec<u8>) {
+        let b: u8 = match self {
+            Timing::Measured => 0,
+            Timing::Unmeasured => 1,
+            Timing::HitLimit => 2,
+        };
+        out.push(b);
+    }
+    fn get(inp: &mut &[u8]) -> Result<Self, String> {
+        match take(inp, 1)?[0] {
+            0 => Ok(Timing::Measured),
+            1 => Ok(Timing::Unmeasured),
+            2 => Ok(Timing::HitLimit),
+            b => Err(format!("dist: bad timing byte {b}")),
+        }
+    }
+}
+
+/// The keys whose last item in a stoppable map hit a search limit ([`Timing::HitLimit`]),
+/// with the seconds it took to get there; written only on the main thread from gathered
+/// results (the same on every rank).
+static SUSPECTS: std::sync::Mutex<std::collections::BTreeMap<String, f64>> =
+    std::sync::Mutex::new(std::collections::BTreeMap::new());
+
 /// Like [`map_balanced`], for a map that may stop early: `f` reads `stop` (to skip an item,
 /// or, through the prover's `cancel`, to end one early) and sets it (when an item hits a
 /// search limit). Under MPI the flag is shared by all ranks: once one rank sets it, the
@@ -515,12 +561,19 @@ fn longest_first(costs: &[f64], size: usize) -> Vec<usize> {
 /// received by the main thread while the items run). Which items are skipped then depends
 /// on timing and on the number of ranks and threads, so a caller may rely on the results
 /// only when the flag was never set (as with rayon's threads alone).
+///
+/// Order: items whose key hit a search limit in an earlier stoppable map go first, the one
+/// that got there fastest first (a region search's next target usually fails on a piece
+/// that failed before, and the sooner a failing round meets its limit, the less the rest
+/// does in vain), then under MPI each rank's items costliest first; ties by index. The order changes only
+/// the time: the results of a map whose flag stayed clear are every item's own, whatever
+/// the order, and of a stopped one the caller uses only that it stopped.
 pub fn map_stoppable<T, R, K, F>(items: &[T], key: K, stop: &AtomicBool, f: F) -> Vec<R>
 where
     T: Sync,
     R: Send + Wire,
     K: Fn(usize, &T) -> String,
-    F: Fn(usize, &T) -> (R, bool) + Sync + Send,
+    F: Fn(usize, &T) -> (R, Timing) + Sync + Send,
 {
     map_with(items, Some(key), Some(stop), f)
 }
@@ -530,12 +583,25 @@ where
     T: Sync,
     R: Send + Wire,
     K: Fn(usize, &T) -> String,
-    F: Fn(usize, &T) -> (R, bool) + Sync + Send,
+    F: Fn(usize, &T) -> (R, Timing) + Sync + Send,
 {
-    match imp::active() {
+    let keys: Option<Vec<String>> =
+        key.map(|k| items.iter().enumerate().map(|(i, x)| k(i, x)).collect());
+    // Suspects first, fastest to their limit first, in a stoppable map only (a plain map
+    // runs everything anyway): the rank of each item in that order, +∞ for the others.
+    let suspect: Vec<f64> = match (&keys, stop) {
+        (Some(ks), Some(_)) => {
+            let set = SUSPECTS.lock().unwrap_or_else(|e| e.into_inner());
+            ks.iter()
+                .map(|k| set.get(k).copied().unwrap_or(f64::INFINITY))
+                .collect()
+        }
+        _ => vec![f64::INFINITY; items.len()],
+    };
+    let debug = std::env::var_os("NETLYAP_TIMING").is_some();
+    let t_map = std::time::Instant::now();
+    let (out, timings, seconds, lists) = match imp::active() {
         Some((rank, size)) if size > 1 => {
-            let keys: Option<Vec<String>> =
-                key.map(|k| items.iter().enumerate().map(|(i, x)| k(i, x)).collect());
             let costs = match &keys {
                 Some(ks) => COSTS.estimate(ks),
                 None => vec![1.0; items.len()],
@@ -550,17 +616,22 @@ where
             }
             if stop.is_some() {
                 for l in &mut lists {
-                    l.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]).then(a.cmp(&b)));
+                    l.sort_by(|&a, &b| {
+                        suspect[a]
+                            .total_cmp(&suspect[b])
+                            .then(costs[b].total_cmp(&costs[a]))
+                            .then(a.cmp(&b))
+                    });
                 }
             }
             let mine = &lists[rank];
             let work = || {
-                let local: Vec<(R, Option<f64>)> = mine
+                let local: Vec<(R, Timing, f64)> = mine
                     .par_iter()
                     .map(|&i| {
                         let t0 = std::time::Instant::now();
-                        let (r, representative) = f(i, &items[i]);
-                        (r, representative.then(|| t0.elapsed().as_secs_f64()))
+                        let (r, timing) = f(i, &items[i]);
+                        (r, timing, t0.elapsed().as_secs_f64())
                     })
                     .collect();
                 encode(&local)
@@ -570,9 +641,10 @@ where
                 None => imp::all_gather(&work()),
             };
             let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
-            let mut seconds: Vec<Option<f64>> = vec![None; items.len()];
+            let mut timings = vec![Timing::Unmeasured; items.len()];
+            let mut seconds = vec![0.0; items.len()];
             for (r, bytes) in parts.iter().enumerate() {
-                let got = decode::<Vec<(R, Option<f64>)>>(bytes)
+                let got = decode::<Vec<(R, Timing, f64)>>(bytes)
                     .unwrap_or_else(|e| panic!("dist: rank {r}'s results: {e}"));
                 assert_eq!(
                     got.len(),
@@ -581,28 +653,86 @@ where
                     got.len(),
                     lists[r].len()
                 );
-                for (&i, (x, t)) in lists[r].iter().zip(got) {
+                for (&i, (x, t, sec)) in lists[r].iter().zip(got) {
                     out[i] = Some(x);
-                    seconds[i] = t;
+                    timings[i] = t;
+                    seconds[i] = sec;
                 }
             }
             if let Some(ks) = &keys {
-                for (k, t) in ks.iter().zip(&seconds) {
-                    if let Some(t) = t {
-                        COSTS.record(k, *t);
+                for ((k, t), sec) in ks.iter().zip(&timings).zip(&seconds) {
+                    if *t == Timing::Measured {
+                        COSTS.record(k, *sec);
                     }
                 }
             }
-            out.into_iter()
+            let out: Vec<R> = out
+                .into_iter()
                 .map(|x| x.expect("every item is on one rank's list"))
-                .collect()
+                .collect();
+            (out, timings, seconds, lists)
         }
-        _ => items
-            .par_iter()
-            .enumerate()
-            .map(|(i, x)| f(i, x).0)
-            .collect(),
+        _ => {
+            // One process: index order, suspects first (rayon's work stealing balances the
+            // threads; with one thread this is the order the items run in).
+            let mut order: Vec<usize> = (0..items.len()).collect();
+            order.sort_by(|&a, &b| suspect[a].total_cmp(&suspect[b]).then(a.cmp(&b)));
+            let done: Vec<(usize, R, Timing, f64)> = order
+                .par_iter()
+                .map(|&i| {
+                    let t0 = std::time::Instant::now();
+                    let (r, timing) = f(i, &items[i]);
+                    (i, r, timing, t0.elapsed().as_secs_f64())
+                })
+                .collect();
+            let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+            let mut timings = vec![Timing::Unmeasured; items.len()];
+            let mut seconds = vec![0.0; items.len()];
+            for (i, r, t, sec) in done {
+                out[i] = Some(r);
+                timings[i] = t;
+                seconds[i] = sec;
+            }
+            let out: Vec<R> = out
+                .into_iter()
+                .map(|x| x.expect("every item ran once"))
+                .collect();
+            (out, timings, seconds, vec![order])
+        }
+    };
+    if let (Some(ks), Some(_)) = (&keys, stop) {
+        let mut set = SUSPECTS.lock().unwrap_or_else(|e| e.into_inner());
+        for ((k, t), sec) in ks.iter().zip(&timings).zip(&seconds) {
+            match t {
+                Timing::HitLimit => {
+                    set.insert(k.clone(), *sec);
+                }
+                Timing::Measured => {
+                    set.remove(k);
+                }
+                Timing::Unmeasured => {}
+            }
+        }
     }
+    if debug && is_root() {
+        // Per rank: items, their summed time (measured or not), and the map's wall time.
+        let busy: Vec<String> = lists
+            .iter()
+            .map(|l| {
+                let s: f64 = l.iter().map(|&i| seconds[i]).sum();
+                format!("{} items {s:.3} s", l.len())
+            })
+            .collect();
+        let stopped = stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
+        eprintln!(
+            "dist: {} items in {:.3} s{}; per rank: {}",
+            items.len(),
+            t_map.elapsed().as_secs_f64(),
+            if stopped { ", stopped" } else { "" },
+            busy.join(", ")
+        );
+    }
+    out
 }
 
 /// `f` on rank 0, its result broadcast to every rank (a plain call without MPI).
@@ -915,6 +1045,52 @@ mod tests {
         );
         assert_eq!(root(|| 41u64 + 1), 42);
         assert_eq!(rank_size(), (0, 1));
+    }
+
+    /// One stoppable map of 8 items on one thread where item `limit` (if any) hits a search
+    /// limit; how many items ran (were not skipped), and the results in item order.
+    fn stoppable_round(limit: Option<usize>) -> (usize, Vec<u64>) {
+        let ran = std::sync::atomic::AtomicUsize::new(0);
+        let stop = AtomicBool::new(false);
+        let xs: Vec<u64> = (0..8).collect();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let out = pool.install(|| {
+            map_stoppable(
+                &xs,
+                |i, _| format!("dist test suspects {i}"),
+                &stop,
+                |i, x| {
+                    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        return (0, Timing::Unmeasured);
+                    }
+                    ran.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if Some(i) == limit {
+                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                        (0, Timing::HitLimit)
+                    } else {
+                        (x + 100, Timing::Measured)
+                    }
+                },
+            )
+        });
+        (ran.into_inner(), out)
+    }
+
+    #[test]
+    fn a_key_that_hit_a_limit_goes_first_until_it_is_measured_again() {
+        // Item 5 hits the limit: items 0..=5 ran, 6 and 7 were skipped.
+        assert_eq!(stoppable_round(Some(5)).0, 6);
+        // Next time item 5 goes first and stops the map at once.
+        assert_eq!(stoppable_round(Some(5)).0, 1);
+        // A round without limits runs everything, and its results are in item order.
+        let (ran, out) = stoppable_round(None);
+        assert_eq!(ran, 8);
+        assert_eq!(out, (100..108).collect::<Vec<u64>>());
+        // Item 5 was measured: no longer first. Item 2's limit now stops after 0, 1, 2.
+        assert_eq!(stoppable_round(Some(2)).0, 3);
     }
 
     #[test]

@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use indicatif::ProgressBar;
 
+use crate::dist::Timing;
 use crate::sound::prover::{self, ProverOptions, Verdict};
 use crate::sound::query::Query;
 
@@ -48,19 +49,28 @@ pub fn prove_until_limit(qs: &[Query], opts: &ProverOptions, pb: &ProgressBar) -
                 reason: "skipped after a search limit elsewhere".into(),
             };
             // A skipped query's time says nothing about its cost.
-            return (skipped, false);
+            return (skipped, Timing::Unmeasured);
         }
         let r = prover::prove(q, &opts);
         // A proof stopped at a search limit (or cancelled) took the limit's time, not the
         // proof's: recorded, it would mislead the next candidate's spread (measured on mg3,
         // where the warm start's last attempts stop at the limit on a piece that the neural
         // storage proves fast).
-        let limited = matches!(r, Verdict::Inconclusive { .. });
-        if limited {
-            stop.store(true, Ordering::Relaxed);
-        }
+        // One that hit the limit itself is tried first next time (the next target of a region
+        // search usually fails on the same piece); one cancelled by another's limit is not.
+        let timing = match &r {
+            Verdict::Inconclusive { reason, .. } => {
+                stop.store(true, Ordering::Relaxed);
+                if reason == prover::CANCELLED {
+                    Timing::Unmeasured
+                } else {
+                    Timing::HitLimit
+                }
+            }
+            _ => Timing::Measured,
+        };
         pb.inc(1);
-        (r, !limited)
+        (r, timing)
     })
 }
 

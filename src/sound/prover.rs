@@ -763,6 +763,10 @@ fn cholesky_ok(a: &mut [Vec<f64>]) -> bool {
     true
 }
 
+/// The reason of an `Inconclusive` verdict whose search was ended by
+/// [`ProverOptions::cancel`].
+pub const CANCELLED: &str = "cancelled";
+
 /// Prove one query.
 pub fn prove(q: &Query, opts: &ProverOptions) -> Verdict {
     match Compiled::new_until(q, opts.deadline) {
@@ -802,7 +806,7 @@ pub fn prove_compiled(c: &Compiled, opts: &ProverOptions) -> Verdict {
     }
     if !s.unproved.is_empty() {
         let reason = if s.cancelled {
-            "cancelled".to_string()
+            CANCELLED.to_string()
         } else if s.timed_out {
             "time limit reached".to_string()
         } else if s.leaves >= opts.max_leaves {
