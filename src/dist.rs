@@ -565,9 +565,10 @@ static SUSPECTS: std::sync::Mutex<std::collections::BTreeMap<String, f64>> =
 /// Order: items whose key hit a search limit in an earlier stoppable map go first, the one
 /// that got there fastest first (a region search's next target usually fails on a piece
 /// that failed before, and the sooner a failing round meets its limit, the less the rest
-/// does in vain), then under MPI each rank's items costliest first; ties by index. The order changes only
-/// the time: the results of a map whose flag stayed clear are every item's own, whatever
-/// the order, and of a stopped one the caller uses only that it stopped.
+/// does in vain), then under MPI each rank's items costliest first; ties by index. The
+/// order changes only the time: the results of a map whose flag stayed clear are every
+/// item's own, whatever the order, and of a stopped one the caller uses only that it
+/// stopped.
 pub fn map_stoppable<T, R, K, F>(items: &[T], key: K, stop: &AtomicBool, f: F) -> Vec<R>
 where
     T: Sync,
