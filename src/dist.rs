@@ -601,7 +601,7 @@ where
     };
     let debug = std::env::var_os("NETLYAP_TIMING").is_some();
     let t_map = std::time::Instant::now();
-    let (out, timings, seconds, lists) = match imp::active() {
+    let (done, lists) = match imp::active() {
         Some((rank, size)) if size > 1 => {
             let costs = match &keys {
                 Some(ks) => COSTS.estimate(ks),
@@ -641,9 +641,7 @@ where
                 Some(stop) => imp::gather_stoppable(stop, work),
                 None => imp::all_gather(&work()),
             };
-            let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
-            let mut timings = vec![Timing::Unmeasured; items.len()];
-            let mut seconds = vec![0.0; items.len()];
+            let mut done = Vec::with_capacity(items.len());
             for (r, bytes) in parts.iter().enumerate() {
                 let got = decode::<Vec<(R, Timing, f64)>>(bytes)
                     .unwrap_or_else(|e| panic!("dist: rank {r}'s results: {e}"));
@@ -654,24 +652,23 @@ where
                     got.len(),
                     lists[r].len()
                 );
-                for (&i, (x, t, sec)) in lists[r].iter().zip(got) {
-                    out[i] = Some(x);
-                    timings[i] = t;
-                    seconds[i] = sec;
-                }
+                done.extend(
+                    lists[r]
+                        .iter()
+                        .zip(got)
+                        .map(|(&i, (x, t, sec))| (i, x, t, sec)),
+                );
             }
+            // Costs are recorded only here: they spread items over ranks (rayon's work
+            // stealing needs none).
             if let Some(ks) = &keys {
-                for ((k, t), sec) in ks.iter().zip(&timings).zip(&seconds) {
-                    if *t == Timing::Measured {
-                        COSTS.record(k, *sec);
+                for &(i, _, t, sec) in &done {
+                    if t == Timing::Measured {
+                        COSTS.record(&ks[i], sec);
                     }
                 }
             }
-            let out: Vec<R> = out
-                .into_iter()
-                .map(|x| x.expect("every item is on one rank's list"))
-                .collect();
-            (out, timings, seconds, lists)
+            (done, lists)
         }
         _ => {
             // One process: index order, suspects first (rayon's work stealing balances the
@@ -686,21 +683,22 @@ where
                     (i, r, timing, t0.elapsed().as_secs_f64())
                 })
                 .collect();
-            let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
-            let mut timings = vec![Timing::Unmeasured; items.len()];
-            let mut seconds = vec![0.0; items.len()];
-            for (i, r, t, sec) in done {
-                out[i] = Some(r);
-                timings[i] = t;
-                seconds[i] = sec;
-            }
-            let out: Vec<R> = out
-                .into_iter()
-                .map(|x| x.expect("every item ran once"))
-                .collect();
-            (out, timings, seconds, vec![order])
+            (done, vec![order])
         }
     };
+    // Back in item order.
+    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+    let mut timings = vec![Timing::Unmeasured; items.len()];
+    let mut seconds = vec![0.0; items.len()];
+    for (i, r, t, sec) in done {
+        out[i] = Some(r);
+        timings[i] = t;
+        seconds[i] = sec;
+    }
+    let out: Vec<R> = out
+        .into_iter()
+        .map(|x| x.expect("every item is on one list"))
+        .collect();
     if let (Some(ks), Some(_)) = (&keys, stop) {
         let mut set = SUSPECTS.lock().unwrap_or_else(|e| e.into_inner());
         for ((k, t), sec) in ks.iter().zip(&timings).zip(&seconds) {
