@@ -1,7 +1,10 @@
 //! The functions G of the prover queries (certificates/README.md, "(C2)"–"(C6)"),
 //! evaluated over a box with interval AD. ∇V_i uses the closed forms for the two storage
-//! types, re-derived here: quadratic ∇V = 2Px; neural
-//! ∇V = 2 W1ᵀ((1 − t²) ⊙ W2ᵀ W2 t) + 2Px, t = tanh(W1 x).
+//! types, re-derived here: quadratic ∇V = 2Px; neural, by the chain rule on V = Σ_i s_i² +
+//! xᵀPx (s = W2 t, t = tanh(W1 x)): ∂V/∂x_j = 2(Px)_j + Σ_i 2s_i Σ_k (W2_ik W1_kj)(1 − t_k²).
+//! Each s_i multiplies once, after the sum over k: with output weights of both signs (a
+//! network that is flatter than quadratic inside D) the sum cancels, which the interval of
+//! W1ᵀ((1 − t²) ⊙ W2ᵀs) would not see (s would enter once per hidden unit).
 
 use crate::ad::Ad;
 use crate::cert::{Mat, Storage};
@@ -55,8 +58,8 @@ impl QuadForm {
     }
 }
 
-/// W1, 2·W1, W2 as intervals.
-type Net = (Vec<Vec<Iv>>, Vec<Vec<Iv>>, Vec<Vec<Iv>>);
+/// W1, W2, and per state j the products C_j[i][k] = W2_ik·W1_kj (exact, then enclosed).
+type Net = (Vec<Vec<Iv>>, Vec<Vec<Iv>>, Vec<Vec<Vec<Iv>>>);
 
 /// V_i with interval coefficients.
 pub struct StorageIv {
@@ -70,7 +73,12 @@ impl StorageIv {
     pub fn new(s: &Storage) -> StorageIv {
         let p = s.p();
         let net = match s {
-            Storage::Neural { w1, w2, .. } => Some((ivm(w1, 1), ivm(w1, 2), ivm(w2, 1))),
+            Storage::Neural { w1, w2, .. } => {
+                let c = |j: usize| {
+                    w2.iter().map(|r| r.iter().zip(w1).map(|(a, w)| w.get(j).map_or(Iv::NAN, |b| Iv::from_q(&(a * b)))).collect()).collect()
+                };
+                Some((ivm(w1, 1), ivm(w2, 1), (0..p.len()).map(c).collect()))
+            }
             Storage::Quadratic { .. } => None,
         };
         StorageIv { quad: QuadForm::new(p), p2: ivm(p, 2), net }
@@ -83,7 +91,7 @@ impl StorageIv {
     /// V(x) = |W2 tanh(W1 x)|² + xᵀPx.
     pub fn value(&self, x: &[Ad]) -> Ad {
         let mut v = self.quad.eval(x);
-        if let Some((w1, _, w2)) = &self.net {
+        if let Some((w1, w2, _)) = &self.net {
             for s in self.hidden(w1, w2, x).1 {
                 v = v.add(&s.sqr());
             }
@@ -93,13 +101,13 @@ impl StorageIv {
     /// ∇V(x) by the closed form.
     pub fn grad(&self, x: &[Ad]) -> Vec<Ad> {
         let mut g: Vec<Ad> = self.p2.iter().map(|r| lin(r, x)).collect();
-        if let Some((w1, w1x2, w2)) = &self.net {
+        if let Some((w1, w2, c)) = &self.net {
             let (t, s) = self.hidden(w1, w2, x);
-            // a_j = (1 − t_j²)·(W2ᵀ s)_j
-            let col = |m: &[Vec<Iv>], j: usize| -> Vec<Iv> { m.iter().map(|r| r.get(j).copied().unwrap_or(Iv::NAN)).collect() };
-            let a: Vec<Ad> = t.iter().enumerate().map(|(j, tj)| Ad::cst(Iv::ONE).sub(&tj.sqr()).mul(&lin(&col(w2, j), &s))).collect();
-            for (l, gl) in g.iter_mut().enumerate() {
-                *gl = gl.add(&lin(&col(w1x2, l), &a));
+            let tp: Vec<Ad> = t.iter().map(|tk| Ad::cst(Iv::ONE).sub(&tk.sqr())).collect();
+            for (gl, cl) in g.iter_mut().zip(c) {
+                for (si, ci) in s.iter().zip(cl) {
+                    *gl = gl.add(&si.scale(Iv::from_q(&Q::from_integer(2.into()))).mul(&lin(ci, &tp)));
+                }
             }
         }
         g
@@ -327,6 +335,67 @@ impl Query<'_> {
                 }
                 g
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn q(x: f64) -> Q {
+        Q::from_float(x).unwrap()
+    }
+
+    /// A one-state network whose outputs cancel to first order (3β·tanh(x/9) − β·tanh(x/3)).
+    fn cancelling(beta: f64) -> Storage {
+        let w1 = vec![vec![q(1.0 / 9.0)], vec![q(1.0 / 3.0)]];
+        let w2 = vec![vec![q(3.0 * beta), q(-beta)]];
+        Storage::Neural { w1, w2, p: vec![vec![q(1.0)]] }
+    }
+
+    proptest! {
+        /// ∇V by the closed form encloses the gradient that the AD takes of V itself (an
+        /// independent derivation: the chain rule through tanh and the squares).
+        #[test]
+        fn closed_form_gradient_encloses_the_ad_of_v(ws in prop::collection::vec(-2.0f64..2.0, 12), x0 in -2.0f64..2.0, x1 in -2.0f64..2.0) {
+            let w1 = vec![vec![q(ws[0]), q(ws[1])], vec![q(ws[2]), q(ws[3])], vec![q(ws[4]), q(ws[5])]];
+            let w2 = vec![vec![q(ws[6]), q(ws[7]), q(ws[8])], vec![q(ws[9]), q(ws[10]), q(ws[11])]];
+            let s = StorageIv::new(&Storage::Neural { w1, w2, p: vec![vec![q(0.5), q(0.1)], vec![q(0.1), q(0.7)]] });
+            let x = [Ad::var(Iv::point(x0), 0, 2, 1), Ad::var(Iv::point(x1), 1, 2, 1)];
+            let v = s.value(&x);
+            let xc = [Ad::cst(Iv::point(x0)), Ad::cst(Iv::point(x1))];
+            for (j, g) in s.grad(&xc).iter().enumerate() {
+                let (a, b) = (g.v, v.grad(j));
+                prop_assert!(a.lo <= b.hi + 1e-9 && b.lo <= a.hi + 1e-9, "{j}: {a:?} against {b:?}");
+                prop_assert!(a.hi - a.lo < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn cancelling_outputs_enter_the_gradient_once() {
+        // Over x ∈ [1, 1.25] the form W1ᵀ((1 − t²) ⊙ W2ᵀs) multiplies the interval of s once
+        // per hidden unit, so the two terms' widths add although their values cancel; the
+        // chain-rule form multiplies s once by the (cancelled) sum. Measured: 6.4 against 78.
+        let s = StorageIv::new(&cancelling(20.0));
+        let x = [Ad::cst(Iv::new(1.0, 1.25))];
+        let g = s.grad(&x)[0].v;
+        let (w1, w2) = ([1.0 / 9.0, 1.0 / 3.0], [60.0, -20.0]);
+        let (t0, t1) = ((x[0].v * Iv::point(w1[0])).tanh(), (x[0].v * Iv::point(w1[1])).tanh());
+        let sv = t0 * Iv::point(w2[0]) + t1 * Iv::point(w2[1]);
+        let old = Iv::point(2.0) * Iv::new(1.0, 1.25)
+            + (Iv::ONE - t0 * t0) * sv * Iv::point(2.0 * w1[0] * w2[0])
+            + (Iv::ONE - t1 * t1) * sv * Iv::point(2.0 * w1[1] * w2[1]);
+        let (new_w, old_w) = (g.hi - g.lo, old.hi - old.lo);
+        assert!(new_w < 0.2 * old_w, "chain rule {g:?} ({new_w}), per unit {old:?} ({old_w})");
+        // Both enclose the true derivative at the ends.
+        for xv in [1.0f64, 1.25] {
+            let sx = 60.0 * (xv / 9.0).tanh() - 20.0 * (xv / 3.0).tanh();
+            let ds = 60.0 / 9.0 * (1.0 - (xv / 9.0).tanh().powi(2)) - 20.0 / 3.0 * (1.0 - (xv / 3.0).tanh().powi(2));
+            let d = 2.0 * xv + 2.0 * sx * ds;
+            assert!(g.lo <= d && d <= g.hi && old.lo <= d && d <= old.hi, "{d} in {g:?} and {old:?}");
         }
     }
 }

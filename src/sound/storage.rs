@@ -105,8 +105,12 @@ impl Storage {
         pool.sum(&terms)
     }
 
-    /// ∇V as expressions in the closed form the checker encloses (checker/src/query.rs):
-    /// (∇V)_l = Σ_k 2P_lk x_k + Σ_j 2(W1)_jl (1 − t_j²)(W2ᵀ s)_j, t = tanh(W1 x), s = W2 t.
+    /// ∇V as expressions in the closed form the checker encloses (checker/src/query.rs), the
+    /// chain rule on V = Σ_i s_i² + xᵀPx (s = W2 t, t = tanh(W1 x)):
+    /// (∇V)_l = Σ_k 2P_lk x_k + Σ_i (2s_i)·Σ_k (W2_ik W1_kl)(1 − t_k²).
+    /// It has the grouping of the symbolic derivative of [`Storage::value_expr`] (what the
+    /// node-wise (C2) queries enclose): each s_i multiplies once, after the sum over the
+    /// hidden units, which cancels where output weights of both signs make V flat inside.
     /// Enclosing the same form on both sides keeps the natural and centred enclosures of
     /// the two alike, so that leaves the prover proves are proved by the checker too.
     pub fn grad_expr(&self, pool: &mut Pool, x: &[Id]) -> Vec<Id> {
@@ -134,21 +138,25 @@ impl Storage {
                     pool.tanh(s)
                 })
                 .collect();
-            let s: Vec<Id> = w2.iter().map(|r| lin(pool, r, &t, &one)).collect();
-            let a: Vec<Id> = (0..t.len())
-                .map(|j| {
-                    let col: Vec<BigRational> = w2.iter().map(|r| r[j].clone()).collect();
-                    let ws = lin(pool, &col, &s, &one);
+            let tp: Vec<Id> = t
+                .iter()
+                .map(|&tk| {
                     let c1 = pool.constant(one.clone());
-                    let tt = pool.powi(t[j], 2);
-                    let d = pool.sub(c1, tt);
-                    pool.mul(d, ws)
+                    let tt = pool.powi(tk, 2);
+                    pool.sub(c1, tt)
                 })
                 .collect();
+            let s: Vec<Id> = w2.iter().map(|r| lin(pool, r, &t, &one)).collect();
             for (l, gl) in g.iter_mut().enumerate() {
-                let col: Vec<BigRational> = w1.iter().map(|r| r[l].clone()).collect();
-                let extra = lin(pool, &col, &a, &two);
-                *gl = pool.add(*gl, extra);
+                let mut terms = vec![*gl];
+                for (row, &si) in w2.iter().zip(&s) {
+                    let c: Vec<BigRational> = row.iter().zip(w1).map(|(a, w)| a * &w[l]).collect();
+                    let ds = lin(pool, &c, &tp, &one);
+                    let c2 = pool.constant(two.clone());
+                    let s2 = pool.mul(c2, si);
+                    terms.push(pool.mul(s2, ds));
+                }
+                *gl = pool.sum(&terms);
             }
         }
         g
