@@ -83,6 +83,12 @@ enum Cmd {
         /// dnl/dncl: ADMM iteration budget per box scale.
         #[arg(long, default_value_t = 8)]
         admm_iters: usize,
+        /// dnl/dncl: start the network part of every V_i flat inside the domain and steep at
+        /// its faces, at K times the quadratic part there (0: a small random network). Default:
+        /// K = 0.3 where the quadratic warm start certifies the whole domain in exact mode,
+        /// else 0.
+        #[arg(long, value_name = "K")]
+        shape: Option<f64>,
         /// quadratic, dnl, dncl: attempts of the level search after the box search (default:
         /// 8 for quadratic, 10 for dnl/dncl; 0: certify the box search's region only). A
         /// bound for large networks, where every attempt is a network-wide synthesis.
@@ -464,6 +470,7 @@ fn main() -> ExitCode {
             samples,
             epochs,
             admm_iters,
+            shape,
             level_steps,
             scale_start,
             time_limit,
@@ -480,6 +487,7 @@ fn main() -> ExitCode {
                 samples,
                 epochs,
                 admm_iters,
+                shape,
                 level_steps,
                 scale_start,
                 time_limit,

@@ -26,6 +26,9 @@ pub struct MethodArgs {
     pub epochs: usize,
     /// dnl/dncl: ADMM iteration budget per target.
     pub admm_iters: usize,
+    /// dnl/dncl: the network part's initial shape ([`neural::Neural::shape`]; `None`: the
+    /// method's rule).
+    pub shape: Option<f64>,
     /// Attempts of the level search after the box search (`None`: the method's default,
     /// 8 for quadratic, 10 for dnl/dncl; 0: the box search only).
     pub level_steps: Option<usize>,
@@ -41,6 +44,7 @@ impl Default for MethodArgs {
             samples: None,
             epochs: 300,
             admm_iters: 8,
+            shape: None,
             level_steps: None,
             scale_start: None,
         }
@@ -77,6 +81,7 @@ pub fn by_name(name: &str, args: &MethodArgs, n_states: usize) -> Option<Box<dyn
                 .unwrap_or(if n_states > 8 { 4000 } else { 2000 });
             m.epochs = args.epochs;
             m.admm_iters = args.admm_iters;
+            m.shape = args.shape;
             if let Some(k) = args.level_steps {
                 m.level_steps = k;
             }

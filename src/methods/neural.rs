@@ -50,6 +50,9 @@ const EPS: f64 = 1e-3;
 const MU: f64 = 1e-3;
 /// μ where the target's quadratic design has no positive margin.
 const MU_FALLBACK: f64 = 1e-2;
+/// The default k of [`Neural::shape`] (measured on case I, docs/results.md: 0.1, 0.3 and 0.6
+/// gave DNL 0.49, 0.54 and 0.48 of the domain).
+pub const SHAPE: f64 = 0.3;
 
 /// DNL (storage functions only, v = 0) or DNCL (with secondary gains K_i).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,6 +103,12 @@ pub struct Neural {
     pub grow_steps: usize,
     /// Attempts of the level search after the box-scale search.
     pub level_steps: usize,
+    /// The network part's initial shape ([`NeuralStorage::shape_flat_inside`]): `Some(k)`
+    /// at k times the quadratic part on the faces (0: the small random network instead);
+    /// `None` (the default): k = [`SHAPE`] where the warm start certifies the whole domain
+    /// in exact mode (its region is then capped by the ellipsoid's shape, not by the
+    /// dissipation), else the random network.
+    pub shape: Option<f64>,
     /// The warm start.
     pub warm: Quadratic,
 }
@@ -117,6 +126,7 @@ impl Neural {
             rounds: 3,
             grow_steps: 3,
             level_steps: 10,
+            shape: None,
             warm: Quadratic::default(),
         }
     }
@@ -295,6 +305,14 @@ impl Method for Neural {
                 (p, r, MU_FALLBACK)
             }
         };
+        let whole = parse_rational(&warm.cert.scale).is_ok_and(|s| s == num_traits::One::one());
+        let shape = self
+            .shape
+            .unwrap_or(if whole && target.mode == Mode::Exact {
+                SHAPE
+            } else {
+                0.0
+            });
         let mut learners = Vec::new();
         let mut tapes: Vec<Vec<PieceTape>> = Vec::new();
         for i in 0..n {
@@ -321,11 +339,19 @@ impl Method for Neural {
             }
             let dim = target.nodes[i].dim;
             let seed = seed_for(target.seed, &format!("{} neural {i}", problem.name));
+            let mut storage = NeuralStorage::init(d, self.hidden, self.outputs, &p0[i], seed);
+            if shape > 0.0 {
+                let half: Vec<f64> = box_f64(&node_box(problem, i, &target.scale))
+                    .iter()
+                    .map(|[l, h]| (h - l) / 2.0)
+                    .collect();
+                storage.shape_flat_inside(&half, shape);
+            }
             learners.push(NodeLearner {
                 pieces,
                 n_u: dim - d,
                 dim,
-                storage: NeuralStorage::init(d, self.hidden, self.outputs, &p0[i], seed),
+                storage,
                 gain: (nv > 0).then(|| DMatrix::zeros(nv, d)),
             });
             tapes.push(tp);

@@ -526,6 +526,8 @@ pub struct CertifyArgs {
     pub epochs: usize,
     /// dnl/dncl: ADMM iterations per scale.
     pub admm_iters: usize,
+    /// dnl/dncl: the network part's initial shape (`None`: the method's default).
+    pub shape: Option<f64>,
     /// Level-search attempts (`None`: the method's default).
     pub level_steps: Option<usize>,
     /// quadratic: the box scale the box search starts at (`None`: 1).
@@ -572,6 +574,11 @@ fn method_of(p: &Problem, a: &CertifyArgs) -> Result<Box<dyn Method>, CliError> 
             )))
         }
     };
+    if let Some(k) = a.shape.filter(|k| !(k.is_finite() && *k >= 0.0)) {
+        return Err(CliError::input(format!(
+            "--shape {k}: expected a finite K ≥ 0 (0: no shape)"
+        )));
+    }
     let args = MethodArgs {
         scale_start,
         hidden: a.hidden,
@@ -579,6 +586,7 @@ fn method_of(p: &Problem, a: &CertifyArgs) -> Result<Box<dyn Method>, CliError> 
         samples: a.samples,
         epochs: a.epochs,
         admm_iters: a.admm_iters,
+        shape: a.shape,
         level_steps: a.level_steps,
     };
     crate::methods::by_name(&a.method, &args, p.n_outputs())

@@ -134,6 +134,33 @@ impl NeuralStorage {
         }
     }
 
+    /// Gives the network part the shape "flat inside, steep at the faces" of the box with
+    /// half-widths `half` (h_j), at `k` times the quadratic part on the faces: for each state
+    /// j, hidden units 2j and 2j + 1 with W1 = e_j/(3h_j) and e_j/h_j, and output j with W2 =
+    /// 3β_j and −β_j, so that its output β_j(3 tanh(x_j/(3h_j)) − tanh(x_j/h_j)) cancels to
+    /// first order (8β_j/81·(x_j/h_j)³ + O(x⁵) near 0) and V gains (output)² ≈ x⁶ near the
+    /// origin. β_j is set so that the term is k·P_jj·h_j² at x_j = ±h_j. All other weights
+    /// are 0. Sublevel sets of Σ_i V_i with such terms fill more of the box than the
+    /// inscribed ellipsoid (its share π/6 in three dimensions), the ceiling of any
+    /// quadratic certificate. Returns false (and changes nothing) unless 2d ≤ h and d ≤ m.
+    pub fn shape_flat_inside(&mut self, half: &[f64], k: f64) -> bool {
+        let (d, h, m) = (self.dim(), self.hidden(), self.outputs());
+        if half.len() != d || 2 * d > h || d > m {
+            return false;
+        }
+        let g1 = 3.0 * (1.0f64 / 3.0).tanh() - 1.0f64.tanh();
+        self.w1.fill(0.0);
+        self.w2.fill(0.0);
+        for (j, &hj) in half.iter().enumerate() {
+            let beta = (k * self.p[(j, j)].max(0.0)).sqrt() * hj / g1;
+            self.w1[(2 * j, j)] = 1.0 / (3.0 * hj);
+            self.w1[(2 * j + 1, j)] = 1.0 / hj;
+            self.w2[(j, 2 * j)] = 3.0 * beta;
+            self.w2[(j, 2 * j + 1)] = -beta;
+        }
+        true
+    }
+
     /// State dimension d.
     pub fn dim(&self) -> usize {
         self.w1.ncols()

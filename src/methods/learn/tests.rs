@@ -766,3 +766,37 @@ fn central_training_meets_its_hinges_on_a_scalar_system() {
     assert_eq!(bits(&again.storage.w1), bits(&res.storage.w1));
     assert_eq!(bits(&again.storage.p), bits(&res.storage.p));
 }
+
+// ---- the "flat inside" shape ---------------------------------------------------------
+
+#[test]
+fn the_flat_inside_shape_keeps_the_quadratic_part_at_the_origin_and_adds_k_at_the_faces() {
+    let p = DMatrix::from_row_slice(2, 2, &[1.5, 0.2, 0.2, 0.8]);
+    let mut v = NeuralStorage::init(2, 6, 3, &p, 1);
+    let half = [3.0, 0.5];
+    assert!(v.shape_flat_inside(&half, 0.3));
+    // The outputs cancel to first order: ∇²V(0) = 2(W1ᵀW2ᵀW2W1 + P) = 2P.
+    let h0 = v.hessian_at_origin();
+    assert!((&h0 - &p * 2.0).norm() < 1e-12, "{h0}");
+    for (j, &hj) in half.iter().enumerate() {
+        let mut x = vec![0.0; 2];
+        x[j] = hj;
+        let quad = p[(j, j)] * hj * hj;
+        // At the face the network term is k times the quadratic part there.
+        assert!(
+            (v.value(&x) - 1.3 * quad).abs() < 1e-9 * quad,
+            "{}",
+            v.value(&x)
+        );
+        // Flat inside: at half the distance the network term is below 1/32 of its face
+        // value (a sixth-power term gives 1/64; a quadratic one would give 1/4).
+        x[j] = hj / 2.0;
+        let net = v.value(&x) - p[(j, j)] * x[j] * x[j];
+        assert!(net > 0.0 && net < 0.3 * quad / 32.0, "{net}");
+    }
+    // Too few hidden units or outputs for the state dimension: nothing changes.
+    let mut small = NeuralStorage::init(2, 3, 3, &p, 1);
+    let before = small.clone();
+    assert!(!small.shape_flat_inside(&half, 0.3));
+    assert_eq!(small, before);
+}
