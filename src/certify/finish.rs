@@ -99,6 +99,123 @@ fn storage_growth(st: &Storage) -> f64 {
     }
 }
 
+/// An upper bound of sup V(x)/|x|² over the cube [−r, r]^d (V neural, d its dimension), on
+/// a grid of sub-cubes B (1024 for d = 1, 64 per side for d = 2, at most 4096 in all): on each,
+/// the smaller of two bounds, both outward-rounded interval evaluations of `tape` = [V, the
+/// entries of ∇²V]:
+/// - ½λ_max of ∇²V enclosed over hull(B ∪ {0}) (Gershgorin): V(0) = 0 and ∇V(0) = 0, so
+///   V(x) = ∫₀¹ (1 − t) xᵀ∇²V(tx) x dt, and tx stays in that hull;
+/// - sup V(B) / min over B of |x|² (where B keeps away from 0).
+fn growth_within(tape: &crate::model::expr::Tape, d: usize, r: f64) -> f64 {
+    use crate::sound::interval::Interval;
+    let per = (4096f64.powf(1.0 / d as f64) as usize).clamp(1, 1024);
+    let (mut work, mut out) = (Vec::new(), Vec::new());
+    let mut worst = 0.0f64;
+    let mut idx = vec![0usize; d];
+    loop {
+        let b: Vec<(f64, f64)> = idx
+            .iter()
+            .map(|&k| {
+                let lo = -r + 2.0 * r * k as f64 / per as f64;
+                let hi = -r + 2.0 * r * (k + 1) as f64 / per as f64;
+                (lo.next_down(), hi.next_up())
+            })
+            .collect();
+        let hull: Vec<Interval> = b
+            .iter()
+            .map(|&(l, h)| Interval::new(l.min(0.0), h.max(0.0)))
+            .collect();
+        tape.eval_interval_into(&hull, &mut work, &mut out);
+        let mut lam = 0.0f64;
+        for j in 0..d {
+            let off: f64 = (0..d)
+                .filter(|&k| k != j)
+                .map(|k| out[1 + j * d + k].mag())
+                .sum();
+            lam = lam.max(out[1 + j * d + j].hi() + off);
+        }
+        let mut bound = lam / 2.0;
+        let near: f64 = b
+            .iter()
+            .map(|&(l, h)| {
+                if l > 0.0 {
+                    l * l
+                } else if h < 0.0 {
+                    h * h
+                } else {
+                    0.0
+                }
+            })
+            .sum();
+        if near > 0.0 {
+            let x: Vec<Interval> = b.iter().map(|&(l, h)| Interval::new(l, h)).collect();
+            tape.eval_interval_into(&x, &mut work, &mut out);
+            bound = bound.min(out[0].hi() / (near * (1.0 - 1e-12)));
+        }
+        worst = worst.max(bound);
+        if !worst.is_finite() {
+            return f64::INFINITY;
+        }
+        let Some(j) = (0..d).find(|&j| idx[j] + 1 < per) else {
+            break;
+        };
+        idx[j] += 1;
+        for v in idx.iter_mut().take(j) {
+            *v = 0;
+        }
+    }
+    worst * (1.0 + 1e-9)
+}
+
+/// The largest r (by bisection, at least `r0`, at most `r_max`) found such that the ball
+/// |x| ≤ r lies in Ω_c: every neural V_i ≤ g_i(r)|x_i|² on [−r, r]^d ([`growth_within`]),
+/// quadratic V_i ≤ λ_max(P_i)|x_i|², so Σ_i V_i ≤ max_i g_i(r)·r² there, which must be ≤ c.
+/// A figure of the report (not part of the claim), kept sound all the same.
+fn inner_ball(storage: &[Storage], level: f64, r0: f64, r_max: f64) -> f64 {
+    let tapes: Vec<(Option<crate::model::expr::Tape>, usize, f64)> = storage
+        .iter()
+        .map(|st| {
+            let d = st.p().len();
+            match st {
+                Storage::Quadratic { .. } => {
+                    (None, d, qmat_f64(st.p()).symmetric_eigenvalues().max())
+                }
+                Storage::Neural { .. } => {
+                    let mut pool = crate::model::expr::Pool::new();
+                    let x: Vec<_> = (0..d as u32).map(|k| pool.var(k)).collect();
+                    let v = st.value_expr(&mut pool, &x);
+                    let h = pool.hessian(v, d as u32);
+                    let ids: Vec<_> = std::iter::once(v).chain(h.into_iter().flatten()).collect();
+                    (Some(crate::model::expr::Tape::new(&pool, &ids)), d, 0.0)
+                }
+            }
+        })
+        .collect();
+    let fits = |r: f64| {
+        let g = tapes
+            .iter()
+            .map(|(t, d, lp)| t.as_ref().map_or(*lp, |t| growth_within(t, *d, r)))
+            .fold(0.0, f64::max);
+        g * r * r * (1.0 + 1e-9) <= level
+    };
+    let (mut lo, mut hi) = (r0, r_max);
+    if lo >= hi {
+        return r0.min(r_max);
+    }
+    if fits(hi) {
+        return hi;
+    }
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if fits(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
 /// R_i = Σ_p E_pᵀ Q_p E_p (exact mode), or R_i itself.
 fn supplies(t: &Target, ex: &Exact) -> Vec<QMat> {
     (0..t.nodes.len())
@@ -391,12 +508,22 @@ pub(crate) fn finish(
     report.epsilon = ex.eps.to_f64().unwrap_or(0.0);
     let lmax = ex.storage.iter().map(storage_growth).fold(0.0, f64::max);
     let mut r = (report.level / lmax).sqrt();
+    let mut r_max = f64::INFINITY;
     for i in 0..n {
         for b in node_box(problem, i, &t.scale) {
-            r = r
+            r_max = r_max
                 .min(b[0].abs().to_f64().unwrap_or(0.0))
                 .min(b[1].to_f64().unwrap_or(0.0));
         }
+    }
+    r = r.min(r_max);
+    if ex
+        .storage
+        .iter()
+        .any(|s| matches!(s, Storage::Neural { .. }))
+    {
+        // The norm bound ignores cancellation between hidden units; the Hessian's does not.
+        r = inner_ball(&ex.storage, report.level, r, r_max);
     }
     report.inner_ball = r;
     let cert = Certificate {
@@ -474,4 +601,71 @@ fn lmi_pivots(a: &SymSparse, order: &[usize]) -> Result<(Vec<BigRational>, Optio
         "not proved: network LMI: the exact pivots are too long to record and the rounded \
          elimination fails on the grid 2^-256 ({last})"
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::methods::learn::NeuralStorage;
+    use nalgebra::DMatrix;
+
+    /// Three one-dimensional nodes with the "flat inside" shape on [−3, 3].
+    fn shaped() -> Vec<Storage> {
+        [1.1, 0.9, 1.3]
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| {
+                let mut v = NeuralStorage::init(1, 6, 3, &DMatrix::from_element(1, 1, p), i as u64);
+                assert!(v.shape_flat_inside(&[3.0], 0.3));
+                v.to_storage(20).unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_inner_ball_lies_in_the_sublevel_set_and_is_not_far_inside_it() {
+        let st = shaped();
+        let vf: Vec<StorageF64> = st.iter().map(Storage::to_f64).collect();
+        let c = 0.97
+            * vf.iter()
+                .flat_map(|v| [v.eval(&[3.0]), v.eval(&[-3.0])])
+                .fold(f64::INFINITY, f64::min);
+        let lmax = st.iter().map(storage_growth).fold(0.0, f64::max);
+        let r_norm = (c / lmax).sqrt();
+        let r = inner_ball(&st, c, r_norm, 3.0);
+        // Sound: Σ V_i ≤ c on the sphere of radius r (20 000 directions and the axes).
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut dirs: Vec<[f64; 3]> = (0..3)
+            .flat_map(|j| {
+                [1.0, -1.0].map(|s| {
+                    let mut d = [0.0; 3];
+                    d[j] = s;
+                    d
+                })
+            })
+            .collect();
+        dirs.extend((0..20_000).map(|_| [0; 3].map(|_| rng.gen_range(-1.0..1.0f64))));
+        for d in dirs {
+            let n = d.iter().map(|a| a * a).sum::<f64>().sqrt();
+            let s: f64 = (0..3).map(|i| vf[i].eval(&[r * d[i] / n])).sum();
+            assert!(s <= c, "Σ V = {s} > c = {c} at radius {r}");
+        }
+        // Tight: within 5 % of where the steepest V_i alone reaches c on an axis.
+        let mut axis = 3.0f64;
+        for v in &vf {
+            let (mut lo, mut hi) = (0.0, 3.0);
+            for _ in 0..60 {
+                let m = 0.5 * (lo + hi);
+                if v.eval(&[m]).max(v.eval(&[-m])) <= c {
+                    lo = m;
+                } else {
+                    hi = m;
+                }
+            }
+            axis = axis.min(lo);
+        }
+        assert!(r >= 0.95 * axis, "r = {r}, axis extent {axis}");
+        // The norm bound ‖W1‖‖W2‖ does not see the outputs cancel.
+        assert!(r_norm < 0.5 * r, "norm bound {r_norm}, r = {r}");
+    }
 }
