@@ -365,6 +365,7 @@ impl Wire for RStep {
         self.r.put(out);
         self.dist.put(out);
         self.train_loss.put(out);
+        self.futile.put(out);
     }
     fn get(inp: &mut &[u8]) -> Result<Self, String> {
         Ok(RStep {
@@ -372,6 +373,7 @@ impl Wire for RStep {
             r: <DMatrix<f64> as Wire>::get(inp)?,
             dist: f64::get(inp)?,
             train_loss: Option::get(inp)?,
+            futile: bool::get(inp)?,
         })
     }
 }

@@ -477,7 +477,7 @@ impl Session for NeuralSession {
                 .map(|i| seed_for(target.seed, &format!("{name} retrain {i} {}", self.round)))
                 .collect();
             let aopts = &self.aopts;
-            learn::r_updates(&mut self.learners, &self.targets, aopts, &|i| seeds[i])
+            learn::r_updates(&mut self.learners, &self.targets, aopts, &|i| seeds[i], &[])
                 .into_iter()
                 .collect::<Result<Vec<_>, String>>()?;
             log.add("fits", t3.elapsed());

@@ -47,6 +47,8 @@ pub struct RStep {
     pub dist: f64,
     /// The loss of the retraining, if V_i (and K_i) were retrained and kept.
     pub train_loss: Option<f64>,
+    /// V_i (and K_i) were retrained, and the refit was not closer to the target.
+    pub futile: bool,
 }
 
 /// ADMM options.
@@ -95,6 +97,8 @@ pub struct IterStats {
     pub z_update: Duration,
     /// Per node: the retraining loss if V_i was retrained and kept.
     pub train_loss: Vec<Option<f64>>,
+    /// Per node: V_i was retrained and not kept (it is not retrained again in the run).
+    pub futile: Vec<bool>,
 }
 
 /// The outcome of [`admm`].
@@ -169,13 +173,15 @@ impl NodeLearner {
         target: &DMatrix<f64>,
         opts: &AdmmOptions,
         seed: u64,
+        may_train: bool,
     ) -> Result<(RStep, Option<Retrained>), String> {
         let mut kept = None;
         let (mut q, mut r, mut dist) = self
             .fit(target, opts.mu)
             .ok_or_else(|| "supply fit failed".to_string())?;
         let mut train_loss = None;
-        if let Some(topts) = opts.train.as_ref() {
+        let mut futile = false;
+        if let Some(topts) = opts.train.as_ref().filter(|_| may_train) {
             if dist > opts.retrain_tol {
                 let split = split_target(target, &self.embeds());
                 let pieces: Vec<PieceTarget> = self
@@ -206,6 +212,7 @@ impl NodeLearner {
                         train_loss = Some(res.loss);
                     }
                 }
+                futile = kept.is_none();
             }
         }
         Ok((
@@ -214,6 +221,7 @@ impl NodeLearner {
                 r,
                 dist,
                 train_loss,
+                futile,
             },
             kept,
         ))
@@ -225,19 +233,24 @@ pub type Retrained = (NeuralStorage, Option<DMatrix<f64>>);
 
 /// The R-updates of all nodes for their targets, in node order: over the MPI ranks and
 /// rayon's threads ([`crate::dist::map_balanced`]); the kept V_i, K_i are stored in `nodes`. The
-/// seed of node i is `seed(i)`.
+/// seed of node i is `seed(i)`; node i is not retrained where `settled[i]` (an empty slice:
+/// every node may be).
 pub fn r_updates(
     nodes: &mut [NodeLearner],
     targets: &[DMatrix<f64>],
     opts: &AdmmOptions,
     seed: &(dyn Fn(usize) -> u64 + Sync),
+    settled: &[bool],
 ) -> Vec<Result<RStep, String>> {
     let pairs: Vec<(&NodeLearner, &DMatrix<f64>)> = nodes.iter().zip(targets).collect();
     let n = pairs.len();
     let steps = crate::dist::map_balanced(
         &pairs,
         |i, _| format!("r-update of node {i} of {n}"),
-        |i, (node, t)| (node.r_step(t, opts, seed(i)), true),
+        |i, (node, t)| {
+            let may = !settled.get(i).copied().unwrap_or(false);
+            (node.r_step(t, opts, seed(i), may), true)
+        },
     );
     nodes
         .iter_mut()
@@ -305,16 +318,24 @@ pub fn admm(
     let mut residuals = Vec::new();
     let mut stats = Vec::new();
     let mut converged = false;
+    // A node whose retraining once failed to bring its fit closer is not retrained again in
+    // this run: the fit alone moves its R_i from then on.
+    let mut settled = vec![false; nodes.len()];
     for it in 0..opts.max_iter {
         let t0 = Instant::now();
         let targets: Vec<DMatrix<f64>> = z.iter().zip(&s).map(|(z, s)| z - s).collect();
-        let steps: Vec<RStep> = r_updates(nodes, &targets, opts, &|i| mix_seed(opts.seed, i, it))
+        let seed = |i| mix_seed(opts.seed, i, it);
+        let steps: Vec<RStep> = r_updates(nodes, &targets, opts, &seed, &settled)
             .into_iter()
             .enumerate()
             .map(|(i, st)| st.map_err(|e| format!("admm iteration {}: node {i}: {e}", it + 1)))
             .collect::<Result<_, _>>()?;
         let t1 = Instant::now();
         let train_loss = steps.iter().map(|st| st.train_loss).collect();
+        let futile = steps.iter().map(|st| st.futile).collect();
+        for (f, st) in settled.iter_mut().zip(&steps) {
+            *f |= st.futile;
+        }
         q = steps.iter().map(|st| st.q.clone()).collect();
         r = steps.into_iter().map(|st| st.r).collect::<Vec<_>>();
         let rps: Vec<DMatrix<f64>> = r.iter().zip(&s).map(|(r, s)| r + s).collect();
@@ -332,6 +353,7 @@ pub fn admm(
             r_update: t1 - t0,
             z_update: t2 - t1,
             train_loss,
+            futile,
         });
         let go_on = progress(it + 1, residual);
         if residual <= opts.eta {

@@ -800,3 +800,31 @@ fn the_flat_inside_shape_keeps_the_quadratic_part_at_the_origin_and_adds_k_at_th
     assert!(!small.shape_flat_inside(&half, 0.3));
     assert_eq!(small, before);
 }
+
+/// A retraining that does not bring the fit closer (here: learning rate 0, so the trained
+/// V_i is the one it started from) settles the node: it is not retrained again in the run.
+#[test]
+fn a_node_whose_retraining_was_not_kept_is_not_retrained_again() {
+    let mut nodes = toy_nodes(4);
+    let phi = two_node_phi();
+    let opts = AdmmOptions {
+        eta: 1e-12,
+        max_iter: 4,
+        eps: 1e-2,
+        retrain_tol: 0.0,
+        train: Some(TrainOptions {
+            epochs: 5,
+            lr: 0.0,
+            ..TrainOptions::default()
+        }),
+        ..AdmmOptions::default()
+    };
+    let z0 = vec![DMatrix::from_element(2, 2, 0.3), DMatrix::zeros(2, 2)];
+    let res = admm(&mut nodes, &z0, &phi, &opts, &|_, _| true).unwrap();
+    assert!(res.stats.len() >= 2, "{:?}", res.residuals);
+    assert_eq!(res.stats[0].futile, vec![true, true], "{:?}", res.stats[0]);
+    for st in &res.stats[1..] {
+        assert_eq!(st.futile, vec![false, false], "{st:?}");
+        assert!(st.train_loss.iter().all(Option::is_none), "{st:?}");
+    }
+}
