@@ -200,7 +200,9 @@ proptest! {
     fn big_lmi_denominators(ds in prop::collection::vec(1usize..1000, 1..12), seed in any::<u64>()) {
         let mut s = seed | 1;
         let qs: Vec<BigInt> = ds.iter().map(|&d| {
-            let digits: String = (0..d).map(|i| { s = s.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407); let _ = i; char::from(b'1' + ((s >> 33) % 9) as u8) }).collect();
+            // The leading digit is at least 3: pivot 0 is ½ − 1/q_0, which q = 1 or 2 makes
+            // ≤ 0, a different verdict from the one this property is about.
+            let digits: String = (0..d).map(|i| { s = s.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407); if i == 0 { char::from(b'3' + ((s >> 33) % 7) as u8) } else { char::from(b'1' + ((s >> 33) % 9) as u8) } }).collect();
             digits.parse().unwrap()
         }).collect();
         let (p, c) = uncoupled(&qs);
