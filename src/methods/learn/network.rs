@@ -138,14 +138,16 @@ impl NeuralStorage {
     /// half-widths `half` (h_j), at `k` times the quadratic part on the faces: for each state
     /// j, hidden units 2j and 2j + 1 with W1 = e_j/(3h_j) and e_j/h_j, and output j with W2 =
     /// 3β_j and −β_j, so that its output β_j(3 tanh(x_j/(3h_j)) − tanh(x_j/h_j)) cancels to
-    /// first order (8β_j/81·(x_j/h_j)³ + O(x⁵) near 0) and V gains (output)² ≈ x⁶ near the
+    /// first order (8β_j/27·(x_j/h_j)³ + O(x⁵) near 0) and V gains (output)² ≈ x⁶ near the
     /// origin. β_j is set so that the term is k·P_jj·h_j² at x_j = ±h_j. All other weights
     /// are 0. Sublevel sets of Σ_i V_i with such terms fill more of the box than the
     /// inscribed ellipsoid (its share π/6 in three dimensions), the ceiling of any
-    /// quadratic certificate. Returns false (and changes nothing) unless 2d ≤ h and d ≤ m.
+    /// quadratic certificate. Returns false (and changes nothing) unless 2d ≤ h, d ≤ m and
+    /// every h_j is positive and finite.
     pub fn shape_flat_inside(&mut self, half: &[f64], k: f64) -> bool {
         let (d, h, m) = (self.dim(), self.hidden(), self.outputs());
-        if half.len() != d || 2 * d > h || d > m {
+        let widths = half.iter().all(|h| h.is_finite() && *h > 0.0);
+        if half.len() != d || 2 * d > h || d > m || !widths {
             return false;
         }
         let g1 = 3.0 * (1.0f64 / 3.0).tanh() - 1.0f64.tanh();

@@ -793,7 +793,20 @@ fn the_flat_inside_shape_keeps_the_quadratic_part_at_the_origin_and_adds_k_at_th
         x[j] = hj / 2.0;
         let net = v.value(&x) - p[(j, j)] * x[j] * x[j];
         assert!(net > 0.0 && net < 0.3 * quad / 32.0, "{net}");
+        // Near 0 the output is 8β/27·(x/h)³, β = √(k·P_jj)·h / (3 tanh(1/3) − tanh 1).
+        let beta = (0.3 * p[(j, j)]).sqrt() * hj / (3.0 * (1.0f64 / 3.0).tanh() - 1.0f64.tanh());
+        x[j] = 0.01 * hj;
+        let net = v.value(&x) - p[(j, j)] * x[j] * x[j];
+        let cubic = 8.0 * beta / 27.0 * 1e-6;
+        assert!(
+            (net.sqrt() / cubic - 1.0).abs() < 1e-3,
+            "{} against {cubic}",
+            net.sqrt()
+        );
     }
+    // A box side of zero width has no shape.
+    let mut flat = NeuralStorage::init(2, 6, 3, &p, 1);
+    assert!(!flat.shape_flat_inside(&[3.0, 0.0], 0.3));
     // Too few hidden units or outputs for the state dimension: nothing changes.
     let mut small = NeuralStorage::init(2, 3, 3, &p, 1);
     let before = small.clone();
