@@ -58,7 +58,7 @@ impl QuadForm {
     }
 }
 
-/// W1, W2, and per state j the products C_j[i][k] = W2_ik·W1_kj (exact, then enclosed).
+/// W1, W2, and per state j the products C_j[i][k] = 2·W2_ik·W1_kj (exact, then enclosed).
 type Net = (Vec<Vec<Iv>>, Vec<Vec<Iv>>, Vec<Vec<Vec<Iv>>>);
 
 /// V_i with interval coefficients.
@@ -74,8 +74,11 @@ impl StorageIv {
         let p = s.p();
         let net = match s {
             Storage::Neural { w1, w2, .. } => {
+                let two = Q::from_integer(2.into());
                 let c = |j: usize| {
-                    w2.iter().map(|r| r.iter().zip(w1).map(|(a, w)| w.get(j).map_or(Iv::NAN, |b| Iv::from_q(&(a * b)))).collect()).collect()
+                    w2.iter()
+                        .map(|r| r.iter().zip(w1).map(|(a, w)| w.get(j).map_or(Iv::NAN, |b| Iv::from_q(&(a * b * &two)))).collect())
+                        .collect()
                 };
                 Some((ivm(w1, 1), ivm(w2, 1), (0..p.len()).map(c).collect()))
             }
@@ -106,7 +109,7 @@ impl StorageIv {
             let tp: Vec<Ad> = t.iter().map(|tk| Ad::cst(Iv::ONE).sub(&tk.sqr())).collect();
             for (gl, cl) in g.iter_mut().zip(c) {
                 for (si, ci) in s.iter().zip(cl) {
-                    *gl = gl.add(&si.scale(Iv::from_q(&Q::from_integer(2.into()))).mul(&lin(ci, &tp)));
+                    *gl = gl.add(&si.mul(&lin(ci, &tp)));
                 }
             }
         }

@@ -177,9 +177,7 @@ fn inner_ball(storage: &[Storage], level: f64, r0: f64, r_max: f64) -> f64 {
         .map(|st| {
             let d = st.p().len();
             match st {
-                Storage::Quadratic { .. } => {
-                    (None, d, qmat_f64(st.p()).symmetric_eigenvalues().max())
-                }
+                Storage::Quadratic { .. } => (None, d, storage_growth(st)),
                 Storage::Neural { .. } => {
                     let mut pool = crate::model::expr::Pool::new();
                     let x: Vec<_> = (0..d as u32).map(|k| pool.var(k)).collect();

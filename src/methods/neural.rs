@@ -51,7 +51,8 @@ const MU: f64 = 1e-3;
 /// μ where the target's quadratic design has no positive margin.
 const MU_FALLBACK: f64 = 1e-2;
 /// The default k of [`Neural::shape`] (measured on case I, docs/results.md: 0.1, 0.3 and 0.6
-/// gave DNL 0.49, 0.54 and 0.48 of the domain).
+/// gave DNL 0.49, 0.54 and 0.48 of the domain, before ADMM settled nodes whose retraining
+/// was not kept).
 pub const SHAPE: f64 = 0.3;
 
 /// DNL (storage functions only, v = 0) or DNCL (with secondary gains K_i).
